@@ -1,0 +1,67 @@
+cmake_minimum_required(VERSION 3.22)
+project(FindAnything VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+option(FA_BUILD_TESTS "Build the tests" ON)
+option(FA_BUILD_BENCHMARKS "Build the benchmarks" ON)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(TBB REQUIRED)
+find_package(embree 3 REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(fmt REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+# Root of the shared, read-only data (../shared/data from the project root).
+set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared RGB-D data")
+
+# The library: one folder per pipeline stage under src/fa/.
+file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
+  src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp)
+list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
+add_library(findanything ${FA_LIB_SOURCES})
+target_include_directories(findanything PUBLIC ${CMAKE_SOURCE_DIR}/src)
+target_link_libraries(findanything PUBLIC
+  Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
+  spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json)
+
+# The command-line tool.
+file(GLOB FA_APP_SOURCES CONFIGURE_DEPENDS apps/fa/*.cpp)
+add_executable(fa ${FA_APP_SOURCES})
+target_link_libraries(fa PRIVATE findanything CLI11::CLI11)
+target_compile_definitions(fa PRIVATE FA_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
+
+if(FA_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB_RECURSE FA_TEST_SOURCES CONFIGURE_DEPENDS src/fa/*_test.cpp)
+  add_executable(fa_tests ${FA_TEST_SOURCES})
+  target_link_libraries(fa_tests PRIVATE findanything GTest::gtest GTest::gtest_main)
+  target_compile_definitions(fa_tests PRIVATE
+    FA_SHARED_DATA_DIR="${FA_SHARED_DATA_DIR}"
+    FA_BINARY="$<TARGET_FILE:fa>")
+  add_dependencies(fa_tests fa)
+  gtest_discover_tests(fa_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endif()
+
+if(FA_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  file(GLOB FA_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)
+  foreach(src ${FA_BENCH_SOURCES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE findanything benchmark::benchmark)
+  endforeach()
+endif()

@@ -1,0 +1,49 @@
+#pragma once
+// Shared plumbing of the fa subcommands: configuration assembly and error handling.
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "fa/core/config.hpp"
+#include "fa/dataset/dataset.hpp"
+#include "fa/sim/sim_config.hpp"
+
+namespace fa::app {
+
+/// Every configuration section, bound into one schema.
+struct Settings {
+  dataset::DatasetConfig dataset;
+  sim::SimConfig sim;
+  ConfigSchema schema;
+
+  Settings() {
+    schema.section("dataset", dataset);
+    schema.section("sim", sim);
+  }
+  Settings(const Settings&) = delete;
+};
+
+/// --config FILE (repeatable) and --set key=value (repeatable), on every subcommand.
+struct ConfigOptions {
+  std::vector<std::string> files;
+  std::vector<std::string> overrides;
+  bool quiet = false;
+};
+void addConfigOptions(CLI::App* cmd, ConfigOptions& opts);
+
+/// Applies, in order: config/<preset>.yaml (when preset is not empty and the file exists),
+/// every --config file, every --set override. Prints the effective configuration to stderr
+/// unless quiet. Throws fa::InputError on a bad file or key.
+void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& preset);
+
+/// The folder of the shipped YAML presets (config/ of the source tree).
+std::filesystem::path configDir();
+
+// Subcommand registration; each lives in its own cmd_*.cpp.
+void registerInfo(CLI::App& app, Settings& s);
+void registerSim(CLI::App& app, Settings& s);
+void registerDemo(CLI::App& app, Settings& s);
+
+}  // namespace fa::app

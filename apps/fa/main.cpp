@@ -1,0 +1,53 @@
+// fa: the FindAnything command-line tool. Thin: every subcommand calls into the library.
+#include <cstdio>
+#include <exception>
+
+#include <spdlog/spdlog.h>
+
+#include "app.hpp"
+#include "fa/core/error.hpp"
+
+namespace fa::app {
+
+std::filesystem::path configDir() { return FA_CONFIG_DIR; }
+
+void addConfigOptions(CLI::App* cmd, ConfigOptions& opts) {
+  cmd->add_option("--config", opts.files, "YAML configuration file (repeatable, applied in order)")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--set", opts.overrides, "override one field: section.key=value (repeatable)");
+  cmd->add_flag("-q,--quiet", opts.quiet, "do not print the effective configuration");
+}
+
+void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& preset) {
+  if (!preset.empty()) {
+    const auto file = configDir() / (preset + ".yaml");
+    if (std::filesystem::exists(file)) s.schema.loadYaml(file);
+  }
+  for (const auto& f : opts.files) s.schema.loadYaml(f);
+  for (const auto& o : opts.overrides) s.schema.applyOverride(o);
+  if (!opts.quiet) std::fprintf(stderr, "# effective configuration\n%s", s.schema.dump().c_str());
+}
+
+}  // namespace fa::app
+
+int main(int argc, char** argv) {
+  spdlog::set_pattern("[%l] %v");
+  CLI::App app{"FindAnything: open-vocabulary, object-centric occupancy mapping for robots"};
+  app.require_subcommand(1);
+  fa::app::Settings settings;
+  fa::app::registerInfo(app, settings);
+  fa::app::registerSim(app, settings);
+  fa::app::registerDemo(app, settings);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const fa::InputError& e) {
+    std::fprintf(stderr, "fa: error: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fa: error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,29 @@
+#pragma once
+// Progress on stderr for long work: items done, rate and ETA.
+#include <chrono>
+#include <cstddef>
+#include <string>
+
+namespace fa {
+
+/// Prints "[label] done/total unit, rate/s, ETA" at most every `interval_s` seconds
+/// (more rarely when stderr is not a terminal). Not thread safe: call from one thread.
+class Progress {
+ public:
+  Progress(std::string label, std::size_t total, std::string unit = "frames", double interval_s = 1.0);
+  void update(std::size_t done);
+  /// Prints the final line (total time and mean rate).
+  void finish();
+
+ private:
+  void print(std::size_t done, bool final);
+  std::string label_, unit_;
+  std::size_t total_;
+  double interval_s_;
+  bool tty_;
+  bool finished_ = false;
+  std::size_t last_done_ = 0;
+  std::chrono::steady_clock::time_point start_, last_print_;
+};
+
+}  // namespace fa
