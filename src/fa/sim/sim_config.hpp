@@ -13,14 +13,14 @@ struct SimConfig {
   int width = 640;          ///< px
   int height = 480;         ///< px
   double hfov_deg = 80;     ///< horizontal field of view, degrees (fx = fy)
-  double fps = 15;          ///< Hz
+  double fps = 10;          ///< Hz
   int frames = 0;           ///< frames to write; 0 = the whole loop back to the start
-  double speed = 0.5;       ///< m/s along the path
+  double speed = 0.6;       ///< m/s along the path
   double camera_height = 1.35;   ///< m above the floor
   double pitch_deg = -8;         ///< camera pitch, negative looks down
   double yaw_sweep_deg = 30;     ///< amplitude of the look-around yaw oscillation
   double yaw_sweep_period = 9;   ///< s, period of that oscillation
-  double clearance = 0.45;       ///< m kept free of furniture around the camera path
+  double clearance = 0.4;        ///< m kept free of furniture around the camera path
   // Depth sensor
   std::string depth_noise = "kinect";  ///< none, kinect, realsense
   double depth_min = 0.3;        ///< m, nearer returns are invalid
@@ -30,6 +30,7 @@ struct SimConfig {
   double realsense_baseline = 0.05;  ///< m, projector-camera baseline of the RealSense model
   double disparity_step = 0.125;     ///< px, disparity quantisation step (1/8 px)
   double kinect_baseline = 0.075;    ///< m, Kinect projector baseline used for quantisation
+  double sensor_focal = 580;         ///< px, focal length of the physical depth sensor (disparity)
   double grazing_dropout_deg = 78;   ///< incidence angle beyond which returns start to drop
   double edge_dropout = 0.5;         ///< probability of dropping a pixel at a depth edge
   double edge_jump = 0.08;           ///< m, neighbour depth jump that makes an edge
@@ -76,6 +77,7 @@ struct SimConfig {
     v("realsense_baseline", realsense_baseline, "m", "RealSense baseline");
     v("disparity_step", disparity_step, "px", "disparity quantisation step");
     v("kinect_baseline", kinect_baseline, "m", "Kinect baseline for quantisation");
+    v("sensor_focal", sensor_focal, "px", "depth sensor focal length for disparity");
     v("grazing_dropout_deg", grazing_dropout_deg, "deg", "incidence angle where dropouts start");
     v("edge_dropout", edge_dropout, "", "dropout probability at depth edges");
     v("edge_jump", edge_jump, "m", "depth jump that makes an edge");
