@@ -85,9 +85,15 @@ class Dataset {
   std::filesystem::path root_;
 };
 
-/// The format name the folder's contents match; throws fa::InputError if none does.
+/// The format name the folder's contents match, checked in this order: results/ (replica,
+/// or synthetic when scene.json is there too), depth/ + instance/ (replica-sem), depth.txt
+/// or rgb/ + depth/ (tum), frame-NNNNNN.depth.png files (7scenes). Only looks at names;
+/// the reader checks the files. Throws fa::InputError (listing what was looked for) if
+/// none matches, or if the folder does not exist.
 std::string detectFormat(const std::filesystem::path& root);
-/// Opens a dataset folder with the reader for cfg.format ("auto" = detectFormat).
+/// Opens a dataset folder with the reader for cfg.format ("auto" = detectFormat); a
+/// positive cfg.depth_scale replaces the format's depth scale. Throws fa::InputError naming
+/// the file on any problem found while opening, or for an unknown format name.
 std::unique_ptr<Dataset> openDataset(const std::filesystem::path& root, const DatasetConfig& cfg = {});
 
 }  // namespace fa::dataset

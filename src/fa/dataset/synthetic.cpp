@@ -1,0 +1,115 @@
+#include "fa/dataset/synthetic.hpp"
+
+#include <algorithm>
+#include <fstream>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "fa/core/error.hpp"
+#include "fa/core/image_io.hpp"
+#include "fa/dataset/reader_util.hpp"
+
+namespace fa::dataset {
+namespace fs = std::filesystem;
+
+namespace {
+
+nlohmann::json readJson(const fs::path& file) {
+  detail::requireFile(file);
+  std::ifstream in(file);
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(file, std::string("invalid JSON: ") + e.what());
+  }
+}
+
+}  // namespace
+
+SyntheticDataset::SyntheticDataset(const fs::path& root, const DatasetConfig& cfg)
+    : ReplicaDataset(root, cfg, "synthetic") {
+  const fs::path scene_file = root / "scene.json";
+  const auto j = readJson(scene_file);
+  try {
+    for (const auto& c : j.at("classes")) class_names_.push_back(c.at("name").get<std::string>());
+    instance_class_.assign(1, 0);
+    for (const auto& in : j.at("instances")) {
+      const auto id = in.at("id").get<std::size_t>();
+      if (id >= instance_class_.size()) instance_class_.resize(id + 1, 0);
+      instance_class_[id] = in.at("class_id").get<int>();
+    }
+    const auto& m = j.at("imu").at("T_SC");
+    Mat4 M;
+    for (int k = 0; k < 16; ++k) M.data()[k] = m.at(k).get<double>();  // column-major, as written
+    T_SC_ = fromMatrix(M);
+    stereo_ = j.at("stereo").at("enabled").get<bool>();
+    baseline_ = j.at("stereo").at("baseline_m").get<double>();
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(scene_file, std::string("missing or malformed field: ") + e.what());
+  }
+  // Timestamps replace the i / fps default.
+  const fs::path stamps = root / "timestamps.txt";
+  const auto lines = detail::readDataLines(stamps);
+  if (lines.size() < size())
+    throw InputError(stamps, fmt::format("has {} lines but the folder has {} frames", lines.size(), size()));
+  for (std::size_t i = 0; i < size(); ++i) {
+    const auto v = detail::parseNumbers(lines[i].text, stamps, lines[i].number);
+    if (v.size() != 2) throw InputError(stamps, fmt::format("line {}: expected 'index seconds'", lines[i].number));
+    timestamps_[i] = v[1];
+  }
+  // IMU (EuRoC columns, nanoseconds).
+  const fs::path imu_file = root / "imu.csv";
+  detail::requireFile(imu_file);
+  std::ifstream in(imu_file);
+  std::string line;
+  std::size_t no = 0;
+  while (std::getline(in, line)) {
+    ++no;
+    if (line.empty() || line[0] == '#') continue;
+    std::replace(line.begin(), line.end(), ',', ' ');
+    const auto v = detail::parseNumbers(line, imu_file, no);
+    if (v.size() != 7) throw InputError(imu_file, fmt::format("line {}: expected 7 columns, got {}", no, v.size()));
+    ImuSample s;
+    s.timestamp = v[0] * 1e-9;
+    s.gyr_S = Vec3(v[1], v[2], v[3]);
+    s.acc_S = Vec3(v[4], v[5], v[6]);
+    imu_.push_back(s);
+  }
+}
+
+void SyntheticDataset::load(std::size_t i, RgbdFrame& frame) const {
+  ReplicaDataset::load(i, frame);
+  frame.imu.clear();
+  const double t1 = timestamps_[i], t0 = i > 0 ? timestamps_[i - 1] : -1e300;
+  auto first = std::upper_bound(imu_.begin(), imu_.end(), t0, [](double t, const ImuSample& s) { return t < s.timestamp; });
+  for (auto it = first; it != imu_.end() && it->timestamp <= t1 + 1e-12; ++it) frame.imu.push_back(*it);
+}
+
+cv::Mat SyntheticDataset::loadLabels(std::size_t i, const std::string& kind) const {
+  checkIndex(i);
+  if (kind != "instance" && kind != "class" && kind != "part" && kind != "room")
+    throw std::invalid_argument("label kind must be instance, class, part or room, got '" + kind + "'");
+  const fs::path file = root_ / "semantic" / fmt::format("{}{:06d}.png", kind, i);
+  const cv::Mat raw = readU16(file);
+  if (raw.cols != camera_.width || raw.rows != camera_.height)
+    throw InputError(file, fmt::format("label image is {}x{}, expected {}x{}", raw.cols, raw.rows, camera_.width,
+                                       camera_.height));
+  cv::Mat out;
+  raw.convertTo(out, CV_32S);
+  return out;
+}
+
+cv::Mat SyntheticDataset::loadInstances(std::size_t i) const { return loadLabels(i, "instance"); }
+
+cv::Mat SyntheticDataset::loadRight(std::size_t i) const {
+  checkIndex(i);
+  if (!stereo_) throw InputError(root_ / "scene.json", "this sequence has no right images (stereo disabled)");
+  return readColour(root_ / "right" / fmt::format("frame{:06d}.jpg", i));
+}
+
+std::unique_ptr<Dataset> openSyntheticDataset(const fs::path& root, const DatasetConfig& cfg) {
+  return std::make_unique<SyntheticDataset>(root, cfg);
+}
+
+}  // namespace fa::dataset
