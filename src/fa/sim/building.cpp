@@ -433,7 +433,7 @@ class Generator {
     const auto& ce = catalogueEntry("office chair");
     Pose c;
     c.size = sampleSize(ce);
-    c.xy = p->xy + Eigen::Rotation2Dd(p->yaw) * V2(-0.1, p->size.y() / 2 + 0.3);
+    c.xy = p->xy + Eigen::Rotation2Dd(p->yaw) * V2(-0.1, p->size.y() / 2 + c.size.y() / 2 + 0.05);
     c.z = 0;
     c.yaw = p->yaw + M_PI;
     const Box3 cb = boxOf(c.xy, 0, c.yaw, c.size);
@@ -446,8 +446,9 @@ class Generator {
     build(r, catalogueEntry("table"), *p);
     const auto& ce = catalogueEntry("chair");
     const Eigen::Rotation2Dd R(p->yaw);
-    const V2 offsets[4] = {V2(-p->size.x() / 4, p->size.y() / 2 + 0.12), V2(p->size.x() / 4, -p->size.y() / 2 - 0.12),
-                           V2(p->size.x() / 4, p->size.y() / 2 + 0.12), V2(-p->size.x() / 4, -p->size.y() / 2 - 0.12)};
+    const double gap = 0.5 * ce.max_size.y() + 0.05;  // chair centre beyond the table edge
+    const V2 offsets[4] = {V2(-p->size.x() / 4, p->size.y() / 2 + gap), V2(p->size.x() / 4, -p->size.y() / 2 - gap),
+                           V2(p->size.x() / 4, p->size.y() / 2 + gap), V2(-p->size.x() / 4, -p->size.y() / 2 - gap)};
     for (int k = 0; k < chairs && k < 4; ++k) {
       Pose c;
       c.size = sampleSize(ce);

@@ -23,7 +23,9 @@ struct Renderer::Impl {
 
   explicit Impl(const Scene& s, int threads) : scene(s) {
     if (scene.instances.size() > 65535) throw std::runtime_error("more than 65535 instances: ids do not fit 16 bits");
-    device = rtcNewDevice("threads=1");  // our own TBB loop parallelises; Embree builds serially
+    // No "threads=N" here: Embree's TBB tasking would turn it into a process-wide
+    // tbb::global_control and serialise every parallel loop of the program.
+    device = rtcNewDevice(nullptr);
     if (!device) throw std::runtime_error("cannot create an Embree device");
     rtc = rtcNewScene(device);
     rtcSetSceneBuildQuality(rtc, RTC_BUILD_QUALITY_HIGH);
