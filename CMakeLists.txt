@@ -22,19 +22,24 @@ find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev)
 
 # Root of the shared, read-only data (../shared/data from the project root).
 set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared RGB-D data")
 
 # The library: one folder per pipeline stage under src/fa/.
 file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
-  src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp)
+  src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 add_library(findanything ${FA_LIB_SOURCES})
 target_include_directories(findanything PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json)
+target_include_directories(findanything PRIVATE ${OCTOMAP_INCLUDE_DIRS})
+target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES})
+# Reported by the benchmarks (fa bench).
+target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 
 # The command-line tool.
 file(GLOB FA_APP_SOURCES CONFIGURE_DEPENDS apps/fa/*.cpp)

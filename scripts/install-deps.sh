@@ -17,6 +17,8 @@ PACKAGES=(
   nlohmann-json3-dev
   libgtest-dev libgmock-dev
   libbenchmark-dev
+  robin-map-dev          # tsl::robin_map: the O(1) block hash beside the octree
+  liboctomap-dev         # OctoMap, the side-by-side baseline of fa bench integrate
 )
 
 missing=()

@@ -1,0 +1,297 @@
+// The occupancy octree against a slow dense reference and against ground truth.
+#include "fa/map/occupancy_map.hpp"
+
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "fa/dataset/dataset.hpp"
+#include "fa/map/map_impl.hpp"
+#include "fa/sim/building.hpp"
+#include "fa/sim/renderer.hpp"
+#include "fa/sim/trajectory.hpp"
+#include "fa/sim/writer.hpp"
+
+namespace fa::map {
+namespace {
+
+// ---- a synthetic sequence rendered on the fly (exact depth) --------------------------------
+
+struct SimSequence {
+  sim::SimConfig cfg;
+  sim::Scene scene;
+  std::unique_ptr<sim::Trajectory> traj;
+  std::unique_ptr<sim::Renderer> renderer;
+  PinholeCamera cam;
+  explicit SimSequence(int w = 160, int h = 120) {
+    cfg.width = w;
+    cfg.height = h;
+    scene = sim::generateBuilding(cfg);
+    traj = std::make_unique<sim::Trajectory>(scene.path_xy, cfg);
+    renderer = std::make_unique<sim::Renderer>(scene, 1);
+    cam = sim::simCamera(cfg);
+  }
+  // Frame at time t: exact depth (clipped like a sensor), instance ids as segments.
+  void frame(double t, cv::Mat& depth, cv::Mat& colour, cv::Mat& ids, Transform& T_WC) const {
+    sim::RenderBuffers buf;
+    T_WC = traj->T_WC(t);
+    renderer->render(cam, T_WC, buf);
+    depth = buf.depth.clone();
+    colour = buf.colour.clone();
+    buf.instance.convertTo(ids, CV_32S);
+  }
+};
+
+const SimSequence& seq() {
+  static SimSequence s;
+  return s;
+}
+
+IntegrationInput inputFor(const PinholeCamera& cam, const cv::Mat& depth, const cv::Mat& colour, const cv::Mat& ids,
+                          const Transform& T_KC) {
+  IntegrationInput in;
+  in.depth = &depth;
+  in.depth_camera = cam;
+  in.colour = &colour;
+  in.colour_camera = cam;
+  in.segments = &ids;
+  in.segment_camera = cam;
+  in.T_KC = T_KC;
+  return in;
+}
+
+std::vector<double> sequenceTimes() { return {1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5}; }
+
+// ---- slow reference: dense per-voxel integration of the same sensor model -----------------
+
+struct DenseReference {
+  MapConfig cfg;
+  Eigen::Vector3i lo, dims;  // voxel index range (map voxel indices)
+  std::vector<float> occ;
+  std::vector<int> weight;
+  DenseReference(const MapConfig& c, const Eigen::AlignedBox3d& box) : cfg(c) {
+    const int half = c.map_size / 2;
+    lo = Eigen::Vector3i(int(std::floor(box.min().x() / c.voxel_size)) + half, int(std::floor(box.min().y() / c.voxel_size)) + half,
+                         int(std::floor(box.min().z() / c.voxel_size)) + half);
+    const Eigen::Vector3i hi(int(std::floor(box.max().x() / c.voxel_size)) + half, int(std::floor(box.max().y() / c.voxel_size)) + half,
+                             int(std::floor(box.max().z() / c.voxel_size)) + half);
+    dims = hi - lo + Eigen::Vector3i::Ones();
+    occ.assign(std::size_t(dims.prod()), 0.f);
+    weight.assign(std::size_t(dims.prod()), 0);
+  }
+  Vec3 centre(const Eigen::Vector3i& i) const {
+    return ((i.cast<double>() - Vec3::Constant(cfg.map_size / 2)) + Vec3::Constant(0.5)) * cfg.voxel_size;
+  }
+  // The inverse sensor model applied to every voxel centre independently, scale 0.
+  void integrate(const PinholeCamera& cam, const cv::Mat& depth, const Transform& T_KC) {
+    const Transform T_CK = T_KC.inverse();
+    const float v = float(cfg.voxel_size);
+    for (int z = 0; z < dims.z(); ++z)
+      for (int y = 0; y < dims.y(); ++y)
+        for (int x = 0; x < dims.x(); ++x) {
+          const Vec3 p = T_CK * centre(lo + Eigen::Vector3i(x, y, z));
+          if (p.z() < cfg.near_plane) continue;
+          const int u = int(std::lround(cam.fx * p.x() / p.z() + cam.cx)), w = int(std::lround(cam.fy * p.y() / p.z() + cam.cy));
+          if (u < 0 || w < 0 || u >= cam.width || w >= cam.height) continue;
+          const float d = depth.at<float>(w, u);
+          if (!(d >= cfg.near_plane && d <= cfg.far_plane)) continue;
+          const float r = float((p.z() - d) * p.norm() / p.z());
+          const float s3 = 3.f * std::clamp(cfg.k_sigma * d * d, cfg.sigma_min_factor * v, cfg.sigma_max_factor * v);
+          const float t = std::clamp(cfg.k_tau * d, cfg.tau_min_factor * v, cfg.tau_max_factor * v);
+          float sample;
+          if (r < -s3) sample = cfg.log_odd_min;
+          else if (r < t / 2) sample = std::min(cfg.log_odd_min - cfg.log_odd_min / s3 * (r + s3), cfg.log_odd_max);
+          else if (r < t) sample = std::min(-cfg.log_odd_min * t / (2 * s3), cfg.log_odd_max);
+          else continue;
+          const std::size_t i = std::size_t(x + dims.x() * (y + dims.y() * z));
+          occ[i] = (occ[i] * weight[i] + sample) / float(weight[i] + 1);
+          weight[i] = std::min(weight[i] + 1, cfg.max_weight);
+        }
+  }
+};
+
+TEST(OccupancyMap, InvariantsHoldAfterSyntheticFrames) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  for (double t : sequenceTimes()) {
+    s.frame(t, depth, colour, ids, T_WC);
+    const auto stats = map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
+    EXPECT_GT(stats.blocks_updated, 0u);
+    const auto errors = map.checkInvariants();
+    ASSERT_TRUE(errors.empty()) << "after t=" << t << ": " << errors.front() << " (" << errors.size() << " errors)";
+  }
+  EXPECT_GT(map.blockCount(), 10u);
+}
+
+TEST(OccupancyMap, AgreesWithDenseReferenceOnOccupancySign) {
+  const auto& s = seq();
+  MapConfig cfg;
+  OccupancyMap map(cfg);
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  // The reference covers the region the first frames see.
+  s.frame(1.0, depth, colour, ids, T_WC);
+  const Vec3 c = T_WC.translation();
+  DenseReference ref(cfg, Eigen::AlignedBox3d(c - Vec3(4, 4, 1.5), c + Vec3(4, 4, 1.5)));
+  for (double t : {1.0, 1.5, 2.0, 2.5}) {
+    s.frame(t, depth, colour, ids, T_WC);
+    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
+    ref.integrate(s.cam, depth, T_WC);
+  }
+  std::size_t observed = 0, agree = 0, missing = 0;
+  for (int z = 0; z < ref.dims.z(); ++z)
+    for (int y = 0; y < ref.dims.y(); ++y)
+      for (int x = 0; x < ref.dims.x(); ++x) {
+        const std::size_t i = std::size_t(x + ref.dims.x() * (y + ref.dims.y() * z));
+        if (!ref.weight[i]) continue;
+        ++observed;
+        const auto d = map.data(ref.centre(ref.lo + Eigen::Vector3i(x, y, z)), 0);
+        if (!d || !d->weight) {
+          ++missing;
+          continue;
+        }
+        agree += (d->occupancy > 0) == (ref.occ[i] > 0);
+      }
+  ASSERT_GT(observed, 10000u);
+  const double ratio = double(agree) / double(observed);
+  std::printf("dense reference: %zu observed voxels, %.4f sign agreement, %zu unknown in the map\n", observed, ratio, missing);
+  EXPECT_GE(ratio, 0.99);
+}
+
+TEST(OccupancyMap, SurfaceMatchesGroundTruthAndFreeSpaceIsSafe) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  for (double t : sequenceTimes()) {
+    s.frame(t, depth, colour, ids, T_WC);
+    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
+  }
+  sim::Renderer& r = *s.renderer;
+  const double v = map.voxelSize();
+  // Precision: every surface voxel (occupied, with an observed non-occupied face neighbour,
+  // i.e. the boundary the free space sees) lies within one voxel of the true surface. The
+  // occupied band behind a surface is tau thick by design (the sensor model's plateau).
+  std::size_t occupied = 0, near_surface = 0;
+  map.forEachBlock([&](const BlockView& b) {
+    for (int z = 0; z < b.cells_per_edge; ++z)
+      for (int y = 0; y < b.cells_per_edge; ++y)
+        for (int x = 0; x < b.cells_per_edge; ++x) {
+          const VoxelData d = b.cell(x, y, z);
+          if (!d.weight || d.occupancy <= 0) continue;
+          const double cell = v * (1 << b.scale);
+          const Vec3 p = ((b.coord * kBlockSize).cast<double>() - Vec3::Constant(map.config().map_size / 2)) * v +
+                         (Vec3(x, y, z) + Vec3::Constant(0.5)) * cell;
+          bool boundary = false;
+          for (int a = 0; a < 6 && !boundary; ++a) {
+            Vec3 q = p;
+            q[a / 2] += (a % 2 ? -1 : 1) * cell;
+            const auto n = map.data(q, 0);
+            boundary = n && n->weight && n->occupancy <= 0;
+          }
+          if (!boundary) continue;
+          ++occupied;
+          double dist = 1e9;
+          for (const Vec3& dir : {Vec3(1, 0, 0), Vec3(-1, 0, 0), Vec3(0, 1, 0), Vec3(0, -1, 0), Vec3(0, 0, 1), Vec3(0, 0, -1)})
+            dist = std::min(dist, r.castRay(p, dir).distance);
+          near_surface += dist <= v + 0.5 * std::sqrt(3.0) * cell;
+        }
+  });
+  ASSERT_GT(occupied, 1000u);
+  const double precision = double(near_surface) / double(occupied);
+  // Recall and safety: surface points seen in the last frame are occupied, never free.
+  std::size_t seen = 0, recalled = 0, free_on_surface = 0;
+  for (int vv = 0; vv < depth.rows; vv += 3)
+    for (int u = 0; u < depth.cols; u += 3) {
+      const float z = depth.at<float>(vv, u);
+      if (!(z > 0.5f && z < 3.5f)) continue;
+      const Vec3 p = T_WC * s.cam.backProject(u, vv, z);
+      ++seen;
+      bool occ = false, fr = false;
+      for (int k = 0; k < 27 && !occ; ++k) {
+        const Vec3 q = p + v * Vec3(k % 3 - 1, (k / 3) % 3 - 1, k / 9 - 1);
+        occ = map.state(q) == Occupancy::Occupied;
+      }
+      fr = map.state(p) == Occupancy::Free;
+      recalled += occ;
+      free_on_surface += fr;
+    }
+  const double recall = double(recalled) / double(seen);
+  std::printf("surface voxels: precision %.4f (%zu occupied), recall %.4f (%zu points), free on surface %zu\n", precision,
+              occupied, recall, seen, free_on_surface);
+  EXPECT_GT(precision, 0.95);
+  EXPECT_GT(recall, 0.95);
+  EXPECT_LT(double(free_on_surface) / double(seen), 0.01);
+  // Behind a wall stays unknown: 0.5 m past the surface along the ray of the image centre.
+  const float zc = depth.at<float>(depth.rows / 2, depth.cols / 2);
+  ASSERT_GT(zc, 0.5f);
+  const Vec3 ray = (T_WC.linear() * s.cam.ray(depth.cols / 2, depth.rows / 2)).normalized();
+  const Vec3 behind = T_WC.translation() + ray * (zc * s.cam.ray(depth.cols / 2, depth.rows / 2).norm() + 0.5);
+  EXPECT_EQ(map.state(behind), Occupancy::Unknown);
+}
+
+TEST(OccupancyMap, SegmentLookupReadsTheIntegratedIds) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids, looked;
+  Transform T_WC;
+  for (double t : sequenceTimes()) {
+    s.frame(t, depth, colour, ids, T_WC);
+    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
+  }
+  // Look up the last frame's ids before integrating the next one: most pixels read their own instance.
+  s.frame(5.0, depth, colour, ids, T_WC);
+  map.lookupSegments(depth, s.cam, T_WC, looked);
+  std::size_t valid = 0, same = 0;
+  for (int v = 0; v < depth.rows; ++v)
+    for (int u = 0; u < depth.cols; ++u) {
+      const auto id = std::uint32_t(looked.at<std::int32_t>(v, u));
+      if (id == kNotMapped || id == kNoId) continue;
+      ++valid;
+      same += id == std::uint32_t(ids.at<std::int32_t>(v, u));
+    }
+  ASSERT_GT(valid, std::size_t(depth.total() / 4));
+  EXPECT_GT(double(same) / double(valid), 0.8);
+}
+
+TEST(OccupancyMap, CollisionBoxQuery) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  for (double t : sequenceTimes()) {
+    s.frame(t, depth, colour, ids, T_WC);
+    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
+  }
+  // In front of the camera, half way to the surface, is free; a box through the surface is not.
+  const float zc = depth.at<float>(depth.rows / 2, depth.cols / 2);
+  const Vec3 mid = T_WC * Vec3(0, 0, zc / 2);
+  EXPECT_LT(map.maxOccupancy(Eigen::AlignedBox3d(mid - Vec3::Constant(0.1), mid + Vec3::Constant(0.1))), 0.f);
+  const Vec3 hit = T_WC * Vec3(0, 0, zc);
+  EXPECT_GT(map.maxOccupancy(Eigen::AlignedBox3d(hit - Vec3::Constant(0.1), hit + Vec3::Constant(0.1))), 0.f);
+  // Far outside everything seen: unknown, hence not safe.
+  EXPECT_EQ(map.maxOccupancy(Eigen::AlignedBox3d(Vec3(20, 20, 1), Vec3(20.2, 20.2, 1.2))), std::numeric_limits<float>::infinity());
+}
+
+TEST(OccupancyMap, InvariantsOnRealReplicaFrames) {
+  const std::filesystem::path dir = std::filesystem::path(FA_SHARED_DATA_DIR) / "replica-office0-sem";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " is absent";
+  const auto ds = dataset::openDataset(dir);
+  OccupancyMap map;
+  RgbdFrame f;
+  for (std::size_t i = 0; i < 6; ++i) {
+    ds->load(i, f);
+    cv::Mat ids = ds->loadInstances(i);
+    const auto stats = map.integrate(inputFor(ds->camera(), f.depth, f.colour, ids, *f.T_WC));
+    std::printf("office0 frame %zu: %.1f ms (pyramid %.1f, carve %.1f, update %.1f, propagate %.1f), %zu blocks, %.2f MiB\n", i,
+                stats.total_ms, stats.pyramid_ms, stats.carve_ms, stats.update_ms, stats.propagate_ms, map.blockCount(),
+                map.memoryBytes() / 1048576.0);
+    const auto errors = map.checkInvariants();
+    ASSERT_TRUE(errors.empty()) << errors.front();
+  }
+}
+
+}  // namespace
+}  // namespace fa::map
