@@ -15,7 +15,8 @@ class DepthPyramid {
     bool any_valid = false;
   };
   /// Builds the levels from `depth` (CV_32FC1 metres); values outside [near, far] count as
-  /// invalid. Level 0 is the image itself; level k cells cover 2^k x 2^k pixels.
+  /// invalid. Level 0 is the image itself (kept by pointer: it must outlive the queries);
+  /// level k cells cover 2^k x 2^k pixels.
   void build(const cv::Mat& depth, float near, float far);
   /// Range over the pixel rectangle [u0, u1] x [v0, v1] (inclusive, clamped to the image),
   /// conservative: it may include up to one cell of neighbouring pixels per side.
@@ -29,7 +30,9 @@ class DepthPyramid {
     std::vector<float> min, max;
     std::vector<std::uint8_t> flags;  ///< bit 0: some valid, bit 1: some invalid
   };
-  std::vector<Level> levels_;
+  std::vector<Level> levels_;  ///< levels_[0] stays empty: level 0 is the image itself
+  const cv::Mat* depth0_ = nullptr;
+  float near_ = 0, far_ = 0;
   int width_ = 0, height_ = 0;
 };
 
