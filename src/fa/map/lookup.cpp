@@ -1,5 +1,10 @@
 // Image-space reads of the map: the segment-id lookup used by tracking, and ray casting.
 #include <cmath>
+#include <limits>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 
 #include "fa/map/map_impl.hpp"
 
@@ -41,6 +46,128 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
       const std::size_t i = cached->index((vox.x() & 7) >> s, (vox.y() & 7) >> s, (vox.z() & 7) >> s);
       if (!cached->cells[i].weight) continue;
       out[u] = (cached->ids.empty() || !cached->votes[i]) ? kNoId : cached->ids[i];
+    }
+  }
+}
+
+}  // namespace fa::map
+
+namespace fa::map {
+namespace {
+
+// Ray parameter at which the ray o + t d leaves the axis-aligned cube [lo, lo + size).
+double exitT(const Vec3& o, const Vec3& d, const Vec3& lo, double size) {
+  double t = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a) {
+    if (d[a] > 1e-12) t = std::min(t, (lo[a] + size - o[a]) / d[a]);
+    else if (d[a] < -1e-12) t = std::min(t, (lo[a] - o[a]) / d[a]);
+  }
+  return t;
+}
+
+}  // namespace
+
+void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, RenderOutput& out) const {
+  const Impl& m = *impl_;
+  out.depth.create(cam.height, cam.width, CV_32FC1);
+  out.normals.create(cam.height, cam.width, CV_32FC3);
+  out.colour.create(cam.height, cam.width, CV_8UC3);
+  out.segments.create(cam.height, cam.width, CV_32SC1);
+  const Eigen::Matrix3d R = T_KC.linear();
+  const Vec3 o = T_KC.translation();
+  const double near = m.cfg.near_plane, far = m.cfg.far_plane, v = m.v;
+  const double eps = 1e-4 * v;
+  const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
+  tbb::task_arena arena(threads);
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<int>(0, cam.height, 4), [&](const tbb::blocked_range<int>& rows) {
+      for (int row = rows.begin(); row < rows.end(); ++row) {
+        float* depth_row = out.depth.ptr<float>(row);
+        auto* colour_row = out.colour.ptr<std::uint8_t>(row);
+        auto* seg_row = reinterpret_cast<std::uint32_t*>(out.segments.ptr<std::int32_t>(row));
+        for (int u = 0; u < cam.width; ++u) {
+          // Direction with camera z = 1: the ray parameter is the depth along the optical axis.
+          const Vec3 d = R * cam.ray(u, row);
+          depth_row[u] = 0.f;
+          colour_row[3 * u] = colour_row[3 * u + 1] = colour_row[3 * u + 2] = 0;
+          seg_row[u] = kNotMapped;
+          double t = near, prev_t = 0;
+          float prev = std::numeric_limits<float>::quiet_NaN();
+          while (t < far) {
+            const Vec3 p = o + d * t;
+            const Eigen::Vector3i vox = m.voxelIndex(p);
+            if (!m.inside(vox)) break;
+            const Block* b = m.findBlock(vox);
+            if (!b) {
+              // Skip the whole empty (free or unknown) octant the point lies in.
+              const Node& n = m.nodes[std::size_t(m.deepestNode(vox))];
+              Eigen::Vector3i corner = n.corner;
+              int size = n.size;
+              if (n.hasChildren()) {
+                size = n.size / 2;
+                const Eigen::Vector3i rel = vox - n.corner;
+                corner += Eigen::Vector3i((rel.x() >= size) * size, (rel.y() >= size) * size, (rel.z() >= size) * size);
+                prev = std::numeric_limits<float>::quiet_NaN();  // never observed
+              } else {
+                prev = n.data.weight ? occOf(n.data) : std::numeric_limits<float>::quiet_NaN();
+              }
+              prev_t = t;
+              t = exitT(o, d, m.voxelCorner(corner), size * v) + eps;
+              continue;
+            }
+            const Vec3 block_lo = m.voxelCorner(b->coord * kBlockSize);
+            if (b->max_field <= 0) {  // nothing occupied inside: skip the block
+              prev = b->observed ? -1.f : std::numeric_limits<float>::quiet_NaN();
+              prev_t = t;
+              t = exitT(o, d, block_lo, kBlockSize * v) + eps;
+              continue;
+            }
+            const int s = b->scale;
+            const double cell = v * (1 << s), step = 0.5 * cell;
+            const double t_out = exitT(o, d, block_lo, kBlockSize * v);
+            bool hit = false;
+            for (; t < t_out && t < far; t += step) {
+              const Vec3 q = o + d * t;
+              const Eigen::Vector3i lv = m.voxelIndex(q) - b->coord * kBlockSize;
+              if ((lv.array() < 0).any() || (lv.array() >= kBlockSize).any()) break;
+              const std::size_t ci = b->index(lv.x() >> s, lv.y() >> s, lv.z() >> s);
+              const Cell& c = b->cells[ci];
+              const float occ = c.weight ? occOf(c) : std::numeric_limits<float>::quiet_NaN();
+              if (occ > 0 && prev <= 0) {  // zero crossing from observed non-occupied space
+                const double th = prev_t + (t - prev_t) * double(prev / (prev - occ));
+                depth_row[u] = float(th);
+                if (!b->ids.empty()) {
+                  seg_row[u] = b->ids[ci];
+                  std::copy_n(&b->rgb[3 * ci], 3, &colour_row[3 * u]);
+                } else {
+                  seg_row[u] = kNoId;
+                }
+                hit = true;
+                break;
+              }
+              prev = occ, prev_t = t;
+            }
+            if (hit) break;
+            t = std::max(t, t_out + eps);
+          }
+        }
+      }
+    });
+  });
+  // Normals from the rendered depth (cross product of neighbouring back-projected points).
+  for (int row = 0; row < cam.height; ++row) {
+    auto* n_row = out.normals.ptr<cv::Vec3f>(row);
+    for (int u = 0; u < cam.width; ++u) {
+      n_row[u] = cv::Vec3f(0, 0, 0);
+      if (u == 0 || row == 0 || u + 1 >= cam.width || row + 1 >= cam.height) continue;
+      const float zc = out.depth.at<float>(row, u), zr = out.depth.at<float>(row, u + 1), zd = out.depth.at<float>(row + 1, u);
+      if (zc <= 0 || zr <= 0 || zd <= 0) continue;
+      const Vec3 pc = cam.backProject(u, row, zc), pr = cam.backProject(u + 1, row, zr), pd = cam.backProject(u, row + 1, zd);
+      Vec3 n = (pd - pc).cross(pr - pc);
+      if (n.norm() < 1e-12) continue;
+      n.normalize();
+      if (n.dot(pc) > 0) n = -n;
+      n_row[u] = cv::Vec3f(float(n.x()), float(n.y()), float(n.z()));
     }
   }
 }

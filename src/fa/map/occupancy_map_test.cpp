@@ -295,3 +295,42 @@ TEST(OccupancyMap, InvariantsOnRealReplicaFrames) {
 
 }  // namespace
 }  // namespace fa::map
+
+namespace fa::map {
+namespace {
+
+TEST(OccupancyMap, RenderedDepthMatchesTheScene) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  for (double t : sequenceTimes()) {
+    s.frame(t, depth, colour, ids, T_WC);
+    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
+  }
+  RenderOutput out;
+  map.render(s.cam, T_WC, out);
+  std::vector<double> errors;
+  std::size_t in_range = 0, same_id = 0;
+  for (int v = 0; v < depth.rows; ++v)
+    for (int u = 0; u < depth.cols; ++u) {
+      const float z = depth.at<float>(v, u);
+      if (!(z > 0.5f && z < 3.5f)) continue;
+      ++in_range;
+      const float zr = out.depth.at<float>(v, u);
+      if (zr <= 0) continue;
+      errors.push_back(std::abs(zr - z));
+      same_id += std::uint32_t(out.segments.at<std::int32_t>(v, u)) == std::uint32_t(ids.at<std::int32_t>(v, u));
+    }
+  ASSERT_GT(in_range, 1000u);
+  std::nth_element(errors.begin(), errors.begin() + std::ptrdiff_t(errors.size() / 2), errors.end());
+  const double coverage = double(errors.size()) / double(in_range);
+  std::printf("render: coverage %.3f, median depth error %.4f m, ids equal on %.3f\n", coverage, errors[errors.size() / 2],
+              double(same_id) / double(errors.size()));
+  EXPECT_GT(coverage, 0.9);
+  EXPECT_LT(errors[errors.size() / 2], map.voxelSize());
+  EXPECT_GT(double(same_id) / double(errors.size()), 0.8);
+}
+
+}  // namespace
+}  // namespace fa::map
