@@ -29,7 +29,8 @@ set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared R
 
 # The library: one folder per pipeline stage under src/fa/.
 file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
-  src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp)
+  src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp
+  src/fa/pipeline/*.cpp src/fa/viz/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 add_library(findanything ${FA_LIB_SOURCES})
 target_include_directories(findanything PUBLIC ${CMAKE_SOURCE_DIR}/src)
@@ -68,5 +69,6 @@ if(FA_BUILD_BENCHMARKS)
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE findanything benchmark::benchmark)
+    target_compile_definitions(${name} PRIVATE FA_SHARED_DATA_DIR="${FA_SHARED_DATA_DIR}")
   endforeach()
 endif()

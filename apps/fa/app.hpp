@@ -8,6 +8,7 @@
 
 #include "fa/core/config.hpp"
 #include "fa/dataset/dataset.hpp"
+#include "fa/map/map_config.hpp"
 #include "fa/sim/sim_config.hpp"
 
 namespace fa::app {
@@ -16,11 +17,13 @@ namespace fa::app {
 struct Settings {
   dataset::DatasetConfig dataset;
   sim::SimConfig sim;
+  map::MapConfig map;
   ConfigSchema schema;
 
   Settings() {
     schema.section("dataset", dataset);
     schema.section("sim", sim);
+    schema.section("map", map);
   }
   Settings(const Settings&) = delete;
 };
@@ -45,5 +48,7 @@ std::filesystem::path configDir();
 void registerInfo(CLI::App& app, Settings& s);
 void registerSim(CLI::App& app, Settings& s);
 void registerDemo(CLI::App& app, Settings& s);
+void registerBench(CLI::App& app, Settings& s);
+void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
 
 }  // namespace fa::app

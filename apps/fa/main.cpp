@@ -38,6 +38,8 @@ int main(int argc, char** argv) {
   fa::app::registerInfo(app, settings);
   fa::app::registerSim(app, settings);
   fa::app::registerDemo(app, settings);
+  fa::app::registerBench(app, settings);
+  fa::app::registerMap(app, settings);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -223,7 +223,6 @@ class Integrator {
           else continue;
           const std::size_t idx = b.index(x, y, z);
           Cell& c = b.cells[idx];
-          const int prev_weight = c.weight;
           updateCell(c, sample, m_.cfg.max_weight);
           if (std::abs(range_diff) > band) continue;
           // Near the surface: colour and segment id.
@@ -232,11 +231,14 @@ class Integrator {
             const PinholeCamera& cc = in_.colour_camera;
             const int uc = int(std::lround(cc.fx * p_C.x() * inv_z + cc.cx)), vc = int(std::lround(cc.fy * p_C.y() * inv_z + cc.cy));
             if (uc >= 0 && vc >= 0 && uc < cc.width && vc < cc.height) {
+              // Running mean over the colour samples of this cell (its own count: the
+              // occupancy weight also counts free-space updates without colour).
               const auto* px = in_.colour->ptr<std::uint8_t>(vc) + 3 * uc;
-              const int wgt = std::min(prev_weight, m_.cfg.max_weight);
+              const int wgt = b.colour_w[idx];
               for (int k = 0; k < 3; ++k)
                 b.rgb[3 * idx + std::size_t(k)] =
-                    std::uint8_t((b.rgb[3 * idx + std::size_t(k)] * wgt + px[k]) / (wgt + 1));
+                    std::uint8_t((b.rgb[3 * idx + std::size_t(k)] * wgt + px[k] + (wgt + 1) / 2) / (wgt + 1));
+              if (wgt < m_.cfg.max_weight) b.colour_w[idx] = std::uint8_t(wgt + 1);
             }
           }
           if (in_.segments) {
@@ -304,7 +306,7 @@ class Integrator {
       m_.block_of.erase(blockKey(b.coord));
       Block& dead = m_.blocks[std::size_t(bi)];
       dead.alive = false;
-      dead.cells = {}, dead.pyr_max = {}, dead.pyr_min = {}, dead.rgb = {}, dead.ids = {}, dead.votes = {};
+      dead.cells = {}, dead.pyr_max = {}, dead.pyr_min = {}, dead.rgb = {}, dead.ids = {}, dead.votes = {}, dead.colour_w = {};
       m_.free_blocks.push_back(bi);
       const std::int32_t child = m_.newNode(corner, kBlockSize, ni);
       Node& cn = m_.nodes[std::size_t(child)];

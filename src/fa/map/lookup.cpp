@@ -16,38 +16,63 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
     throw std::invalid_argument("lookupSegments: depth must be CV_32FC1 of the camera's size");
   const Impl& m = *impl_;
   ids.create(depth.size(), CV_32SC1);
-  const Eigen::Matrix3d R = T_KC.linear();
-  const Vec3 t = T_KC.translation();
+  // Work in voxel units with the map offset folded in (q = p_K / v + half >= 0 inside the
+  // map), in float: the voxel index is then a truncation, and the hot loop has no floor().
+  const float inv_v = float(1.0 / m.v), half = float(m.half);
+  const Eigen::Matrix3f R = T_KC.linear().cast<float>() * inv_v;
+  const Eigen::Vector3f t = T_KC.translation().cast<float>() * inv_v + Eigen::Vector3f::Constant(half);
   const float near = float(m.cfg.near_plane), far = float(m.cfg.far_plane);
-  // Consecutive pixels mostly fall in the same block: cache the last one (no hash lookup).
-  std::uint64_t cached_key = ~0ULL;
-  const Block* cached = nullptr;
-  for (int v = 0; v < depth.rows; ++v) {
+  const int n = 2 * m.half;
+  const Eigen::Vector3f du = R.col(0) / float(cam.fx);
+  auto rows = [&](int v0, int v1) {
+  for (int v = v0; v < v1; ++v) {
     const float* d_row = depth.ptr<float>(v);
     auto* out = reinterpret_cast<std::uint32_t*>(ids.ptr<std::int32_t>(v));
-    const Vec3 row_dir = R * Vec3(-cam.cx / cam.fx, (v - cam.cy) / cam.fy, 1.0);
-    const Vec3 du = R.col(0) / cam.fx;
+    const Eigen::Vector3f row_dir = R * Eigen::Vector3f(float(-cam.cx / cam.fx), float((v - cam.cy) / cam.fy), 1.f);
+    // Consecutive pixels mostly fall in the same block: cache the last one (no hash lookup).
+    Eigen::Vector3i cached_coord(-1, -1, -1);
+    const Block* cached = nullptr;
+    // A voxel spans many pixels (15 at 2 m for 5 cm and fx = 600): reuse the last answer.
+    int last_x = -1, last_y = -1, last_z = -1;
+    std::uint32_t last_id = kNotMapped;
     for (int u = 0; u < depth.cols; ++u) {
       const float d = d_row[u];
       out[u] = kNotMapped;
       if (!(d >= near && d <= far)) continue;
-      const Vec3 p_K = t + (row_dir + du * u) * double(d);
-      const Eigen::Vector3i vox = m.voxelIndex(p_K);
-      if (!m.inside(vox)) continue;
-      const Eigen::Vector3i bc(vox.x() >> 3, vox.y() >> 3, vox.z() >> 3);
-      const std::uint64_t key = blockKey(bc);
-      if (key != cached_key) {
-        auto it = m.block_of.find(key);
+      const Eigen::Vector3f q = t + (row_dir + du * float(u)) * d;
+      if (!(q.x() >= 0 && q.y() >= 0 && q.z() >= 0)) continue;
+      const int x = int(q.x()), y = int(q.y()), z = int(q.z());
+      if (x >= n || y >= n || z >= n) continue;
+      if (x == last_x && y == last_y && z == last_z) {
+        out[u] = last_id;
+        continue;
+      }
+      last_x = x, last_y = y, last_z = z;
+      last_id = kNotMapped;
+      const Eigen::Vector3i bc(x >> 3, y >> 3, z >> 3);
+      if (bc != cached_coord) {
+        auto it = m.block_of.find(blockKey(bc));
         cached = it == m.block_of.end() ? nullptr : &m.blocks[std::size_t(it->second)];
-        cached_key = key;
+        cached_coord = bc;
       }
       if (!cached) continue;  // not in a block: free or unknown space, no surface here yet
       const int s = cached->scale;
-      const std::size_t i = cached->index((vox.x() & 7) >> s, (vox.y() & 7) >> s, (vox.z() & 7) >> s);
+      const std::size_t i = cached->index((x & 7) >> s, (y & 7) >> s, (z & 7) >> s);
       if (!cached->cells[i].weight) continue;
-      out[u] = (cached->ids.empty() || !cached->votes[i]) ? kNoId : cached->ids[i];
+      last_id = (cached->ids.empty() || !cached->votes[i]) ? kNoId : cached->ids[i];
+      out[u] = last_id;
     }
   }
+  };
+  if (m.cfg.threads == 1) {
+    rows(0, depth.rows);
+    return;
+  }
+  tbb::task_arena arena(m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic));
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<int>(0, depth.rows, 16),
+                      [&](const tbb::blocked_range<int>& r) { rows(r.begin(), r.end()); });
+  });
 }
 
 }  // namespace fa::map
@@ -76,7 +101,7 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
   const Eigen::Matrix3d R = T_KC.linear();
   const Vec3 o = T_KC.translation();
   const double near = m.cfg.near_plane, far = m.cfg.far_plane, v = m.v;
-  const double eps = 1e-4 * v;
+  const double eps = 1e-3 * v;  // past an octant's exit face, so the next lookup lands in the next octant
   const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
   tbb::task_arena arena(threads);
   arena.execute([&] {
@@ -112,14 +137,14 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
                 prev = n.data.weight ? occOf(n.data) : std::numeric_limits<float>::quiet_NaN();
               }
               prev_t = t;
-              t = exitT(o, d, m.voxelCorner(corner), size * v) + eps;
+              t = std::max(t, exitT(o, d, m.voxelCorner(corner), size * v)) + eps;
               continue;
             }
             const Vec3 block_lo = m.voxelCorner(b->coord * kBlockSize);
             if (b->max_field <= 0) {  // nothing occupied inside: skip the block
               prev = b->observed ? -1.f : std::numeric_limits<float>::quiet_NaN();
               prev_t = t;
-              t = exitT(o, d, block_lo, kBlockSize * v) + eps;
+              t = std::max(t, exitT(o, d, block_lo, kBlockSize * v)) + eps;
               continue;
             }
             const int s = b->scale;

@@ -30,7 +30,7 @@ struct MapConfig {
   double scale_1_footprint = 1.5;  ///< voxels per pixel from which a block integrates at scale 1
   double scale_2_footprint = 3.0;  ///< ... at scale 2
   double scale_3_footprint = 6.0;  ///< ... at scale 3
-  float surface_band = 1.0f;    ///< voxels of the integration scale around the surface where colour
+  float surface_band = 2.0f;    ///< voxels of the integration scale around the surface where colour
                                 ///< and segment ids are written
   int id_vote_max = 16;         ///< cap of a voxel's segment-id vote count
   int threads = 1;              ///< block-update threads (0 = all cores)

@@ -49,6 +49,7 @@ struct Block {
   std::vector<std::uint8_t> rgb;     ///< 3 per cell, BGR
   std::vector<std::uint32_t> ids;    ///< segment id per cell
   std::vector<std::uint8_t> votes;   ///< vote count of that id
+  std::vector<std::uint8_t> colour_w;  ///< colour samples in the running mean (capped at max_weight)
   float min_field = kNoMin, max_field = kNoMax;
   bool observed = false;             ///< every cell observed
 
@@ -82,6 +83,19 @@ inline std::uint64_t blockKey(const Eigen::Vector3i& c) {
          std::uint64_t(std::uint32_t(c.z()));
 }
 
+/// Mixes all bits of a block key: std::hash<uint64_t> is the identity, and the hash map's
+/// power-of-two buckets would then see only the packed z coordinate (long probe chains).
+struct BlockKeyHash {
+  std::size_t operator()(std::uint64_t k) const noexcept {
+    k ^= k >> 33;
+    k *= 0xFF51AFD7ED558CCDULL;
+    k ^= k >> 33;
+    k *= 0xC4CEB9FE1A85EC53ULL;
+    k ^= k >> 33;
+    return std::size_t(k);
+  }
+};
+
 struct OccupancyMap::Impl {
   MapConfig cfg;
   double v = 0.05;     ///< voxel size
@@ -90,7 +104,7 @@ struct OccupancyMap::Impl {
   std::vector<Node> nodes;
   std::vector<Block> blocks;
   std::vector<std::int32_t> free_nodes, free_blocks;
-  tsl::robin_map<std::uint64_t, std::int32_t> block_of;  ///< block coord -> block index
+  tsl::robin_map<std::uint64_t, std::int32_t, BlockKeyHash> block_of;  ///< block coord -> block index
   // Per-frame scratch, kept between frames.
   DepthPyramid pyramid;
   std::vector<std::int32_t> update_list, touched_nodes;

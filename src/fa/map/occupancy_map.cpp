@@ -53,8 +53,7 @@ std::int32_t OccupancyMap::Impl::newBlock(const Eigen::Vector3i& coord, std::int
   b.scale = std::int8_t(scale);
   b.alive = true;
   b.cells.assign(std::size_t(cellCount(scale)), init);
-  b.rgb.clear(), b.ids.clear(), b.votes.clear();
-  b.rgb.shrink_to_fit(), b.ids.shrink_to_fit(), b.votes.shrink_to_fit();
+  b.rgb = {}, b.ids = {}, b.votes = {}, b.colour_w = {};
   summariseBlock(b);
   block_of[blockKey(coord)] = i;
   ++stats.blocks_allocated;
@@ -71,7 +70,7 @@ void OccupancyMap::Impl::freeSubtree(std::int32_t ni) {
       block_of.erase(blockKey(b.coord));
       b.alive = false;
       b.cells = {};
-      b.pyr_max = {}, b.pyr_min = {}, b.rgb = {}, b.ids = {}, b.votes = {};
+      b.pyr_max = {}, b.pyr_min = {}, b.rgb = {}, b.ids = {}, b.votes = {}, b.colour_w = {};
       free_blocks.push_back(ci);
     } else {
       freeSubtree(ci);
@@ -145,6 +144,7 @@ void OccupancyMap::Impl::setBlockScale(Block& b, int scale) {
   std::vector<std::uint8_t> rgb(b.rgb.empty() ? 0 : 3 * cells.size());
   std::vector<std::uint32_t> ids(b.ids.empty() ? 0 : cells.size());
   std::vector<std::uint8_t> votes(b.votes.empty() ? 0 : cells.size());
+  std::vector<std::uint8_t> colour_w(b.colour_w.empty() ? 0 : cells.size());
   if (scale < b.scale) {
     // Finer: every new cell copies the coarse cell it lies in.
     const int f = n_new / n_old;
@@ -156,6 +156,7 @@ void OccupancyMap::Impl::setBlockScale(Block& b, int scale) {
           cells[j] = b.cells[i];
           if (!rgb.empty()) std::copy_n(&b.rgb[3 * i], 3, &rgb[3 * j]);
           if (!ids.empty()) ids[j] = b.ids[i], votes[j] = b.votes[i];
+          if (!colour_w.empty()) colour_w[j] = b.colour_w[i];
         }
   } else {
     // Coarser: the mean of the observed fine cells (ids and colour of the strongest).
@@ -186,10 +187,11 @@ void OccupancyMap::Impl::setBlockScale(Block& b, int scale) {
           out.observed = observed == f * f * f;
           if (!rgb.empty()) std::copy_n(&b.rgb[3 * best], 3, &rgb[3 * jdx]);
           if (!ids.empty()) ids[jdx] = b.ids[best], votes[jdx] = b.votes[best];
+          if (!colour_w.empty()) colour_w[jdx] = b.colour_w[best];
         }
   }
   b.cells = std::move(cells);
-  b.rgb = std::move(rgb), b.ids = std::move(ids), b.votes = std::move(votes);
+  b.rgb = std::move(rgb), b.ids = std::move(ids), b.votes = std::move(votes), b.colour_w = std::move(colour_w);
   b.scale = std::int8_t(scale);
 }
 
@@ -198,6 +200,7 @@ void OccupancyMap::Impl::ensureAttributes(Block& b) {
   b.rgb.assign(3 * b.cells.size(), 0);
   b.ids.assign(b.cells.size(), kNoId);
   b.votes.assign(b.cells.size(), 0);
+  b.colour_w.assign(b.cells.size(), 0);
 }
 
 void OccupancyMap::Impl::summariseBlock(Block& b) {
@@ -284,7 +287,7 @@ std::optional<VoxelData> OccupancyMap::Impl::dataAt(const Eigen::Vector3i& voxel
   if (const Block* b = findBlock(voxel)) {
     const Eigen::Vector3i local(voxel.x() & 7, voxel.y() & 7, voxel.z() & 7);
     const Cell* c;
-    if (scale <= b->scale) {
+    if (scale <= b->scale || b->scale == kBlockMaxScale) {
       const int s = b->scale;
       const std::size_t i = b->index(local.x() >> s, local.y() >> s, local.z() >> s);
       c = &b->cells[i];
@@ -334,7 +337,7 @@ std::size_t OccupancyMap::memoryBytes() const {
   for (const Block& b : m.blocks) {
     if (!b.alive) continue;
     bytes += b.cells.capacity() * sizeof(Cell) + (b.pyr_max.capacity() + b.pyr_min.capacity()) * sizeof(Cell) +
-             b.rgb.capacity() + b.ids.capacity() * sizeof(std::uint32_t) + b.votes.capacity();
+             b.rgb.capacity() + b.ids.capacity() * sizeof(std::uint32_t) + b.votes.capacity() + b.colour_w.capacity();
   }
   bytes += m.block_of.bucket_count() * (sizeof(std::uint64_t) + sizeof(std::int32_t) + 8);
   return bytes;

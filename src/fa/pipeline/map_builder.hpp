@@ -1,0 +1,33 @@
+#pragma once
+// The mapping job over a dataset: every frame's depth (with colour and, when the dataset has
+// them, ground-truth instance ids as segment ids) integrated with the dataset's poses into
+// one occupancy submap anchored at the world origin (K = W).
+#include <vector>
+
+#include "fa/dataset/dataset.hpp"
+#include "fa/map/occupancy_map.hpp"
+
+namespace fa::pipeline {
+
+struct MapBuildOptions {
+  std::size_t max_frames = 0;  ///< 0 = every frame
+  std::size_t every = 1;       ///< use every n-th frame
+  bool colour = true;
+  bool instance_segments = true;  ///< integrate the dataset's instance ids as segment ids
+  bool progress = true;           ///< frames done, rate and ETA on stderr
+};
+
+struct MapBuildResult {
+  map::OccupancyMap map;
+  std::size_t frames = 0, skipped_no_pose = 0;
+  std::vector<map::IntegrationStats> stats;  ///< per integrated frame
+  Vec3 up_K = Vec3::UnitZ();                 ///< world up in K, estimated from the camera poses
+};
+
+/// Throws fa::InputError (naming the file) on unreadable frames.
+MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts = {});
+
+/// Median of a list (0 for an empty list).
+double median(std::vector<double> v);
+
+}  // namespace fa::pipeline
