@@ -118,14 +118,17 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
           seg_row[u] = kNotMapped;
           double t = near, prev_t = 0;
           float prev = std::numeric_limits<float>::quiet_NaN();
+          std::int32_t node_hint = 0;  // the last node visited: the next one is close in the tree
           while (t < far) {
             const Vec3 p = o + d * t;
             const Eigen::Vector3i vox = m.voxelIndex(p);
             if (!m.inside(vox)) break;
             const Block* b = m.findBlock(vox);
+            if (b) node_hint = b->parent;
             if (!b) {
               // Skip the whole empty (free or unknown) octant the point lies in.
-              const Node& n = m.nodes[std::size_t(m.deepestNode(vox))];
+              node_hint = m.deepestNodeFrom(node_hint, vox);
+              const Node& n = m.nodes[std::size_t(node_hint)];
               Eigen::Vector3i corner = n.corner;
               int size = n.size;
               if (n.hasChildren()) {
@@ -148,6 +151,7 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
               continue;
             }
             const int s = b->scale;
+            // Half a cell per step; the crossing itself is interpolated between the steps.
             const double cell = v * (1 << s), step = 0.5 * cell;
             const double t_out = exitT(o, d, block_lo, kBlockSize * v);
             bool hit = false;

@@ -137,7 +137,10 @@ struct OccupancyMap::Impl {
     return it == block_of.end() ? nullptr : &blocks[it->second];
   }
   /// Deepest node containing the voxel (the root if nothing finer exists).
-  std::int32_t deepestNode(const Eigen::Vector3i& voxel) const;
+  std::int32_t deepestNode(const Eigen::Vector3i& voxel) const { return deepestNodeFrom(0, voxel); }
+  /// The same, starting from node `start` (climbs until the voxel is inside, then descends):
+  /// cheap for a sequence of nearby queries such as the steps of a ray.
+  std::int32_t deepestNodeFrom(std::int32_t start, const Eigen::Vector3i& voxel) const;
   /// Cell data at (at least) `scale` for a voxel, or nullopt when unknown.
   std::optional<VoxelData> dataAt(const Eigen::Vector3i& voxel, int scale) const;
 

@@ -123,8 +123,13 @@ std::int32_t OccupancyMap::Impl::childBlock(std::int32_t ni, int c) {
   return bi;
 }
 
-std::int32_t OccupancyMap::Impl::deepestNode(const Eigen::Vector3i& voxel) const {
-  std::int32_t ni = 0;
+std::int32_t OccupancyMap::Impl::deepestNodeFrom(std::int32_t start, const Eigen::Vector3i& voxel) const {
+  std::int32_t ni = start;
+  auto contains = [&](const Node& n) {
+    const Eigen::Vector3i rel = voxel - n.corner;
+    return (rel.array() >= 0).all() && (rel.array() < n.size).all();
+  };
+  while (ni > 0 && !contains(nodes[std::size_t(ni)])) ni = nodes[std::size_t(ni)].parent;
   while (true) {
     const Node& n = nodes[std::size_t(ni)];
     if (n.size <= kBlockSize) return ni;
