@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include "app.hpp"
+#include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/writer.hpp"
 
 namespace fa::app {
@@ -68,7 +69,7 @@ void registerSim(CLI::App& app, Settings& s) {
 
 void registerDemo(CLI::App& app, Settings& s) {
   auto opts = std::make_shared<SimOptions>();
-  auto* cmd = app.add_subcommand("demo", "the main job on the embedded default scene (for now: generate it and summarise)");
+  auto* cmd = app.add_subcommand("demo", "the main job on the embedded default scene: generate it, map it, write mesh and pictures");
   opts->out = "demo-output";
   cmd->add_option("--out", opts->out, "output folder (the scene goes to OUT/scene)")->capture_default_str();
   addSimShortcuts(cmd, *opts);
@@ -78,8 +79,20 @@ void registerDemo(CLI::App& app, Settings& s) {
     resolveConfig(s, opts->cfg, "sim");
     std::printf("FindAnything demo: generating the embedded default scene (seed %llu)\n",
                 static_cast<unsigned long long>(s.sim.seed));
-    printSummary(sim::writeSyntheticDataset(s.sim, std::filesystem::path(opts->out) / "scene"));
-    std::printf("next: ./build/fa info %s/scene\n", opts->out.c_str());
+    const std::filesystem::path out(opts->out);
+    printSummary(sim::writeSyntheticDataset(s.sim, out / "scene"));
+    // Map the scene with its ground-truth poses; instance ids stand in for segment ids until
+    // the segmentation stages land.
+    std::printf("FindAnything demo: mapping the scene (voxel %g m, range %g m)\n", s.map.voxel_size, s.map.far_plane);
+    const auto ds = dataset::openDataset(out / "scene", s.dataset);
+    const auto r = pipeline::buildMap(*ds, s.map);
+    const auto o = pipeline::writeMapOutputs(r, *ds, out / "map");
+    std::printf("%s", fmt::format("  {} frames, integration median {:.1f} ms per frame, {} blocks, {:.2f} MiB\n"
+                                  "  mesh {} vertices, {} triangles -> {}/map/mesh.ply, picture {}/map/mesh.png\n"
+                                  "next: ./build/fa info {}/scene, ./build/fa mesh {}/map/map.famap --out mesh.ply\n",
+                                  r.frames, o.integrate_ms_median, r.map.blockCount(), r.map.memoryBytes() / 1048576.0,
+                                  o.mesh_vertices, o.mesh_triangles, opts->out, opts->out, opts->out, opts->out)
+                          .c_str());
   });
 }
 

@@ -94,8 +94,27 @@ Transform overviewPose(const map::Mesh& mesh, const PinholeCamera& cam, const Ve
   return makeTransform(R, eye);
 }
 
-void writeMeshOverviewPng(const map::Mesh& mesh, const Vec3& up_K, const std::filesystem::path& file, int width,
+void writeMeshOverviewPng(const map::Mesh& mesh_in, const Vec3& up_K, const std::filesystem::path& file, int width,
                           int height) {
+  // Indoors the ceiling hides everything from above: leave out triangles in the top
+  // kCeilingCut metres along up when the mesh is room-tall.
+  constexpr double kCeilingCut = 0.35, kRoomTall = 2.0;
+  const Vec3 up = up_K.normalized();
+  double lo = 1e30, hi = -1e30;
+  for (const auto& p : mesh_in.vertices_K) lo = std::min(lo, up.dot(p.cast<double>())), hi = std::max(hi, up.dot(p.cast<double>()));
+  map::Mesh cut;
+  const map::Mesh* mesh_ptr = &mesh_in;
+  if (hi - lo > kRoomTall) {
+    cut = mesh_in;
+    cut.triangles.clear();
+    for (const auto& t : mesh_in.triangles) {
+      double top = -1e30;
+      for (int k = 0; k < 3; ++k) top = std::max(top, up.dot(mesh_in.vertices_K[std::size_t(t[k])].cast<double>()));
+      if (top < hi - kCeilingCut) cut.triangles.push_back(t);
+    }
+    mesh_ptr = &cut;
+  }
+  const map::Mesh& mesh = *mesh_ptr;
   const double f = 0.5 * width / std::tan(0.5 * 60 * M_PI / 180);  // 60 degree horizontal field of view
   const PinholeCamera cam{width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0};
   writeImage(file, renderMesh(mesh, cam, overviewPose(mesh, cam, up_K)));

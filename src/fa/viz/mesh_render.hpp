@@ -20,7 +20,8 @@ cv::Mat renderMesh(const map::Mesh& mesh, const PinholeCamera& cam, const Transf
 /// world).
 Transform overviewPose(const map::Mesh& mesh, const PinholeCamera& cam, const Vec3& up_K);
 
-/// renderMesh from overviewPose, written as PNG (atomically).
+/// renderMesh from overviewPose, written as PNG (atomically). For room-tall meshes the top
+/// 35 cm along up (the ceiling) is left out of the picture, so rooms are seen from above.
 void writeMeshOverviewPng(const map::Mesh& mesh, const Vec3& up_K, const std::filesystem::path& file, int width = 1024,
                           int height = 768);
 
