@@ -209,8 +209,8 @@ class Integrator {
         for (int x = 0; x < n; ++x, p_C += step_x) {
           if (p_C.z() < ctx_.near) continue;
           const double inv_z = 1.0 / p_C.z();
-          const int u = int(std::lround(cam.fx * p_C.x() * inv_z + cam.cx));
-          const int w = int(std::lround(cam.fy * p_C.y() * inv_z + cam.cy));
+          const int u = fastRound(cam.fx * p_C.x() * inv_z + cam.cx);
+          const int w = fastRound(cam.fy * p_C.y() * inv_z + cam.cy);
           if (u < 0 || w < 0 || u >= cam.width || w >= cam.height) continue;
           const float d = depth.ptr<float>(w)[u];
           if (!(d >= ctx_.near && d <= ctx_.far)) continue;
@@ -229,7 +229,7 @@ class Integrator {
           if (in_.colour || in_.segments) m_.ensureAttributes(b);
           if (in_.colour) {
             const PinholeCamera& cc = in_.colour_camera;
-            const int uc = int(std::lround(cc.fx * p_C.x() * inv_z + cc.cx)), vc = int(std::lround(cc.fy * p_C.y() * inv_z + cc.cy));
+            const int uc = fastRound(cc.fx * p_C.x() * inv_z + cc.cx), vc = fastRound(cc.fy * p_C.y() * inv_z + cc.cy);
             if (uc >= 0 && vc >= 0 && uc < cc.width && vc < cc.height) {
               // Running mean over the colour samples of this cell (its own count: the
               // occupancy weight also counts free-space updates without colour).
@@ -243,7 +243,7 @@ class Integrator {
           }
           if (in_.segments) {
             const PinholeCamera& sc = in_.segment_camera;
-            const int us = int(std::lround(sc.fx * p_C.x() * inv_z + sc.cx)), vs = int(std::lround(sc.fy * p_C.y() * inv_z + sc.cy));
+            const int us = fastRound(sc.fx * p_C.x() * inv_z + sc.cx), vs = fastRound(sc.fy * p_C.y() * inv_z + sc.cy);
             if (us >= 0 && vs >= 0 && us < sc.width && vs < sc.height) {
               const auto id = std::uint32_t(in_.segments->ptr<std::int32_t>(vs)[us]);
               // Segment-id vote: the same id strengthens, another weakens and replaces at zero.

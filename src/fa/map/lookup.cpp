@@ -80,12 +80,13 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
 namespace fa::map {
 namespace {
 
-// Ray parameter at which the ray o + t d leaves the axis-aligned cube [lo, lo + size).
-double exitT(const Vec3& o, const Vec3& d, const Vec3& lo, double size) {
+// Ray parameter at which the ray o + t d leaves the axis-aligned cube [lo, lo + size);
+// inv_d = 1 / d per component (infinite for a zero component).
+double exitT(const Vec3& o, const Vec3& inv_d, const Vec3& lo, double size) {
   double t = std::numeric_limits<double>::infinity();
   for (int a = 0; a < 3; ++a) {
-    if (d[a] > 1e-12) t = std::min(t, (lo[a] + size - o[a]) / d[a]);
-    else if (d[a] < -1e-12) t = std::min(t, (lo[a] - o[a]) / d[a]);
+    if (inv_d[a] > 0) t = std::min(t, (lo[a] + size - o[a]) * inv_d[a]);
+    else if (inv_d[a] < 0) t = std::min(t, (lo[a] - o[a]) * inv_d[a]);
   }
   return t;
 }
@@ -113,6 +114,9 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
         for (int u = 0; u < cam.width; ++u) {
           // Direction with camera z = 1: the ray parameter is the depth along the optical axis.
           const Vec3 d = R * cam.ray(u, row);
+          Vec3 inv_d;
+          for (int a = 0; a < 3; ++a)
+            inv_d[a] = std::abs(d[a]) > 1e-12 ? 1.0 / d[a] : 0.0;
           depth_row[u] = 0.f;
           colour_row[3 * u] = colour_row[3 * u + 1] = colour_row[3 * u + 2] = 0;
           seg_row[u] = kNotMapped;
@@ -140,20 +144,20 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
                 prev = n.data.weight ? occOf(n.data) : std::numeric_limits<float>::quiet_NaN();
               }
               prev_t = t;
-              t = std::max(t, exitT(o, d, m.voxelCorner(corner), size * v)) + eps;
+              t = std::max(t, exitT(o, inv_d, m.voxelCorner(corner), size * v)) + eps;
               continue;
             }
             const Vec3 block_lo = m.voxelCorner(b->coord * kBlockSize);
             if (b->max_field <= 0) {  // nothing occupied inside: skip the block
               prev = b->observed ? -1.f : std::numeric_limits<float>::quiet_NaN();
               prev_t = t;
-              t = std::max(t, exitT(o, d, block_lo, kBlockSize * v)) + eps;
+              t = std::max(t, exitT(o, inv_d, block_lo, kBlockSize * v)) + eps;
               continue;
             }
             const int s = b->scale;
             // Half a cell per step; the crossing itself is interpolated between the steps.
             const double cell = v * (1 << s), step = 0.5 * cell;
-            const double t_out = exitT(o, d, block_lo, kBlockSize * v);
+            const double t_out = exitT(o, inv_d, block_lo, kBlockSize * v);
             bool hit = false;
             for (; t < t_out && t < far; t += step) {
               const Vec3 q = o + d * t;
@@ -162,8 +166,10 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
               const std::size_t ci = b->index(lv.x() >> s, lv.y() >> s, lv.z() >> s);
               const Cell& c = b->cells[ci];
               const float occ = c.weight ? occOf(c) : std::numeric_limits<float>::quiet_NaN();
-              if (occ > 0 && prev <= 0) {  // zero crossing from observed non-occupied space
-                const double th = prev_t + (t - prev_t) * double(prev / (prev - occ));
+              if (occ > 0) {  // the first occupied cell along the ray is the surface
+                // Interpolate the zero crossing when the previous sample was observed and not
+                // occupied; coming from unknown space, the cell entry is the best estimate.
+                const double th = prev <= 0 ? prev_t + (t - prev_t) * double(prev / (prev - occ)) : t;
                 depth_row[u] = float(th);
                 if (!b->ids.empty()) {
                   seg_row[u] = b->ids[ci];

@@ -25,10 +25,19 @@ inline float fieldOf(const Cell& c) { return c.weight ? occOf(c) * c.weight : 0.
 inline constexpr float kNoMin = std::numeric_limits<float>::infinity();    // min over nothing observed
 inline constexpr float kNoMax = -std::numeric_limits<float>::infinity();   // max over nothing observed
 
+/// floor() and round() as integer conversions: the x86-64 baseline has no SSE4.1 rounding
+/// instruction, so std::floor / std::lround are library calls, and they dominated the hot
+/// loops (ray steps, per-cell projection).
+inline int fastFloor(double x) {
+  const int i = int(x);
+  return i - (x < double(i));
+}
+inline int fastRound(double x) { return fastFloor(x + 0.5); }
+
 /// Running-mean update of a cell with one log-odds sample (supereight2's field update).
 inline void updateCell(Cell& c, float sample, int max_weight) {
   const float occ = (occOf(c) * c.weight + sample) / float(c.weight + 1);
-  c.occ_q = static_cast<std::int16_t>(std::lround(occ * kOccScale));
+  c.occ_q = static_cast<std::int16_t>(fastRound(occ * kOccScale));
   if (c.weight < max_weight) ++c.weight;
   c.observed = 1;
 }
@@ -124,8 +133,9 @@ struct OccupancyMap::Impl {
 
   // Coordinates.
   Eigen::Vector3i voxelIndex(const Vec3& p_K) const {
-    return Eigen::Vector3i(int(std::floor(p_K.x() / v)) + half, int(std::floor(p_K.y() / v)) + half,
-                           int(std::floor(p_K.z() / v)) + half);
+    const double inv_v = 1.0 / v;
+    return Eigen::Vector3i(fastFloor(p_K.x() * inv_v) + half, fastFloor(p_K.y() * inv_v) + half,
+                           fastFloor(p_K.z() * inv_v) + half);
   }
   bool inside(const Eigen::Vector3i& i) const {
     const int n = 2 * half;
