@@ -39,7 +39,7 @@ double jsonNumber(const nlohmann::json& camera, const char* key, const fs::path&
 ReplicaDataset::ReplicaDataset(const fs::path& root, const DatasetConfig& cfg) : ReplicaDataset(root, cfg, "replica") {}
 
 ReplicaDataset::ReplicaDataset(const fs::path& root, const DatasetConfig& cfg, std::string format)
-    : Dataset(root), format_(std::move(format)) {
+    : FileListDataset(root), format_(std::move(format)) {
   if (!(cfg.fps > 0)) throw InputError(root, fmt::format("dataset.fps must be positive, got {}", cfg.fps));
 
   cam_params_file_ = findCamParams(root);
@@ -80,32 +80,7 @@ ReplicaDataset::ReplicaDataset(const fs::path& root, const DatasetConfig& cfg, s
   detail::checkPoseCount(trajectory_file_, T_WC.size(), depth_files_.size());
   poses_.assign(T_WC.begin(), T_WC.begin() + std::ptrdiff_t(depth_files_.size()));
 
-  timestamps_.resize(depth_files_.size());
-  for (std::size_t i = 0; i < timestamps_.size(); ++i) timestamps_[i] = double(i) / cfg.fps;
-}
-
-void ReplicaDataset::checkIndex(std::size_t i) const {
-  if (i >= size()) throw std::out_of_range(fmt::format("frame {} of {} ({})", i, size(), root_.string()));
-}
-
-std::optional<Transform> ReplicaDataset::pose(std::size_t i) const {
-  checkIndex(i);
-  return poses_[i];
-}
-
-double ReplicaDataset::timestamp(std::size_t i) const {
-  checkIndex(i);
-  return timestamps_[i];
-}
-
-void ReplicaDataset::load(std::size_t i, RgbdFrame& frame) const {
-  checkIndex(i);
-  frame.index = i;
-  frame.timestamp = timestamps_[i];
-  frame.T_WC = poses_[i];
-  frame.imu.clear();
-  detail::loadDepthChecked(depth_files_[i], depth_scale_, camera_, frame.depth);
-  detail::loadColourResized(colour_files_[i], camera_.width, camera_.height, frame.colour);
+  setUniformTimestamps(cfg.fps);
 }
 
 }  // namespace fa::dataset

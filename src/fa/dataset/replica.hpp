@@ -16,14 +16,14 @@
 #include <string>
 #include <vector>
 
-#include "fa/dataset/dataset.hpp"
+#include "fa/dataset/file_list_dataset.hpp"
 
 namespace fa::dataset {
 
 /// Raw Replica depth units per metre when cam_params.json gives no "scale".
 inline constexpr double kReplicaDepthScale = 6553.5;
 
-class ReplicaDataset : public Dataset {
+class ReplicaDataset : public FileListDataset {
  public:
   /// Opens the folder; reads cam_params.json and traj.txt and lists the images (files are
   /// checked to exist, images are decoded only by load()). Throws fa::InputError naming the
@@ -31,12 +31,6 @@ class ReplicaDataset : public Dataset {
   explicit ReplicaDataset(const std::filesystem::path& root, const DatasetConfig& cfg = {});
 
   std::string format() const override { return format_; }
-  std::size_t size() const override { return depth_files_.size(); }
-  const PinholeCamera& camera() const override { return camera_; }
-  std::optional<Transform> pose(std::size_t i) const override;
-  double timestamp(std::size_t i) const override;
-  void load(std::size_t i, RgbdFrame& frame) const override;
-  using Dataset::load;  // load(i) returning a new frame
 
   /// Raw depth units per metre in use.
   double depthScale() const { return depth_scale_; }
@@ -46,18 +40,9 @@ class ReplicaDataset : public Dataset {
  protected:
   /// Reads the Replica layout of `root` and reports `format` as its format name.
   ReplicaDataset(const std::filesystem::path& root, const DatasetConfig& cfg, std::string format);
-  /// Throws std::out_of_range unless i < size().
-  void checkIndex(std::size_t i) const;
-
   std::string format_;
-  PinholeCamera camera_;
-  double depth_scale_ = kReplicaDepthScale;  ///< raw units per metre
   std::filesystem::path cam_params_file_;
   std::filesystem::path trajectory_file_;
-  std::vector<std::filesystem::path> colour_files_;  ///< frame i's colour image
-  std::vector<std::filesystem::path> depth_files_;   ///< frame i's depth image
-  std::vector<std::optional<Transform>> poses_;      ///< T_WC of frame i
-  std::vector<double> timestamps_;                   ///< seconds
 };
 
 }  // namespace fa::dataset

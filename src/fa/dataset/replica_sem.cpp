@@ -13,7 +13,7 @@
 namespace fa::dataset {
 namespace fs = std::filesystem;
 
-ReplicaSemDataset::ReplicaSemDataset(const fs::path& root, const DatasetConfig& cfg) : Dataset(root), fps_(cfg.fps) {
+ReplicaSemDataset::ReplicaSemDataset(const fs::path& root, const DatasetConfig& cfg) : FileListDataset(root) {
   if (!(cfg.fps > 0)) throw InputError(root, fmt::format("dataset.fps must be positive, got {}", cfg.fps));
   depth_scale_ = detail::effectiveDepthScale(cfg, kReplicaSemDepthScale);
 
@@ -40,6 +40,7 @@ ReplicaSemDataset::ReplicaSemDataset(const fs::path& root, const DatasetConfig& 
   const fs::path info = root / "info_semantic.json";
   std::error_code ec;
   if (fs::exists(info, ec)) readSemanticInfo(info);
+  setUniformTimestamps(cfg.fps);
 }
 
 void ReplicaSemDataset::readSemanticInfo(const fs::path& file) {
@@ -62,30 +63,6 @@ void ReplicaSemDataset::readSemanticInfo(const fs::path& file) {
   } catch (const nlohmann::json::exception& e) {
     throw InputError(file, std::string("unexpected content: ") + e.what());
   }
-}
-
-void ReplicaSemDataset::checkIndex(std::size_t i) const {
-  if (i >= size()) throw std::out_of_range(fmt::format("frame {} of {} ({})", i, size(), root_.string()));
-}
-
-std::optional<Transform> ReplicaSemDataset::pose(std::size_t i) const {
-  checkIndex(i);
-  return poses_[i];
-}
-
-double ReplicaSemDataset::timestamp(std::size_t i) const {
-  checkIndex(i);
-  return double(i) / fps_;
-}
-
-void ReplicaSemDataset::load(std::size_t i, RgbdFrame& frame) const {
-  checkIndex(i);
-  frame.index = i;
-  frame.timestamp = timestamp(i);
-  frame.T_WC = poses_[i];
-  frame.imu.clear();
-  detail::loadDepthChecked(depth_files_[i], depth_scale_, camera_, frame.depth);
-  detail::loadColourResized(colour_files_[i], camera_.width, camera_.height, frame.colour);
 }
 
 cv::Mat ReplicaSemDataset::loadInstances(std::size_t i) const {

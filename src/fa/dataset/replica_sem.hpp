@@ -14,14 +14,14 @@
 #include <string>
 #include <vector>
 
-#include "fa/dataset/dataset.hpp"
+#include "fa/dataset/file_list_dataset.hpp"
 
 namespace fa::dataset {
 
 /// Raw replica-sem depth units per metre (millimetres).
 inline constexpr double kReplicaSemDepthScale = 1000.0;
 
-class ReplicaSemDataset : public Dataset {
+class ReplicaSemDataset : public FileListDataset {
  public:
   /// Opens the folder: lists the images (checking that each frame's rgb, depth and instance
   /// files exist), reads traj.txt and, when present, info_semantic.json. Throws
@@ -29,12 +29,6 @@ class ReplicaSemDataset : public Dataset {
   explicit ReplicaSemDataset(const std::filesystem::path& root, const DatasetConfig& cfg = {});
 
   std::string format() const override { return "replica-sem"; }
-  std::size_t size() const override { return depth_files_.size(); }
-  const PinholeCamera& camera() const override { return camera_; }
-  std::optional<Transform> pose(std::size_t i) const override;
-  double timestamp(std::size_t i) const override;
-  void load(std::size_t i, RgbdFrame& frame) const override;
-  using Dataset::load;  // load(i) returning a new frame
   bool hasInstances() const override { return true; }
   /// Instance ids of frame i, CV_32SC1 of the camera size (0 = none).
   cv::Mat loadInstances(std::size_t i) const override;
@@ -51,14 +45,9 @@ class ReplicaSemDataset : public Dataset {
   std::optional<std::string> className(int class_id) const;
 
  private:
-  void checkIndex(std::size_t i) const;
   void readSemanticInfo(const std::filesystem::path& file);
 
-  PinholeCamera camera_;
-  double depth_scale_ = kReplicaSemDepthScale;
-  std::vector<std::filesystem::path> colour_files_, depth_files_, instance_files_;
-  std::vector<std::optional<Transform>> poses_;
-  double fps_ = 0;
+  std::vector<std::filesystem::path> instance_files_;
   std::map<int, std::string> class_names_;
   std::vector<int> instance_to_class_;
 };

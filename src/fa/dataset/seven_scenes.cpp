@@ -25,7 +25,7 @@ fs::path sibling(const fs::path& depth_file, std::string_view suffix) {
 
 }  // namespace
 
-SevenScenesDataset::SevenScenesDataset(const fs::path& root, const DatasetConfig& cfg) : Dataset(root), fps_(cfg.fps) {
+SevenScenesDataset::SevenScenesDataset(const fs::path& root, const DatasetConfig& cfg) : FileListDataset(root) {
   if (!(cfg.fps > 0)) throw InputError(root, fmt::format("dataset.fps must be positive, got {}", cfg.fps));
   depth_scale_ = detail::effectiveDepthScale(cfg, kSevenScenesDepthScale);
 
@@ -56,29 +56,11 @@ SevenScenesDataset::SevenScenesDataset(const fs::path& root, const DatasetConfig
   const cv::Size size = detail::depthImageSize(depth_files_.front());
   camera_ = {size.width, size.height, K[0], K[4], K[2], K[5]};
   if (!camera_.valid()) throw InputError(intrinsics, "invalid intrinsics: " + camera_.toString());
-}
-
-void SevenScenesDataset::checkIndex(std::size_t i) const {
-  if (i >= size()) throw std::out_of_range(fmt::format("frame {} of {} ({})", i, size(), root_.string()));
-}
-
-std::optional<Transform> SevenScenesDataset::pose(std::size_t i) const {
-  checkIndex(i);
-  return poses_[i];
-}
-
-double SevenScenesDataset::timestamp(std::size_t i) const {
-  checkIndex(i);
-  return double(i) / fps_;
+  setUniformTimestamps(cfg.fps);
 }
 
 void SevenScenesDataset::load(std::size_t i, RgbdFrame& frame) const {
-  checkIndex(i);
-  frame.index = i;
-  frame.timestamp = timestamp(i);
-  frame.T_WC = poses_[i];
-  frame.imu.clear();
-  detail::loadDepthChecked(depth_files_[i], depth_scale_, camera_, frame.depth);
+  FileListDataset::load(i, frame);
   // Raw values are integers, so everything above the last valid value is the invalid code.
   const float invalid_m = float((kSevenScenesInvalidDepth - 0.5) / depth_scale_);
   for (int r = 0; r < frame.depth.rows; ++r) {
@@ -86,7 +68,6 @@ void SevenScenesDataset::load(std::size_t i, RgbdFrame& frame) const {
     for (int c = 0; c < frame.depth.cols; ++c)
       if (row[c] > invalid_m) row[c] = 0;
   }
-  detail::loadColourResized(colour_files_[i], camera_.width, camera_.height, frame.colour);
 }
 
 }  // namespace fa::dataset

@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "fa/dataset/dataset.hpp"
+#include "fa/dataset/file_list_dataset.hpp"
 
 namespace fa::dataset {
 
@@ -20,28 +20,16 @@ inline constexpr double kSevenScenesDepthScale = 1000.0;
 /// Raw 7-Scenes depth value the Kinect writes for "no measurement" besides 0.
 inline constexpr unsigned kSevenScenesInvalidDepth = 65535;
 
-class SevenScenesDataset : public Dataset {
+class SevenScenesDataset : public FileListDataset {
  public:
   /// Opens the folder: lists the frames, checks that each frame's colour image exists,
   /// reads every pose file and the intrinsics. Throws fa::InputError naming the file.
   explicit SevenScenesDataset(const std::filesystem::path& root, const DatasetConfig& cfg = {});
 
   std::string format() const override { return "7scenes"; }
-  std::size_t size() const override { return depth_files_.size(); }
-  const PinholeCamera& camera() const override { return camera_; }
-  std::optional<Transform> pose(std::size_t i) const override;
-  double timestamp(std::size_t i) const override;
+  /// The shared loading, then the Kinect's invalid code (65535) becomes 0 as well.
   void load(std::size_t i, RgbdFrame& frame) const override;
   using Dataset::load;  // load(i) returning a new frame
-
- private:
-  void checkIndex(std::size_t i) const;
-
-  PinholeCamera camera_;
-  double depth_scale_ = kSevenScenesDepthScale;
-  double fps_ = 0;
-  std::vector<std::filesystem::path> colour_files_, depth_files_;
-  std::vector<std::optional<Transform>> poses_;
 };
 
 }  // namespace fa::dataset

@@ -106,7 +106,7 @@ std::optional<Transform> interpolatePose(const std::vector<StampedPose>& sorted,
   return nearest->T_WC;
 }
 
-TumDataset::TumDataset(const fs::path& root, const DatasetConfig& cfg) : Dataset(root) {
+TumDataset::TumDataset(const fs::path& root, const DatasetConfig& cfg) : FileListDataset(root) {
   std::error_code ec;
   if (!fs::is_directory(root, ec)) throw InputError(root, "folder does not exist");
   keyframes_ = !fs::exists(root / "depth.txt", ec);
@@ -187,30 +187,6 @@ void TumDataset::openKeyframes() {
     timestamps_.push_back(groundtruth[i].timestamp);
     poses_.push_back(groundtruth[i].T_WC);
   }
-}
-
-void TumDataset::checkIndex(std::size_t i) const {
-  if (i >= size()) throw std::out_of_range(fmt::format("frame {} of {} ({})", i, size(), root_.string()));
-}
-
-std::optional<Transform> TumDataset::pose(std::size_t i) const {
-  checkIndex(i);
-  return poses_[i];
-}
-
-double TumDataset::timestamp(std::size_t i) const {
-  checkIndex(i);
-  return timestamps_[i];
-}
-
-void TumDataset::load(std::size_t i, RgbdFrame& frame) const {
-  checkIndex(i);
-  frame.index = i;
-  frame.timestamp = timestamps_[i];
-  frame.T_WC = poses_[i];
-  frame.imu.clear();
-  detail::loadDepthChecked(depth_files_[i], depth_scale_, camera_, frame.depth);
-  detail::loadColourResized(colour_files_[i], camera_.width, camera_.height, frame.colour);
 }
 
 }  // namespace fa::dataset

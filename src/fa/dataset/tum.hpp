@@ -22,7 +22,7 @@
 #include <string>
 #include <vector>
 
-#include "fa/dataset/dataset.hpp"
+#include "fa/dataset/file_list_dataset.hpp"
 #include "fa/dataset/trajectory_io.hpp"
 
 namespace fa::dataset {
@@ -38,19 +38,13 @@ std::optional<std::size_t> nearestTime(const std::vector<double>& sorted_times, 
 /// slerp), else the nearest sample within max_dt, else nullopt.
 std::optional<Transform> interpolatePose(const std::vector<StampedPose>& sorted, double t, double max_dt);
 
-class TumDataset : public Dataset {
+class TumDataset : public FileListDataset {
  public:
   /// Opens the folder (either layout): reads the lists and trajectory, checks that every
   /// listed image exists. Throws fa::InputError naming the file on any problem.
   explicit TumDataset(const std::filesystem::path& root, const DatasetConfig& cfg = {});
 
   std::string format() const override { return "tum"; }
-  std::size_t size() const override { return depth_files_.size(); }
-  const PinholeCamera& camera() const override { return camera_; }
-  std::optional<Transform> pose(std::size_t i) const override;
-  double timestamp(std::size_t i) const override;
-  void load(std::size_t i, RgbdFrame& frame) const override;
-  using Dataset::load;  // load(i) returning a new frame
 
   /// True for the rgb/ + depth/ + groundtruth.txt keyframe layout.
   bool keyframeLayout() const { return keyframes_; }
@@ -64,15 +58,8 @@ class TumDataset : public Dataset {
  private:
   void openStandard(const DatasetConfig& cfg);
   void openKeyframes();
-  void checkIndex(std::size_t i) const;
-
   bool keyframes_ = false;
-  PinholeCamera camera_;
-  double depth_scale_ = kTumDepthScale;
   std::filesystem::path yaml_file_;
-  std::vector<std::filesystem::path> colour_files_, depth_files_;
-  std::vector<std::optional<Transform>> poses_;
-  std::vector<double> timestamps_;
   std::size_t skipped_ = 0;
 };
 
