@@ -20,15 +20,7 @@ struct Frames {
   std::vector<cv::Mat> depth, colour, ids;
   std::vector<fa::Transform> T_WC;
   fa::map::IntegrationInput input(std::size_t i) const {
-    fa::map::IntegrationInput in;
-    in.depth = &depth[i];
-    in.depth_camera = cam;
-    in.colour = &colour[i];
-    in.colour_camera = cam;
-    in.segments = &ids[i];
-    in.segment_camera = cam;
-    in.T_KC = T_WC[i];
-    return in;
+    return fa::map::IntegrationInput::registered(depth[i], &colour[i], &ids[i], cam, T_WC[i]);
   }
 };
 

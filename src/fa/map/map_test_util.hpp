@@ -114,15 +114,7 @@ inline void integrateScene(OccupancyMap& map, const AnalyticScene& s) {
   cv::Mat depth, colour, ids;
   for (const Transform& T_KC : testPoses(s)) {
     s.render(cam, T_KC, map.config().far_plane, depth, colour, ids);
-    IntegrationInput in;
-    in.depth = &depth;
-    in.depth_camera = cam;
-    in.colour = &colour;
-    in.colour_camera = cam;
-    in.segments = &ids;
-    in.segment_camera = cam;
-    in.T_KC = T_KC;
-    map.integrate(in);
+    map.integrate(IntegrationInput::registered(depth, &colour, &ids, cam, T_KC));
   }
 }
 

@@ -62,6 +62,19 @@ struct IntegrationInput {
   const cv::Mat* segments = nullptr;
   PinholeCamera segment_camera;
   Transform T_KC = Transform::Identity();
+
+  /// Depth with colour and segment ids registered to it (one camera for all three); nullptr
+  /// for what a frame does not have.
+  static IntegrationInput registered(const cv::Mat& depth, const cv::Mat* colour, const cv::Mat* segments,
+                                     const PinholeCamera& cam, const Transform& T_KC) {
+    IntegrationInput in;
+    in.depth = &depth;
+    in.depth_camera = in.colour_camera = in.segment_camera = cam;
+    in.colour = colour;
+    in.segments = segments;
+    in.T_KC = T_KC;
+    return in;
+  }
 };
 
 /// Per-frame timings and counts of integrate().

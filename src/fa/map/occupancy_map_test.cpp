@@ -49,15 +49,7 @@ const SimSequence& seq() {
 
 IntegrationInput inputFor(const PinholeCamera& cam, const cv::Mat& depth, const cv::Mat& colour, const cv::Mat& ids,
                           const Transform& T_KC) {
-  IntegrationInput in;
-  in.depth = &depth;
-  in.depth_camera = cam;
-  in.colour = &colour;
-  in.colour_camera = cam;
-  in.segments = &ids;
-  in.segment_camera = cam;
-  in.T_KC = T_KC;
-  return in;
+  return IntegrationInput::registered(depth, &colour, &ids, cam, T_KC);
 }
 
 std::vector<double> sequenceTimes() { return {1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5}; }

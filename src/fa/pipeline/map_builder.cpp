@@ -37,20 +37,9 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       ++r.skipped_no_pose;
       continue;
     }
-    map::IntegrationInput in;
-    in.depth = &frame.depth;
-    in.depth_camera = ds.camera();
-    in.T_KC = *frame.T_WC;
-    if (opts.colour) {
-      in.colour = &frame.colour;
-      in.colour_camera = ds.camera();
-    }
-    if (use_ids) {
-      ids = ds.loadInstances(i);
-      in.segments = &ids;
-      in.segment_camera = ds.camera();
-    }
-    r.stats.push_back(r.map.integrate(in));
+    if (use_ids) ids = ds.loadInstances(i);
+    r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
+        frame.depth, opts.colour ? &frame.colour : nullptr, use_ids ? &ids : nullptr, ds.camera(), *frame.T_WC)));
     r.last_T_KC = *frame.T_WC;
     down_sum += frame.T_WC->linear().col(1);  // camera y points down in OpenCV axes
     ++r.frames;
