@@ -62,7 +62,7 @@ void BM_DepthNoiseKinect(benchmark::State& state) {
   renderer.render(cam, w.traj->T_WC(3.0), buf);
   cv::Mat out;
   std::uint64_t seed = 0;
-  for (auto _ : state) fa::sim::applyDepthNoise(w.cfg, cam, buf.depth, buf.cos_incidence, seed++, out);
+  for (auto _ : state) fa::sim::applyDepthNoise(w.cfg, buf.depth, buf.cos_incidence, seed++, out);
 }
 BENCHMARK(BM_DepthNoiseKinect)->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -290,8 +290,6 @@ void picture(ObjectBuilder& b, const V3& s) {
 void clock(ObjectBuilder& b, const V3& s) {
   const auto face = b.material(Pattern::Sign, kWhite, kBlack, 4, 0.02f);
   const auto rim = b.material(Pattern::Metal, pick(b, {kBlack, kSteel, kRed}), kGrey);
-  const Transform up = Transform::Identity();
-  (void)up;
   b.cylinderAlong("rim", V3(0, -s.y() / 2, s.z() / 2), V3(0, 1, 0), s.x() / 2, s.y(), rim, 20);
   b.cylinderAlong("face", V3(0, s.y() / 2, s.z() / 2), V3(0, 1, 0), s.x() / 2 - 0.015, 0.004, face, 20);
 }

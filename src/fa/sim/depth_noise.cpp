@@ -41,8 +41,8 @@ const NormalTable& normals() {
 
 }  // namespace
 
-void applyDepthNoise(const SimConfig& cfg, const PinholeCamera& cam, const cv::Mat& truth,
-                     const cv::Mat& cos_incidence, std::uint64_t seed, cv::Mat& out) {
+void applyDepthNoise(const SimConfig& cfg, const cv::Mat& truth, const cv::Mat& cos_incidence, std::uint64_t seed,
+                     cv::Mat& out) {
   enum { None, Kinect, RealSense } model;
   if (cfg.depth_noise == "none") model = None;
   else if (cfg.depth_noise == "kinect") model = Kinect;

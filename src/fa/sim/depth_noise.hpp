@@ -13,7 +13,6 @@
 
 #include <opencv2/core.hpp>
 
-#include "fa/core/camera.hpp"
 #include "fa/sim/sim_config.hpp"
 
 namespace fa::sim {
@@ -21,7 +20,7 @@ namespace fa::sim {
 /// Writes the sensor depth for exact depth `truth` (CV_32F metres, 0 = no hit) with
 /// incidence cosines `cos_incidence` into `out` (reused when the size matches).
 /// Throws std::invalid_argument for an unknown cfg.depth_noise.
-void applyDepthNoise(const SimConfig& cfg, const PinholeCamera& cam, const cv::Mat& truth,
-                     const cv::Mat& cos_incidence, std::uint64_t seed, cv::Mat& out);
+void applyDepthNoise(const SimConfig& cfg, const cv::Mat& truth, const cv::Mat& cos_incidence, std::uint64_t seed,
+                     cv::Mat& out);
 
 }  // namespace fa::sim

@@ -217,11 +217,10 @@ TEST(SimImu, NoiseHasTheConfiguredDensity) {
 
 TEST(SimDepthNoise, KinectSigmaAndDropouts) {
   SimConfig cfg;
-  const PinholeCamera cam{200, 200, 200, 200, 99.5, 99.5};
   cv::Mat truth(200, 200, CV_32F, cv::Scalar(2.0f)), cosi(200, 200, CV_32F, cv::Scalar(1.0f)), out;
   cfg.random_dropout = 0;
   cfg.disparity_step = 0;  // axial noise alone first
-  applyDepthNoise(cfg, cam, truth, cosi, 5, out);
+  applyDepthNoise(cfg, truth, cosi, 5, out);
   double sum = 0, sum2 = 0;
   int n = 0;
   for (int v = 0; v < 200; ++v)
@@ -236,7 +235,7 @@ TEST(SimDepthNoise, KinectSigmaAndDropouts) {
   EXPECT_GT(n, 200 * 200 - 1000);                  // only border pixels may drop
   // Disparity quantisation: depths take discrete levels f B / (k step).
   cfg.disparity_step = 0.125;
-  applyDepthNoise(cfg, cam, truth, cosi, 5, out);
+  applyDepthNoise(cfg, truth, cosi, 5, out);
   const double fB = cfg.sensor_focal * cfg.kinect_baseline;
   for (int k = 0; k < 50; ++k) {
     const float z = out.at<float>(100, 50 + k);
@@ -246,14 +245,14 @@ TEST(SimDepthNoise, KinectSigmaAndDropouts) {
   }
   // Grazing incidence (85 degrees) drops most returns.
   cosi.setTo(std::cos(85 * M_PI / 180));
-  applyDepthNoise(cfg, cam, truth, cosi, 5, out);
+  applyDepthNoise(cfg, truth, cosi, 5, out);
   EXPECT_LT(cv::countNonZero(out), 200 * 200 / 2);
   // "none" is exact; an unknown model is an error.
   cfg.depth_noise = "none";
-  applyDepthNoise(cfg, cam, truth, cosi, 5, out);
+  applyDepthNoise(cfg, truth, cosi, 5, out);
   EXPECT_EQ(cv::countNonZero(out != 2.0f), 0);
   cfg.depth_noise = "lidar";
-  EXPECT_THROW(applyDepthNoise(cfg, cam, truth, cosi, 5, out), std::invalid_argument);
+  EXPECT_THROW(applyDepthNoise(cfg, truth, cosi, 5, out), std::invalid_argument);
 }
 
 std::vector<char> slurp(const fs::path& p) {

@@ -172,7 +172,7 @@ SimSummary writeSyntheticDataset(const SimConfig& cfg, const fs::path& out, bool
     renderer.render(cam, T_WC, buf);
     if (cfg.stereo) renderer.render(cam, T_WC * T_CR, right, false, true);
     render_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - r0).count();
-    applyDepthNoise(cfg, cam, buf.depth, buf.cos_incidence, cfg.seed * 1000003ULL + i, depth_noisy);
+    applyDepthNoise(cfg, buf.depth, buf.cos_incidence, cfg.seed * 1000003ULL + i, depth_noisy);
     depth_noisy.convertTo(depth16, CV_16U, kReplicaDepthScale);
     tbb::parallel_invoke(
         [&] { writeImage(out / "results" / frameName("frame", i, ".jpg"), buf.colour, jpg); },
