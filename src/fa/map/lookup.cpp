@@ -1,6 +1,11 @@
 // Image-space reads of the map: the segment-id lookup used by tracking, and ray casting.
 #include <cmath>
 #include <limits>
+#include <vector>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -24,45 +29,78 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
   const float near = float(m.cfg.near_plane), far = float(m.cfg.far_plane);
   const int n = 2 * m.half;
   const Eigen::Vector3f du = R.col(0) / float(cam.fx);
+  // Two passes per row: the voxel coordinates of every pixel, four pixels at a time with
+  // SSE2 (x = -1 marks no valid depth or outside the map), then the lookups, reusing the last
+  // answer while consecutive pixels stay in one voxel and the last block while they stay in it.
   auto rows = [&](int v0, int v1) {
-  for (int v = v0; v < v1; ++v) {
-    const float* d_row = depth.ptr<float>(v);
-    auto* out = reinterpret_cast<std::uint32_t*>(ids.ptr<std::int32_t>(v));
-    const Eigen::Vector3f row_dir = R * Eigen::Vector3f(float(-cam.cx / cam.fx), float((v - cam.cy) / cam.fy), 1.f);
-    // Consecutive pixels mostly fall in the same block: cache the last one (no hash lookup).
-    Eigen::Vector3i cached_coord(-1, -1, -1);
-    const Block* cached = nullptr;
-    // A voxel spans many pixels (15 at 2 m for 5 cm and fx = 600): reuse the last answer.
-    int last_x = -1, last_y = -1, last_z = -1;
-    std::uint32_t last_id = kNotMapped;
-    for (int u = 0; u < depth.cols; ++u) {
-      const float d = d_row[u];
-      out[u] = kNotMapped;
-      if (!(d >= near && d <= far)) continue;
-      const Eigen::Vector3f q = t + (row_dir + du * float(u)) * d;
-      if (!(q.x() >= 0 && q.y() >= 0 && q.z() >= 0)) continue;
-      const int x = int(q.x()), y = int(q.y()), z = int(q.z());
-      if (x >= n || y >= n || z >= n) continue;
-      if (x == last_x && y == last_y && z == last_z) {
+    std::vector<std::int32_t> X(std::size_t(depth.cols) + 4), Y(X.size()), Z(X.size());  // small, per call
+    for (int v = v0; v < v1; ++v) {
+      const float* d_row = depth.ptr<float>(v);
+      auto* out = reinterpret_cast<std::uint32_t*>(ids.ptr<std::int32_t>(v));
+      const Eigen::Vector3f row_dir = R * Eigen::Vector3f(float(-cam.cx / cam.fx), float((v - cam.cy) / cam.fy), 1.f);
+      int u = 0;
+#if defined(__SSE2__)
+      const __m128 near4 = _mm_set1_ps(near), far4 = _mm_set1_ps(far), zero = _mm_setzero_ps(),
+                   lim = _mm_set1_ps(float(n));
+      const __m128 rx = _mm_set1_ps(row_dir.x()), ry = _mm_set1_ps(row_dir.y()), rz = _mm_set1_ps(row_dir.z());
+      const __m128 ux = _mm_set1_ps(du.x()), uy = _mm_set1_ps(du.y()), uz = _mm_set1_ps(du.z());
+      const __m128 tx = _mm_set1_ps(t.x()), ty = _mm_set1_ps(t.y()), tz = _mm_set1_ps(t.z());
+      const __m128i minus1 = _mm_set1_epi32(-1);
+      for (; u + 4 <= depth.cols; u += 4) {
+        const __m128 d = _mm_loadu_ps(d_row + u);
+        const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u));
+        const __m128 qx = _mm_add_ps(tx, _mm_mul_ps(_mm_add_ps(rx, _mm_mul_ps(ux, fu)), d));
+        const __m128 qy = _mm_add_ps(ty, _mm_mul_ps(_mm_add_ps(ry, _mm_mul_ps(uy, fu)), d));
+        const __m128 qz = _mm_add_ps(tz, _mm_mul_ps(_mm_add_ps(rz, _mm_mul_ps(uz, fu)), d));
+        __m128 ok = _mm_and_ps(_mm_cmpge_ps(d, near4), _mm_cmple_ps(d, far4));
+        ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(qx, zero), _mm_cmplt_ps(qx, lim)));
+        ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(qy, zero), _mm_cmplt_ps(qy, lim)));
+        ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(qz, zero), _mm_cmplt_ps(qz, lim)));
+        const __m128i okm = _mm_castps_si128(ok);
+        const __m128i ix = _mm_or_si128(_mm_and_si128(okm, _mm_cvttps_epi32(qx)), _mm_andnot_si128(okm, minus1));
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(&X[std::size_t(u)]), ix);
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(&Y[std::size_t(u)]), _mm_cvttps_epi32(qy));
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(&Z[std::size_t(u)]), _mm_cvttps_epi32(qz));
+      }
+#endif
+      for (; u < depth.cols; ++u) {  // the tail (and everything without SSE2)
+        const float d = d_row[u];
+        const Eigen::Vector3f q = t + (row_dir + du * float(u)) * d;
+        const bool ok = d >= near && d <= far && (q.array() >= 0.f).all() && (q.array() < float(n)).all();
+        X[std::size_t(u)] = ok ? int(q.x()) : -1;
+        Y[std::size_t(u)] = int(q.y());
+        Z[std::size_t(u)] = int(q.z());
+      }
+      Eigen::Vector3i cached_coord(-1, -1, -1);
+      const Block* cached = nullptr;
+      int last_x = -1, last_y = -1, last_z = -1;
+      std::uint32_t last_id = kNotMapped;
+      for (u = 0; u < depth.cols; ++u) {
+        const int x = X[std::size_t(u)], y = Y[std::size_t(u)], z = Z[std::size_t(u)];
+        if (x < 0) {
+          out[u] = kNotMapped;
+          continue;
+        }
+        if (x == last_x && y == last_y && z == last_z) {
+          out[u] = last_id;
+          continue;
+        }
+        last_x = x, last_y = y, last_z = z;
+        last_id = kNotMapped;
+        const Eigen::Vector3i bc(x >> 3, y >> 3, z >> 3);
+        if (bc != cached_coord) {
+          auto it = m.block_of.find(blockKey(bc));
+          cached = it == m.block_of.end() ? nullptr : &m.blocks[std::size_t(it->second)];
+          cached_coord = bc;
+        }
+        if (cached) {  // not in a block: free or unknown space, no surface here yet
+          const int s = cached->scale;
+          const std::size_t i = cached->index((x & 7) >> s, (y & 7) >> s, (z & 7) >> s);
+          if (cached->cells[i].weight) last_id = (cached->ids.empty() || !cached->votes[i]) ? kNoId : cached->ids[i];
+        }
         out[u] = last_id;
-        continue;
       }
-      last_x = x, last_y = y, last_z = z;
-      last_id = kNotMapped;
-      const Eigen::Vector3i bc(x >> 3, y >> 3, z >> 3);
-      if (bc != cached_coord) {
-        auto it = m.block_of.find(blockKey(bc));
-        cached = it == m.block_of.end() ? nullptr : &m.blocks[std::size_t(it->second)];
-        cached_coord = bc;
-      }
-      if (!cached) continue;  // not in a block: free or unknown space, no surface here yet
-      const int s = cached->scale;
-      const std::size_t i = cached->index((x & 7) >> s, (y & 7) >> s, (z & 7) >> s);
-      if (!cached->cells[i].weight) continue;
-      last_id = (cached->ids.empty() || !cached->votes[i]) ? kNoId : cached->ids[i];
-      out[u] = last_id;
     }
-  }
   };
   if (m.cfg.threads == 1) {
     rows(0, depth.rows);
