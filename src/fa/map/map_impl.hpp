@@ -108,6 +108,7 @@ struct BlockKeyHash {
 struct OccupancyMap::Impl {
   MapConfig cfg;
   double v = 0.05;     ///< voxel size
+  double inv_v = 20;   ///< 1 / voxel size
   bool linear_uncertainty = false;  ///< cfg.uncertainty_model == "linear", cached for the hot loop
   int half = 512;      ///< map_size / 2
   std::vector<Node> nodes;
@@ -133,7 +134,6 @@ struct OccupancyMap::Impl {
 
   // Coordinates.
   Eigen::Vector3i voxelIndex(const Vec3& p_K) const {
-    const double inv_v = 1.0 / v;
     return Eigen::Vector3i(fastFloor(p_K.x() * inv_v) + half, fastFloor(p_K.y() * inv_v) + half,
                            fastFloor(p_K.z() * inv_v) + half);
   }

@@ -8,7 +8,7 @@
 
 namespace fa::map {
 
-OccupancyMap::Impl::Impl(const MapConfig& c) : cfg(c), v(c.voxel_size), half(c.map_size / 2) {
+OccupancyMap::Impl::Impl(const MapConfig& c) : cfg(c), v(c.voxel_size), inv_v(1.0 / c.voxel_size), half(c.map_size / 2) {
   if (c.voxel_size <= 0) throw std::invalid_argument("map.voxel_size must be positive");
   if (c.map_size < 16 || (c.map_size & (c.map_size - 1)) != 0)
     throw std::invalid_argument("map.map_size must be a power of two >= 16");
