@@ -54,6 +54,14 @@ IntegrationInput inputFor(const PinholeCamera& cam, const cv::Mat& depth, const 
 
 std::vector<double> sequenceTimes() { return {1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5}; }
 
+// Integrates the whole test sequence; the buffers hold the last frame afterwards.
+void integrateSequence(OccupancyMap& map, cv::Mat& depth, cv::Mat& colour, cv::Mat& ids, Transform& T_WC) {
+  for (double t : sequenceTimes()) {
+    seq().frame(t, depth, colour, ids, T_WC);
+    map.integrate(inputFor(seq().cam, depth, colour, ids, T_WC));
+  }
+}
+
 // ---- slow reference: dense per-voxel integration of the same sensor model -----------------
 
 struct DenseReference {
@@ -157,10 +165,7 @@ TEST(OccupancyMap, SurfaceMatchesGroundTruthAndFreeSpaceIsSafe) {
   OccupancyMap map;
   cv::Mat depth, colour, ids;
   Transform T_WC;
-  for (double t : sequenceTimes()) {
-    s.frame(t, depth, colour, ids, T_WC);
-    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
-  }
+  integrateSequence(map, depth, colour, ids, T_WC);
   sim::Renderer& r = *s.renderer;
   const double v = map.voxelSize();
   // Precision: every surface voxel (occupied, with an observed non-occupied face neighbour,
@@ -229,10 +234,7 @@ TEST(OccupancyMap, SegmentLookupReadsTheIntegratedIds) {
   OccupancyMap map;
   cv::Mat depth, colour, ids, looked;
   Transform T_WC;
-  for (double t : sequenceTimes()) {
-    s.frame(t, depth, colour, ids, T_WC);
-    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
-  }
+  integrateSequence(map, depth, colour, ids, T_WC);
   // Look up the last frame's ids before integrating the next one: most pixels read their own instance.
   s.frame(5.0, depth, colour, ids, T_WC);
   map.lookupSegments(depth, s.cam, T_WC, looked);
@@ -253,10 +255,7 @@ TEST(OccupancyMap, CollisionBoxQuery) {
   OccupancyMap map;
   cv::Mat depth, colour, ids;
   Transform T_WC;
-  for (double t : sequenceTimes()) {
-    s.frame(t, depth, colour, ids, T_WC);
-    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
-  }
+  integrateSequence(map, depth, colour, ids, T_WC);
   // In front of the camera, half way to the surface, is free; a box through the surface is not.
   const float zc = depth.at<float>(depth.rows / 2, depth.cols / 2);
   const Vec3 mid = T_WC * Vec3(0, 0, zc / 2);
@@ -296,10 +295,7 @@ TEST(OccupancyMap, RenderedDepthMatchesTheScene) {
   OccupancyMap map;
   cv::Mat depth, colour, ids;
   Transform T_WC;
-  for (double t : sequenceTimes()) {
-    s.frame(t, depth, colour, ids, T_WC);
-    map.integrate(inputFor(s.cam, depth, colour, ids, T_WC));
-  }
+  integrateSequence(map, depth, colour, ids, T_WC);
   RenderOutput out;
   map.render(s.cam, T_WC, out);
   std::vector<double> errors;

@@ -9,55 +9,36 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
+#include "fa/core/embree_scene.hpp"
 #include "fa/sim/texture.hpp"
 
 namespace fa::sim {
 
 struct Renderer::Impl {
   const Scene& scene;
-  RTCDevice device = nullptr;
-  RTCScene rtc = nullptr;
+  std::unique_ptr<EmbreeScene> embree;
+  RTCScene rtc = nullptr;  // embree's scene
   std::unique_ptr<tbb::task_arena> arena;
   std::vector<Eigen::Vector3f> tri_normal;  // unit geometric normal per triangle
   std::uint8_t srgb[4096];                   // linear [0,1] -> 8-bit sRGB
 
   explicit Impl(const Scene& s, int threads) : scene(s) {
     if (scene.instances.size() > 65535) throw std::runtime_error("more than 65535 instances: ids do not fit 16 bits");
-    // No "threads=N" here: Embree's TBB tasking would turn it into a process-wide
-    // tbb::global_control and serialise every parallel loop of the program.
-    device = rtcNewDevice(nullptr);
-    if (!device) throw std::runtime_error("cannot create an Embree device");
-    rtc = rtcNewScene(device);
-    rtcSetSceneBuildQuality(rtc, RTC_BUILD_QUALITY_HIGH);
-    RTCGeometry geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
-    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
-                                                           3 * sizeof(float), scene.vertices_W.size()));
-    for (std::size_t i = 0; i < scene.vertices_W.size(); ++i)
-      for (int k = 0; k < 3; ++k) v[3 * i + k] = scene.vertices_W[i][k];
-    auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                                                3 * sizeof(unsigned), scene.triangles.size()));
+    embree = std::make_unique<EmbreeScene>(scene.vertices_W, scene.triangles, RTC_BUILD_QUALITY_HIGH);
+    rtc = embree->scene();
     tri_normal.resize(scene.triangles.size());
     for (std::size_t i = 0; i < scene.triangles.size(); ++i) {
       const auto& t = scene.triangles[i];
-      for (int k = 0; k < 3; ++k) idx[3 * i + k] = unsigned(t[k]);
       const Eigen::Vector3f a = scene.vertices_W[t[0]], b = scene.vertices_W[t[1]], c = scene.vertices_W[t[2]];
       Eigen::Vector3f n = (b - a).cross(c - a);
       tri_normal[i] = n.norm() > 0 ? n.normalized() : Eigen::Vector3f::UnitZ();
     }
-    rtcCommitGeometry(geom);
-    rtcAttachGeometry(rtc, geom);
-    rtcReleaseGeometry(geom);
-    rtcCommitScene(rtc);
     arena = std::make_unique<tbb::task_arena>(threads > 0 ? threads : int(tbb::task_arena::automatic));
     for (int i = 0; i < 4096; ++i) {
       const double x = i / 4095.0;
       const double s = x <= 0.0031308 ? 12.92 * x : 1.055 * std::pow(x, 1 / 2.4) - 0.055;
       srgb[i] = static_cast<std::uint8_t>(std::lround(std::clamp(s, 0.0, 1.0) * 255));
     }
-  }
-  ~Impl() {
-    if (rtc) rtcReleaseScene(rtc);
-    if (device) rtcReleaseDevice(device);
   }
 };
 

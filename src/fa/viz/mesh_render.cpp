@@ -8,6 +8,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include "fa/core/embree_scene.hpp"
 #include "fa/core/image_io.hpp"
 
 namespace fa::viz {
@@ -15,22 +16,8 @@ namespace fa::viz {
 cv::Mat renderMesh(const map::Mesh& mesh, const PinholeCamera& cam, const Transform& T_KC) {
   cv::Mat out(cam.height, cam.width, CV_8UC3, cv::Scalar(60, 60, 60));
   if (mesh.triangles.empty()) return out;
-  RTCDevice device = rtcNewDevice(nullptr);
-  if (!device) throw std::runtime_error("cannot create an Embree device");
-  RTCScene scene = rtcNewScene(device);
-  RTCGeometry geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
-  auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
-                                                         3 * sizeof(float), mesh.vertices_K.size()));
-  for (std::size_t i = 0; i < mesh.vertices_K.size(); ++i)
-    for (int k = 0; k < 3; ++k) v[3 * i + k] = mesh.vertices_K[i][k];
-  auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                                              3 * sizeof(unsigned), mesh.triangles.size()));
-  for (std::size_t i = 0; i < mesh.triangles.size(); ++i)
-    for (int k = 0; k < 3; ++k) idx[3 * i + k] = unsigned(mesh.triangles[i][k]);
-  rtcCommitGeometry(geom);
-  rtcAttachGeometry(scene, geom);
-  rtcReleaseGeometry(geom);
-  rtcCommitScene(scene);
+  const EmbreeScene embree(mesh.vertices_K, mesh.triangles);
+  const RTCScene scene = embree.scene();
   const Eigen::Matrix3f R = T_KC.linear().cast<float>();
   const Eigen::Vector3f o = T_KC.translation().cast<float>();
   const Eigen::Vector3f key = (R * Eigen::Vector3f(-0.4f, -0.8f, -0.3f)).normalized();  // from above-left of the view
@@ -68,8 +55,6 @@ cv::Mat renderMesh(const map::Mesh& mesh, const PinholeCamera& cam, const Transf
       }
     }
   });
-  rtcReleaseScene(scene);
-  rtcReleaseDevice(device);
   return out;
 }
 
