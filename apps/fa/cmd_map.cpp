@@ -1,9 +1,11 @@
 // fa map DATASET --out DIR: one occupancy map from the dataset's poses, saved with its mesh.
 // fa mesh MAP --out FILE.ply: re-exports the mesh of a saved map.
 #include <cstdio>
+#include <fstream>
 
 
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "app.hpp"
 #include "fa/core/error.hpp"
@@ -66,12 +68,23 @@ void registerMap(CLI::App& app, Settings& s) {
   auto* mesh = app.add_subcommand("mesh", "re-export the mesh of a saved map (PLY, optionally a PNG picture)");
   mesh->add_option("map", m->map, "map file written by fa map (map.famap)")->required();
   mesh->add_option("--out", m->out, "output PLY file")->required();
-  mesh->add_option("--png", m->png, "also write a picture of the mesh");
+  mesh->add_option("--png", m->png, "also write a picture of the mesh (up direction from map.json beside the map)");
   mesh->callback([m] {
     const auto map = map::OccupancyMap::load(m->map);
     const auto mesh = map::extractMesh(map);
     map::writeMeshPly(mesh, m->out);
-    if (!m->png.empty()) viz::writeMeshOverviewPng(mesh, Vec3::UnitZ(), m->png);
+    if (!m->png.empty()) {
+      // The world's up direction: from the map.json that fa map wrote beside the map, else z.
+      Vec3 up = Vec3::UnitZ();
+      const auto info = std::filesystem::path(m->map).parent_path() / "map.json";
+      if (std::filesystem::exists(info)) {
+        std::ifstream in(info);
+        const auto j = nlohmann::json::parse(in, nullptr, false);
+        if (!j.is_discarded() && j.contains("up_K") && j["up_K"].size() == 3)
+          up = Vec3(j["up_K"][0].get<double>(), j["up_K"][1].get<double>(), j["up_K"][2].get<double>());
+      }
+      viz::writeMeshOverviewPng(mesh, up, m->png);
+    }
     std::printf("wrote %s: %zu vertices, %zu triangles\n", m->out.c_str(), mesh.vertices_K.size(), mesh.triangles.size());
   });
 }
