@@ -192,22 +192,41 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
               t = std::max(t, exitT(o, inv_d, block_lo, kBlockSize * v)) + eps;
               continue;
             }
-            const int s = b->scale;
-            // Half a cell per step; the crossing itself is interpolated between the steps.
-            const double cell = v * (1 << s), step = 0.5 * cell;
-            const double t_out = exitT(o, inv_d, block_lo, kBlockSize * v);
+            // Cell-exact traversal of the block (Amanatides & Woo): each cell is sampled once, at
+            // the middle of the ray's segment inside it; the zero crossing is interpolated
+            // between consecutive samples.
+            const int s = b->scale, nc = cellsPerEdge(s);
+            const double cell = v * (1 << s);
+            const Eigen::Vector3i lv = m.voxelIndex(o + d * t) - b->coord * kBlockSize;
+            Eigen::Vector3i c(std::clamp(lv.x(), 0, kBlockSize - 1) >> s, std::clamp(lv.y(), 0, kBlockSize - 1) >> s,
+                              std::clamp(lv.z(), 0, kBlockSize - 1) >> s);
+            Eigen::Vector3i step;
+            Vec3 t_max, t_delta;
+            for (int a = 0; a < 3; ++a) {
+              step[a] = d[a] > 0 ? 1 : (d[a] < 0 ? -1 : 0);
+              if (step[a] == 0) {
+                t_max[a] = t_delta[a] = std::numeric_limits<double>::infinity();
+                continue;
+              }
+              const double boundary = block_lo[a] + (c[a] + (step[a] > 0 ? 1 : 0)) * cell;
+              t_max[a] = (boundary - o[a]) * inv_d[a];
+              t_delta[a] = cell * std::abs(inv_d[a]);
+            }
+            double t_enter = t, t_leave = t;
             bool hit = false;
-            for (; t < t_out && t < far; t += step) {
-              const Vec3 q = o + d * t;
-              const Eigen::Vector3i lv = m.voxelIndex(q) - b->coord * kBlockSize;
-              if ((lv.array() < 0).any() || (lv.array() >= kBlockSize).any()) break;
-              const std::size_t ci = b->index(lv.x() >> s, lv.y() >> s, lv.z() >> s);
-              const Cell& c = b->cells[ci];
-              const float occ = c.weight ? occOf(c) : std::numeric_limits<float>::quiet_NaN();
+            while (t_enter < far) {
+              int axis = 0;
+              if (t_max[1] < t_max[axis]) axis = 1;
+              if (t_max[2] < t_max[axis]) axis = 2;
+              t_leave = std::max(t_max[axis], t_enter);
+              const double t_mid = 0.5 * (t_enter + std::min(t_leave, far));
+              const std::size_t ci = b->index(c.x(), c.y(), c.z());
+              const Cell& cc = b->cells[ci];
+              const float occ = cc.weight ? occOf(cc) : std::numeric_limits<float>::quiet_NaN();
               if (occ > 0) {  // the first occupied cell along the ray is the surface
                 // Interpolate the zero crossing when the previous sample was observed and not
                 // occupied; coming from unknown space, the cell entry is the best estimate.
-                const double th = prev <= 0 ? prev_t + (t - prev_t) * double(prev / (prev - occ)) : t;
+                const double th = prev <= 0 ? prev_t + (t_mid - prev_t) * double(prev / (prev - occ)) : t_enter;
                 depth_row[u] = float(th);
                 if (!b->ids.empty()) {
                   seg_row[u] = b->ids[ci];
@@ -218,8 +237,13 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
                 hit = true;
                 break;
               }
-              prev = occ, prev_t = t;
+              prev = occ, prev_t = t_mid;
+              c[axis] += step[axis];
+              if (c[axis] < 0 || c[axis] >= nc) break;  // left the block
+              t_max[axis] += t_delta[axis];
+              t_enter = t_leave;
             }
+            const double t_out = t_leave;
             if (hit) break;
             t = std::max(t, t_out + eps);
           }
