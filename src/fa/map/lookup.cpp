@@ -142,6 +142,13 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
   const double near = m.cfg.near_plane, far = m.cfg.far_plane, v = m.v;
   const double eps = 1e-3 * v;  // past an octant's exit face, so the next lookup lands in the next octant
   const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
+  // The largest ancestor of node ni (ni included) that holds no occupied cell: a ray can skip
+  // it whole (its max field covers every observed cell below; unknown space has no surface).
+  auto climbEmpty = [&](std::int32_t ni) {
+    while (m.nodes[std::size_t(ni)].parent >= 0 && m.nodes[std::size_t(m.nodes[std::size_t(ni)].parent)].max_field <= 0)
+      ni = m.nodes[std::size_t(ni)].parent;
+    return ni;
+  };
   tbb::task_arena arena(threads);
   arena.execute([&] {
     tbb::parallel_for(tbb::blocked_range<int>(0, cam.height, 4), [&](const tbb::blocked_range<int>& rows) {
@@ -173,6 +180,15 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
               const Node& n = m.nodes[std::size_t(node_hint)];
               Eigen::Vector3i corner = n.corner;
               int size = n.size;
+              if (n.max_field <= 0) {
+                // Nothing occupied anywhere in this node: skip the largest such ancestor.
+                const std::int32_t top = climbEmpty(node_hint);
+                const Node& tn = m.nodes[std::size_t(top)];
+                prev = tn.observed ? -1.f : std::numeric_limits<float>::quiet_NaN();
+                prev_t = t;
+                t = std::max(t, exitT(o, inv_d, m.voxelCorner(tn.corner), tn.size * v)) + eps;
+                continue;
+              }
               if (n.hasChildren()) {
                 size = n.size / 2;
                 const Eigen::Vector3i rel = vox - n.corner;
@@ -186,10 +202,15 @@ void OccupancyMap::render(const PinholeCamera& cam, const Transform& T_KC, Rende
               continue;
             }
             const Vec3 block_lo = m.voxelCorner(b->coord * kBlockSize);
-            if (b->max_field <= 0) {  // nothing occupied inside: skip the block
+            if (b->max_field <= 0) {  // nothing occupied inside: skip the block, or a larger empty ancestor
               prev = b->observed ? -1.f : std::numeric_limits<float>::quiet_NaN();
               prev_t = t;
-              t = std::max(t, exitT(o, inv_d, block_lo, kBlockSize * v)) + eps;
+              if (m.nodes[std::size_t(b->parent)].max_field <= 0) {
+                const Node& tn = m.nodes[std::size_t(climbEmpty(b->parent))];
+                t = std::max(t, exitT(o, inv_d, m.voxelCorner(tn.corner), tn.size * v)) + eps;
+              } else {
+                t = std::max(t, exitT(o, inv_d, block_lo, kBlockSize * v)) + eps;
+              }
               continue;
             }
             // Cell-exact traversal of the block (Amanatides & Woo): each cell is sampled once, at
