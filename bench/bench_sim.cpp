@@ -22,37 +22,26 @@ World& world() {
   return w;
 }
 
-// One frame: colour, depth, incidence and the four label images (what fa sim writes, minus encoding).
-void BM_RenderColourDepthLabels(benchmark::State& state) {
+// One frame at 640x480. Args: threads, colour (1: colour, depth, incidence and the four label
+// images, what fa sim writes minus encoding; 0: depth and labels only, i.e. ray casting
+// without texturing).
+void BM_Render(benchmark::State& state) {
   auto& w = world();
   fa::sim::Renderer renderer(w.scene, int(state.range(0)));
+  const bool colour = state.range(1) != 0;
   const auto cam = fa::sim::simCamera(w.cfg);
   fa::sim::RenderBuffers buf;
   std::size_t i = 0;
   for (auto _ : state) {
     const double t = std::fmod(0.37 * double(i++), w.traj->period());  // poses spread over the loop
-    renderer.render(cam, w.traj->T_WC(t), buf);
-    benchmark::DoNotOptimize(buf.colour.data);
-  }
-  state.counters["fps"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
-  state.SetLabel("640x480, demo scene, " + std::to_string(w.scene.triangleCount()) + " triangles");
-}
-BENCHMARK(BM_RenderColourDepthLabels)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-
-// Depth and labels only (no shading), to separate ray casting from texturing.
-void BM_RenderDepthLabels(benchmark::State& state) {
-  auto& w = world();
-  fa::sim::Renderer renderer(w.scene, int(state.range(0)));
-  const auto cam = fa::sim::simCamera(w.cfg);
-  fa::sim::RenderBuffers buf;
-  std::size_t i = 0;
-  for (auto _ : state) {
-    renderer.render(cam, w.traj->T_WC(std::fmod(0.37 * double(i++), w.traj->period())), buf, true, false);
+    renderer.render(cam, w.traj->T_WC(t), buf, true, colour);
     benchmark::DoNotOptimize(buf.depth.data);
   }
   state.counters["fps"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
+  state.SetLabel(std::string(colour ? "colour+depth+labels" : "depth+labels") + ", demo scene, " +
+                 std::to_string(w.scene.triangleCount()) + " triangles");
 }
-BENCHMARK(BM_RenderDepthLabels)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Render)->ArgNames({"threads", "colour"})->ArgsProduct({{1, 2}, {1, 0}})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_DepthNoiseKinect(benchmark::State& state) {
   auto& w = world();

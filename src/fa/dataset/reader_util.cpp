@@ -137,10 +137,10 @@ void loadDepthChecked(const fs::path& file, double scale, const PinholeCamera& c
   readDepth(file, scale, camera.width, camera.height, out);
 }
 
-cv::Mat loadInstanceIds(const fs::path& file, const PinholeCamera& camera) {
+cv::Mat loadLabelIds(const fs::path& file, const PinholeCamera& camera, const char* what) {
   const cv::Mat raw = readU16(file);
   if (raw.cols != camera.width || raw.rows != camera.height)
-    throw InputError(file, fmt::format("instance image is {}x{}, expected {}x{}", raw.cols, raw.rows, camera.width,
+    throw InputError(file, fmt::format("{} image is {}x{}, expected {}x{}", what, raw.cols, raw.rows, camera.width,
                                        camera.height));
   cv::Mat ids;
   raw.convertTo(ids, CV_32S);

@@ -62,7 +62,8 @@ void loadColourResized(const std::filesystem::path& file, int width, int height,
 /// Loads depth (metres, CV_32FC1, reusing `out`), checked against the camera size.
 void loadDepthChecked(const std::filesystem::path& file, double scale, const PinholeCamera& camera, cv::Mat& out);
 
-/// Loads a 16-bit instance-id PNG as CV_32SC1, checked against the camera size.
-cv::Mat loadInstanceIds(const std::filesystem::path& file, const PinholeCamera& camera);
+/// Loads a 16-bit id PNG (instances, classes, parts, rooms) as CV_32SC1, checked against the
+/// camera size; `what` names the image in the error.
+cv::Mat loadLabelIds(const std::filesystem::path& file, const PinholeCamera& camera, const char* what = "instance");
 
 }  // namespace fa::dataset::detail

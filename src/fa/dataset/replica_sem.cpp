@@ -67,7 +67,7 @@ void ReplicaSemDataset::readSemanticInfo(const fs::path& file) {
 
 cv::Mat ReplicaSemDataset::loadInstances(std::size_t i) const {
   checkIndex(i);
-  return detail::loadInstanceIds(instance_files_[i], camera_);
+  return detail::loadLabelIds(instance_files_[i], camera_);
 }
 
 std::optional<int> ReplicaSemDataset::classOfInstance(int instance_id) const {

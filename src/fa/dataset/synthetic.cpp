@@ -91,13 +91,7 @@ cv::Mat SyntheticDataset::loadLabels(std::size_t i, const std::string& kind) con
   if (kind != "instance" && kind != "class" && kind != "part" && kind != "room")
     throw std::invalid_argument("label kind must be instance, class, part or room, got '" + kind + "'");
   const fs::path file = root_ / "semantic" / fmt::format("{}{:06d}.png", kind, i);
-  const cv::Mat raw = readU16(file);
-  if (raw.cols != camera_.width || raw.rows != camera_.height)
-    throw InputError(file, fmt::format("label image is {}x{}, expected {}x{}", raw.cols, raw.rows, camera_.width,
-                                       camera_.height));
-  cv::Mat out;
-  raw.convertTo(out, CV_32S);
-  return out;
+  return detail::loadLabelIds(file, camera_, "label");
 }
 
 cv::Mat SyntheticDataset::loadInstances(std::size_t i) const { return loadLabels(i, "instance"); }
