@@ -34,10 +34,30 @@ SyntheticDataset::SyntheticDataset(const fs::path& root, const DatasetConfig& cf
   try {
     for (const auto& c : j.at("classes")) class_names_.push_back(c.at("name").get<std::string>());
     instance_class_.assign(1, 0);
+    instance_room_.assign(1, 0);
     for (const auto& in : j.at("instances")) {
       const auto id = in.at("id").get<std::size_t>();
-      if (id >= instance_class_.size()) instance_class_.resize(id + 1, 0);
+      if (id >= instance_class_.size()) instance_class_.resize(id + 1, 0), instance_room_.resize(id + 1, 0);
       instance_class_[id] = in.at("class_id").get<int>();
+      instance_room_[id] = in.value("room", 0);
+    }
+    auto classId = [&](const std::string& name) {
+      const auto it = std::find(class_names_.begin(), class_names_.end(), name);
+      return it == class_names_.end() ? 0 : int(it - class_names_.begin());
+    };
+    for (const auto& p : j.at("parts")) {
+      const auto id = p.at("id").get<std::size_t>();
+      if (id >= part_names_.size()) part_names_.resize(id + 1), part_class_.resize(id + 1, 0);
+      part_names_[id] = p.at("name").get<std::string>();
+      part_class_[id] = classId(p.at("class").get<std::string>());
+    }
+    room_names_.assign(1, "");
+    room_types_.assign(1, "");
+    for (const auto& r : j.at("rooms")) {
+      const auto id = r.at("id").get<std::size_t>();
+      if (id >= room_names_.size()) room_names_.resize(id + 1), room_types_.resize(id + 1);
+      room_names_[id] = r.at("name").get<std::string>();
+      room_types_[id] = r.at("type").get<std::string>();
     }
     const auto& m = j.at("imu").at("T_SC");
     Mat4 M;

@@ -36,13 +36,23 @@ class SyntheticDataset : public ReplicaDataset {
   const std::vector<std::string>& classNames() const { return class_names_; }
   /// Class id of each instance id (index 0 = none).
   const std::vector<int>& instanceClasses() const { return instance_class_; }
+  /// Room id of each instance id (index 0 = none, 0 = not in a room).
+  const std::vector<int>& instanceRooms() const { return instance_room_; }
+  /// Part id -> part name ("seat") and the class id it belongs to (index 0 = none).
+  const std::vector<std::string>& partNames() const { return part_names_; }
+  const std::vector<int>& partClasses() const { return part_class_; }
+  /// Room id -> room name ("kitchen 1") and type ("kitchen"); index 0 = none.
+  const std::vector<std::string>& roomNames() const { return room_names_; }
+  const std::vector<std::string>& roomTypes() const { return room_types_; }
   const std::vector<ImuSample>& imu() const { return imu_; }
   /// IMU extrinsics: camera to IMU sensor frame.
   const Transform& T_SC() const { return T_SC_; }
 
  private:
   std::vector<std::string> class_names_;
-  std::vector<int> instance_class_;
+  std::vector<int> instance_class_, instance_room_;
+  std::vector<std::string> part_names_, room_names_, room_types_;
+  std::vector<int> part_class_;
   std::vector<ImuSample> imu_;
   Transform T_SC_ = Transform::Identity();
   bool stereo_ = false;
