@@ -127,6 +127,26 @@ void BM_RenderSynthetic640(benchmark::State& state) {
 }
 BENCHMARK(BM_RenderSynthetic640)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// The same views with every ray marched from the near plane (render's reference).
+void BM_RenderReferenceSynthetic640(benchmark::State& state) {
+  const Frames& f = synthetic();
+  fa::map::RenderOutput out;
+  withFullMap(state, f, [&](const fa::map::OccupancyMap& m, std::size_t i) { m.renderReference(f.cam, f.T_WC[i], out); });
+  state.SetLabel("640x480 ray cast from the near plane");
+}
+BENCHMARK(BM_RenderReferenceSynthetic640)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Office0's map (81 frames) rendered at 640x480 from its own poses.
+void BM_RenderOffice0At640(benchmark::State& state) {
+  const Frames* f = office0();
+  if (!f) return state.SkipWithError("replica-office0-sem is absent");
+  const fa::PinholeCamera cam = f->cam.resized(640, 480);
+  fa::map::RenderOutput out;
+  withFullMap(state, *f, [&](const fa::map::OccupancyMap& m, std::size_t i) { m.render(cam, f->T_WC[i], out); });
+  state.SetLabel("office0 map, 640x480 ray cast");
+}
+BENCHMARK(BM_RenderOffice0At640)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 }  // namespace
 
 BENCHMARK_MAIN();

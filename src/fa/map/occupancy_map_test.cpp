@@ -322,3 +322,42 @@ TEST(OccupancyMap, RenderedDepthMatchesTheScene) {
 
 }  // namespace
 }  // namespace fa::map
+
+namespace fa::map {
+namespace {
+
+// The tile-bounded fast path starts each ray at a conservative bound: it must find the same
+// first crossing as marching from the near plane, from poses inside and outside the mapped
+// region (looking at the map from afar and from very close).
+TEST(OccupancyMap, BoundedRenderEqualsReference) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  integrateSequence(map, depth, colour, ids, T_WC);
+  std::vector<Transform> poses = {T_WC};
+  Transform back = T_WC;
+  back.translation() -= T_WC.linear().col(2) * 1.0;  // a metre behind the last camera
+  poses.push_back(back);
+  Transform turned = T_WC;
+  turned.linear() = T_WC.linear() * Eigen::AngleAxisd(0.6, Vec3::UnitY()).toRotationMatrix();
+  poses.push_back(turned);
+  for (const auto& T : poses) {
+    RenderOutput fast, ref;
+    map.render(s.cam, T, fast);
+    map.renderReference(s.cam, T, ref);
+    std::size_t hits = 0, differ = 0;
+    for (int v = 0; v < fast.depth.rows; ++v)
+      for (int u = 0; u < fast.depth.cols; ++u) {
+        const float a = fast.depth.at<float>(v, u), b = ref.depth.at<float>(v, u);
+        hits += b > 0;
+        differ += std::abs(a - b) > 1e-4f || fast.segments.at<std::int32_t>(v, u) != ref.segments.at<std::int32_t>(v, u);
+      }
+    std::printf("bounded render: %zu hits, %zu pixels differ\n", hits, differ);
+    EXPECT_GT(hits, 1000u);
+    EXPECT_LE(differ, hits / 10000);
+  }
+}
+
+}  // namespace
+}  // namespace fa::map
