@@ -306,7 +306,7 @@ class Integrator {
       m_.block_of.erase(blockKey(b.coord));
       Block& dead = m_.blocks[std::size_t(bi)];
       dead.alive = false;
-      dead.cells = {}, dead.pyr_max = {}, dead.pyr_min = {}, dead.rgb = {}, dead.ids = {}, dead.votes = {}, dead.colour_w = {};
+      dead.cells = {}, dead.pyr_max = {}, dead.pyr_min = {}, dead.pyr_mean = {}, dead.rgb = {}, dead.ids = {}, dead.votes = {}, dead.colour_w = {};
       m_.free_blocks.push_back(bi);
       const std::int32_t child = m_.newNode(corner, kBlockSize, ni);
       Node& cn = m_.nodes[std::size_t(child)];

@@ -1,4 +1,5 @@
 // Image-space reads of the map: the segment-id lookup used by tracking, and ray casting.
+#include <array>
 #include <cmath>
 #include <limits>
 #include <vector>
@@ -14,6 +15,11 @@
 #include "fa/map/map_impl.hpp"
 
 namespace fa::map {
+namespace {
+// What a block without surface attributes reads: no id, no votes.
+const std::array<std::uint32_t, 512> kZeroIds{};
+const std::array<std::uint8_t, 512> kZeroVotes{};
+}  // namespace
 
 void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC,
                                   cv::Mat& ids) const {
@@ -71,34 +77,39 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
         Y[std::size_t(u)] = int(q.y());
         Z[std::size_t(u)] = int(q.z());
       }
-      Eigen::Vector3i cached_coord(-1, -1, -1);
-      const Block* cached = nullptr;
-      int last_x = -1, last_y = -1, last_z = -1;
-      std::uint32_t last_id = kNotMapped;
+      // The block changes rarely along a row (a predictable branch); the cell read is
+      // branch-free (comparing voxels to reuse the last answer mispredicted often).
+      std::uint64_t cached_key = ~std::uint64_t(0);
+      const Cell* cells = nullptr;
+      const std::uint32_t* cell_ids = kZeroIds.data();
+      const std::uint8_t* cell_votes = kZeroVotes.data();
+      int s = 0, ny = 8, nz = 64;
       for (u = 0; u < depth.cols; ++u) {
         const int x = X[std::size_t(u)], y = Y[std::size_t(u)], z = Z[std::size_t(u)];
         if (x < 0) {
           out[u] = kNotMapped;
           continue;
         }
-        if (x == last_x && y == last_y && z == last_z) {
-          out[u] = last_id;
+        const std::uint64_t key = blockKey(Eigen::Vector3i(x >> 3, y >> 3, z >> 3));
+        if (key != cached_key) {
+          cached_key = key;
+          auto it = m.block_of.find(key);
+          cells = nullptr;
+          if (it != m.block_of.end()) {
+            const Block& b = m.blocks[std::size_t(it->second)];
+            cells = b.cells.data();
+            s = b.scale, ny = cellsPerEdge(s), nz = ny * ny;
+            cell_ids = b.ids.empty() ? kZeroIds.data() : b.ids.data();
+            cell_votes = b.votes.empty() ? kZeroVotes.data() : b.votes.data();
+          }
+        }
+        if (!cells) {  // not in a block: free or unknown space, no surface here yet
+          out[u] = kNotMapped;
           continue;
         }
-        last_x = x, last_y = y, last_z = z;
-        last_id = kNotMapped;
-        const Eigen::Vector3i bc(x >> 3, y >> 3, z >> 3);
-        if (bc != cached_coord) {
-          auto it = m.block_of.find(blockKey(bc));
-          cached = it == m.block_of.end() ? nullptr : &m.blocks[std::size_t(it->second)];
-          cached_coord = bc;
-        }
-        if (cached) {  // not in a block: free or unknown space, no surface here yet
-          const int s = cached->scale;
-          const std::size_t i = cached->index((x & 7) >> s, (y & 7) >> s, (z & 7) >> s);
-          if (cached->cells[i].weight) last_id = (cached->ids.empty() || !cached->votes[i]) ? kNoId : cached->ids[i];
-        }
-        out[u] = last_id;
+        const std::size_t i = std::size_t(((x & 7) >> s) + ny * ((y & 7) >> s) + nz * ((z & 7) >> s));
+        const std::uint32_t id = cell_votes[i] ? cell_ids[i] : kNoId;
+        out[u] = cells[i].weight ? id : kNotMapped;
       }
     }
   };

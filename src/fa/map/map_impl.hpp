@@ -54,6 +54,9 @@ struct Block {
   /// Summaries at the coarser scales scale+1 .. 3, concatenated: the cell with the largest
   /// and the smallest field among observed children, observed iff all 8 children are.
   std::vector<Cell> pyr_max, pyr_min;
+  /// Mean log-odds (fixed point, as Cell::occ_q) of the observed children at the same coarser
+  /// scales, for coarse queries (a planner's coarse map); derived data, rebuilt on load.
+  std::vector<std::int16_t> pyr_mean;
   /// Surface attributes at the current scale, allocated on the first surface update.
   std::vector<std::uint8_t> rgb;     ///< 3 per cell, BGR
   std::vector<std::uint32_t> ids;    ///< segment id per cell

@@ -437,6 +437,9 @@ OccupancyMap OccupancyMap::load(const fs::path& file) {
   m.free_blocks.clear();
   m.block_of.clear();
   m.block_of.reserve(m.blocks.size());
+  // The mean pyramid is derived data, not stored: rebuilt here (with the min / max summaries
+  // it recomputes, which equal the stored ones for a consistent file).
+  for (Block& b : m.blocks) m.summariseBlock(b);
   for (std::size_t i = 0; i < m.blocks.size(); ++i)
     if (!m.block_of.emplace(blockKey(m.blocks[i].coord), std::int32_t(i)).second)
       r.fail(fmt::format("two blocks at block coordinates ({}, {}, {})", m.blocks[i].coord.x(), m.blocks[i].coord.y(),

@@ -7,6 +7,17 @@
 #include "fa/map/map_impl.hpp"
 
 namespace fa::map {
+namespace {
+
+/// Grows a pool by a quarter instead of std::vector's doubling: up to half of a doubled pool
+/// would be reserved and unused (and memoryBytes counts what is reserved). Moving the pool
+/// costs a few hundred microseconds and happens a few dozen times over a sequence.
+template <class T>
+void growPool(std::vector<T>& pool) {
+  if (pool.size() == pool.capacity()) pool.reserve(pool.capacity() + pool.capacity() / 4 + 256);
+}
+
+}  // namespace
 
 OccupancyMap::Impl::Impl(const MapConfig& c) : cfg(c), v(c.voxel_size), inv_v(1.0 / c.voxel_size), half(c.map_size / 2) {
   if (c.voxel_size <= 0) throw std::invalid_argument("map.voxel_size must be positive");
@@ -27,6 +38,7 @@ std::int32_t OccupancyMap::Impl::newNode(const Eigen::Vector3i& corner, int size
     nodes[std::size_t(i)] = Node{};
   } else {
     i = std::int32_t(nodes.size());
+    growPool(nodes);
     nodes.emplace_back();
   }
   Node& n = nodes[std::size_t(i)];
@@ -45,6 +57,7 @@ std::int32_t OccupancyMap::Impl::newBlock(const Eigen::Vector3i& coord, std::int
     free_blocks.pop_back();
   } else {
     i = std::int32_t(blocks.size());
+    growPool(blocks);
     blocks.emplace_back();
   }
   Block& b = blocks[std::size_t(i)];
@@ -70,7 +83,7 @@ void OccupancyMap::Impl::freeSubtree(std::int32_t ni) {
       block_of.erase(blockKey(b.coord));
       b.alive = false;
       b.cells = {};
-      b.pyr_max = {}, b.pyr_min = {}, b.rgb = {}, b.ids = {}, b.votes = {}, b.colour_w = {};
+      b.pyr_max = {}, b.pyr_min = {}, b.pyr_mean = {}, b.rgb = {}, b.ids = {}, b.votes = {}, b.colour_w = {};
       free_blocks.push_back(ci);
     } else {
       freeSubtree(ci);
@@ -214,8 +227,15 @@ void OccupancyMap::Impl::summariseBlock(Block& b) {
   for (int s = b.scale + 1; s <= kBlockMaxScale; ++s) total += std::size_t(cellCount(s));
   b.pyr_max.resize(total);
   b.pyr_min.resize(total);
+  b.pyr_mean.resize(total);
   const Cell* child_max = b.cells.data();
   const Cell* child_min = b.cells.data();
+  // Child means and whether each child holds any observation (cells: weight > 0).
+  thread_local std::vector<float> mean_prev, mean_next;
+  thread_local std::vector<std::uint8_t> seen_prev, seen_next;
+  mean_prev.resize(b.cells.size());
+  seen_prev.resize(b.cells.size());
+  for (std::size_t i = 0; i < b.cells.size(); ++i) mean_prev[i] = occOf(b.cells[i]), seen_prev[i] = b.cells[i].weight > 0;
   std::size_t offset = 0;
   for (int s = b.scale + 1; s <= kBlockMaxScale; ++s) {
     const int n = cellsPerEdge(s), nc = 2 * n;
@@ -239,9 +259,22 @@ void OccupancyMap::Impl::summariseBlock(Block& b) {
           mx.observed = mn.observed = observed == 8;
           pmax[pi] = mx;
           pmin[pi] = mn;
+          float sum = 0;
+          int seen = 0;
+          for (int k = 0; k < 8; ++k) {
+            const std::size_t ci = std::size_t((2 * x + (k & 1)) + nc * ((2 * y + ((k >> 1) & 1)) + nc * (2 * z + (k >> 2))));
+            if (seen_prev[ci]) sum += mean_prev[ci], ++seen;
+          }
+          mean_next.resize(std::size_t(cellCount(s)));
+          seen_next.resize(mean_next.size());
+          mean_next[pi] = seen ? sum / float(seen) : 0.f;
+          seen_next[pi] = seen > 0;
+          b.pyr_mean[offset + pi] = std::int16_t(fastRound(mean_next[pi] * kOccScale));
         }
     child_max = pmax;
     child_min = pmin;
+    std::swap(mean_prev, mean_next);
+    std::swap(seen_prev, seen_next);
     offset += std::size_t(cellCount(s));
   }
   // Block-level summary: the single coarsest cell (or the cells themselves at scale 3).
@@ -306,18 +339,21 @@ std::optional<VoxelData> OccupancyMap::Impl::dataAt(const Eigen::Vector3i& voxel
       std::size_t offset = 0;
       for (int t = b->scale + 1; t < s; ++t) offset += std::size_t(cellCount(t));
       const int n = cellsPerEdge(s);
-      c = &b->pyr_max[offset + std::size_t((local.x() >> s) + n * ((local.y() >> s) + n * (local.z() >> s)))];
+      const std::size_t pi = offset + std::size_t((local.x() >> s) + n * ((local.y() >> s) + n * (local.z() >> s)));
+      c = &b->pyr_max[pi];
       d.scale = s;
+      d.mean_occupancy = b->pyr_mean[pi] / kOccScale;
     }
     if (!c->observed && !c->weight) return std::nullopt;
     d.occupancy = occOf(*c);
+    if (d.scale == b->scale) d.mean_occupancy = d.occupancy;
     d.weight = c->weight;
     d.observed = c->observed;
     return d;
   }
   const Node& n = nodes[std::size_t(deepestNode(voxel))];
   if (n.hasChildren() || !n.data.weight) return std::nullopt;  // an empty child slot: never observed
-  d.occupancy = occOf(n.data);
+  d.occupancy = d.mean_occupancy = occOf(n.data);
   d.weight = n.data.weight;
   d.observed = n.data.observed;
   d.scale = int(std::lround(std::log2(n.size)));
@@ -341,7 +377,7 @@ std::size_t OccupancyMap::memoryBytes() const {
   std::size_t bytes = m.nodes.capacity() * sizeof(Node) + m.blocks.capacity() * sizeof(Block);
   for (const Block& b : m.blocks) {
     if (!b.alive) continue;
-    bytes += b.cells.capacity() * sizeof(Cell) + (b.pyr_max.capacity() + b.pyr_min.capacity()) * sizeof(Cell) +
+    bytes += b.cells.capacity() * sizeof(Cell) + (b.pyr_max.capacity() + b.pyr_min.capacity()) * sizeof(Cell) + b.pyr_mean.capacity() * sizeof(std::int16_t) +
              b.rgb.capacity() + b.ids.capacity() * sizeof(std::uint32_t) + b.votes.capacity() + b.colour_w.capacity();
   }
   bytes += m.block_of.bucket_count() * (sizeof(std::uint64_t) + sizeof(std::int32_t) + 8);

@@ -42,7 +42,8 @@ enum class Occupancy : std::uint8_t { Unknown, Free, Occupied };
 
 /// What one cell (or a childless node) holds.
 struct VoxelData {
-  float occupancy = 0;       ///< mean log-odds
+  float occupancy = 0;       ///< mean log-odds; above the block's scale, of the child with the largest field
+  float mean_occupancy = 0;  ///< mean log-odds; above the block's scale, the mean over observed children
   std::uint8_t weight = 0;   ///< number of samples in the mean (capped)
   bool observed = false;
   std::uint32_t segment = kNoId;

@@ -361,3 +361,53 @@ TEST(OccupancyMap, BoundedRenderEqualsReference) {
 
 }  // namespace
 }  // namespace fa::map
+
+namespace fa::map {
+namespace {
+
+// The mean pyramid against a direct average of the observed finest cells under each coarse
+// cell (the slow reference).
+TEST(OccupancyMap, MeanPyramidIsTheMeanOfObservedChildren) {
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  integrateSequence(map, depth, colour, ids, T_WC);
+  std::size_t checked = 0;
+  map.forEachBlock([&](const BlockView& bv) {
+    if (bv.scale != 0 || checked > 20000) return;
+    for (int s = 1; s <= kBlockMaxScale; ++s) {
+      const int n = kBlockSize >> s, e = 1 << s;
+      for (int z = 0; z < n; ++z)
+        for (int y = 0; y < n; ++y)
+          for (int x = 0; x < n; ++x) {
+            // Reference: mean over the observed children one scale finer, recursively = the
+            // mean of means; computed here from the finest cells level by level.
+            std::function<std::optional<float>(int, int, int, int)> mean = [&](int level, int cx, int cy, int cz) -> std::optional<float> {
+              if (level == 0) {
+                const VoxelData d = bv.cell(cx, cy, cz);
+                return d.weight ? std::optional<float>(d.occupancy) : std::nullopt;
+              }
+              float sum = 0;
+              int seen = 0;
+              for (int k = 0; k < 8; ++k)
+                if (auto m = mean(level - 1, 2 * cx + (k & 1), 2 * cy + ((k >> 1) & 1), 2 * cz + (k >> 2))) sum += *m, ++seen;
+              return seen ? std::optional<float>(sum / float(seen)) : std::nullopt;
+            };
+            const auto expected = mean(s, x, y, z);
+            if (!expected) continue;
+            const Vec3 p = (bv.coord.cast<double>() * kBlockSize + Vec3(x, y, z) * e + Vec3::Constant(0.5 * e) -
+                            Vec3::Constant(map.config().map_size / 2)) * map.voxelSize();
+            const auto got = map.data(p, s);
+            ASSERT_TRUE(got.has_value());
+            ASSERT_EQ(got->scale, s);
+            // Fixed point at every level: a few 1/2048 steps of rounding.
+            EXPECT_NEAR(got->mean_occupancy, *expected, 4.f / 2048.f);
+            ++checked;
+          }
+    }
+  });
+  EXPECT_GT(checked, 100u);
+}
+
+}  // namespace
+}  // namespace fa::map

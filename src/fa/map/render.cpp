@@ -14,6 +14,7 @@
 // plane. Pixels of tiles without surface blocks are empty at once. renderReference() marches
 // every ray from the near plane to the far plane; the tests compare the two.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <vector>
@@ -26,8 +27,6 @@
 
 namespace fa::map {
 namespace {
-
-constexpr int kTile = 8;  // pixels per tile edge of the ray bounds
 
 // Ray parameter at which the ray o + t d leaves the axis-aligned cube [lo, lo + size);
 // inv_d = 1 / d per component (0 for a zero component, which never limits).
@@ -49,7 +48,7 @@ struct Hit {
 /// Marches the ray o + t d (d with camera z = 1, so t is the depth along the optical axis)
 /// from t_begin to t_end; returns the first zero crossing into an occupied cell.
 bool castRay(const OccupancyMap::Impl& m, const Vec3& o, const Vec3& d, double t_begin, double t_end, Hit& hit) {
-  const double v = m.v;
+  const double v = m.v, t_near = m.cfg.near_plane;
   const double eps = 1e-3 * v;  // past an octant's exit face, so the next lookup lands in the next octant
   Vec3 inv_d;
   for (int a = 0; a < 3; ++a) inv_d[a] = std::abs(d[a]) > 1e-12 ? 1.0 / d[a] : 0.0;
@@ -129,7 +128,13 @@ bool castRay(const OccupancyMap::Impl& m, const Vec3& o, const Vec3& d, double t
       t_max[a] = (boundary - o[a]) * inv_d[a];
       t_delta[a] = cell * std::abs(inv_d[a]);
     }
-    double t_enter = t, t_leave = t;
+    // The first cell is entered where the ray crosses its last boundary (or at the near
+    // plane): the same sample point whether the march started in front of the block or not.
+    double t_enter = t_near;
+    for (int a = 0; a < 3; ++a)
+      if (step[a] != 0) t_enter = std::max(t_enter, t_max[a] - t_delta[a]);
+    t_enter = std::min(t_enter, t);
+    double t_leave = t;
     while (t_enter < t_end) {
       int axis = 0;
       if (t_max[1] < t_max[axis]) axis = 1;
@@ -159,47 +164,130 @@ bool castRay(const OccupancyMap::Impl& m, const Vec3& o, const Vec3& d, double t
   return false;
 }
 
-/// Per tile of kTile x kTile pixels, the depth range [zmin, zmax] of the blocks holding an
-/// occupied cell whose projection overlaps the tile (zmin = +inf: none).
-void surfaceBounds(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, int tiles_x,
-                   int tiles_y, std::vector<float>& zmin, std::vector<float>& zmax) {
-  zmin.assign(std::size_t(tiles_x) * std::size_t(tiles_y), std::numeric_limits<float>::infinity());
-  zmax.assign(zmin.size(), 0.f);
+/// Per pixel, a lower bound of the depth at which its ray can first meet a block that holds an
+/// occupied cell (+inf: it meets none). Each such block is projected (clipped at the near
+/// plane), the convex hull of its projected corners is scan-converted with half a pixel of
+/// margin, and the covered pixels keep the minimum of the block's nearest depth.
+void surfaceBounds(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, cv::Mat& bound) {
+  bound.create(cam.height, cam.width, CV_32FC1);
+  bound.setTo(std::numeric_limits<float>::infinity());
   const Eigen::Matrix3d R_CK = T_KC.linear().transpose();
   const Vec3 t_CK = -R_CK * T_KC.translation();
+  const Eigen::Matrix3d R_KC = T_KC.linear();
+  const Vec3 o_K = T_KC.translation();
   const double near = m.cfg.near_plane, far = m.cfg.far_plane, edge = kBlockSize * m.v;
-  const double z_eps = 1e-3;  // m: corners nearer than this make the projection unbounded
-  for (const Block& b : m.blocks) {
-    if (!b.alive || b.max_field <= 0) continue;
-    const Vec3 lo_C = R_CK * m.voxelCorner(b.coord * kBlockSize) + t_CK;
+  static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
+                                        {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
+  std::array<Eigen::Vector2d, 20> pts;
+  std::array<Eigen::Vector2d, 41> hull;
+  // One box (min corner lo_K, edge e) at a time.
+  auto fillBox = [&](const Vec3& lo_K, double e) {
+    const Vec3 lo_C = R_CK * lo_K + t_CK;
+    std::array<Vec3, 8> c;
     double z0 = std::numeric_limits<double>::infinity(), z1 = -z0;
-    double u0 = z0, u1 = -z0, v0 = z0, v1 = -z0;
-    bool bounded = true;
     for (int k = 0; k < 8; ++k) {
-      const Vec3 p = lo_C + R_CK.col(0) * (edge * (k & 1)) + R_CK.col(1) * (edge * ((k >> 1) & 1)) +
-                     R_CK.col(2) * (edge * ((k >> 2) & 1));
-      z0 = std::min(z0, p.z()), z1 = std::max(z1, p.z());
-      if (p.z() < z_eps) {
-        bounded = false;
+      c[std::size_t(k)] = lo_C + R_CK.col(0) * (e * (k & 1)) + R_CK.col(1) * (e * ((k >> 1) & 1)) +
+                          R_CK.col(2) * (e * ((k >> 2) & 1));
+      z0 = std::min(z0, c[std::size_t(k)].z()), z1 = std::max(z1, c[std::size_t(k)].z());
+    }
+    if (z1 < near || z0 > far) return;
+    // The part of the box in front of the near plane: its corners there and the crossings
+    // of its edges with the plane, projected.
+    int n = 0;
+    auto project = [&](const Vec3& p) { pts[std::size_t(n++)] = {cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy}; };
+    for (const auto& p : c)
+      if (p.z() >= near) project(p);
+    if (z0 < near)
+      for (const auto& e : kEdges) {
+        const Vec3 &p = c[std::size_t(e[0])], &q = c[std::size_t(e[1])];
+        if ((p.z() < near) != (q.z() < near)) project(p + (q - p) * ((near - p.z()) / (q.z() - p.z())));
+      }
+    // Convex hull (Andrew's monotone chain), counter-clockwise in image coordinates.
+    std::sort(pts.begin(), pts.begin() + n, [](const auto& a, const auto& b) { return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y()); });
+    auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+      return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
+    };
+    int h = 0;
+    for (int i = 0; i < n; ++i) {
+      while (h >= 2 && cross(hull[std::size_t(h - 2)], hull[std::size_t(h - 1)], pts[std::size_t(i)]) <= 0) --h;
+      hull[std::size_t(h++)] = pts[std::size_t(i)];
+    }
+    for (int i = n - 2, lower = h + 1; i >= 0; --i) {
+      while (h >= lower && cross(hull[std::size_t(h - 2)], hull[std::size_t(h - 1)], pts[std::size_t(i)]) <= 0) --h;
+      hull[std::size_t(h++)] = pts[std::size_t(i)];
+    }
+    if (h > 1) --h;  // the last point repeats the first
+    double vmin = hull[0].y(), vmax = vmin;
+    for (int i = 1; i < h; ++i) vmin = std::min(vmin, hull[std::size_t(i)].y()), vmax = std::max(vmax, hull[std::size_t(i)].y());
+    const int r0 = std::max(0, int(std::ceil(vmin - 0.5))), r1 = std::min(cam.height - 1, int(std::floor(vmax + 0.5)));
+    // Exact entry depth of a pixel's ray into the box: t = max over the axes whose slab the
+    // camera is outside of, t_a = (face_a - o_a) / d_a(u, v); 1 / t_a is affine in (u, v),
+    // so the pixel loop adds three increments and divides once.
+    double A[3], B[3], C[3];
+    int na = 0;
+    for (int a = 0; a < 3; ++a) {
+      const double lo = lo_K[a], hi = lo + e;
+      if (o_K[a] >= lo && o_K[a] <= hi) continue;  // inside the slab: no constraint
+      const double w = 1.0 / ((o_K[a] < lo ? lo : hi) - o_K[a]);
+      A[na] = R_KC(a, 0) / cam.fx * w;
+      B[na] = R_KC(a, 1) / cam.fy * w;
+      C[na] = (R_KC(a, 2) - R_KC(a, 0) * cam.cx / cam.fx - R_KC(a, 1) * cam.cy / cam.fy) * w;
+      ++na;
+    }
+    for (int r = r0; r <= r1; ++r) {
+      // x-extent of the hull over the band [r - 0.5, r + 0.5]: each edge clipped to the band.
+      const double ya = r - 0.5, yb = r + 0.5;
+      double xmin = std::numeric_limits<double>::infinity(), xmax = -xmin;
+      for (int i = 0; i < h; ++i) {
+        const Eigen::Vector2d& p = hull[std::size_t(i)];
+        const Eigen::Vector2d& q = hull[std::size_t((i + 1) % h)];
+        const double lo = std::max(ya, std::min(p.y(), q.y())), hi = std::min(yb, std::max(p.y(), q.y()));
+        if (lo > hi) continue;
+        if (p.y() == q.y()) {
+          xmin = std::min({xmin, p.x(), q.x()}), xmax = std::max({xmax, p.x(), q.x()});
+          continue;
+        }
+        const double xa = p.x() + (q.x() - p.x()) * (lo - p.y()) / (q.y() - p.y());
+        const double xb = p.x() + (q.x() - p.x()) * (hi - p.y()) / (q.y() - p.y());
+        xmin = std::min({xmin, xa, xb}), xmax = std::max({xmax, xa, xb});
+      }
+      if (h == 1) xmin = xmax = hull[0].x();
+      const int c0 = std::max(0, int(std::ceil(xmin - 0.5))), c1 = std::min(cam.width - 1, int(std::floor(xmax + 0.5)));
+      float* row = bound.ptr<float>(r);
+      if (c0 > c1) continue;
+      if (na == 0) {  // the camera is inside the box
+        for (int u = c0; u <= c1; ++u) row[u] = std::min(row[u], float(near));
         continue;
       }
-      const double u = cam.fx * p.x() / p.z() + cam.cx, vv = cam.fy * p.y() / p.z() + cam.cy;
-      u0 = std::min(u0, u), u1 = std::max(u1, u), v0 = std::min(v0, vv), v1 = std::max(v1, vv);
-    }
-    if (z1 < near || z0 > far) continue;
-    int tx0 = 0, tx1 = tiles_x - 1, ty0 = 0, ty1 = tiles_y - 1;
-    if (bounded) {
-      if (u1 < 0 || v1 < 0 || u0 > cam.width - 1 || v0 > cam.height - 1) continue;
-      tx0 = std::max(0, int(std::floor(u0)) / kTile), tx1 = std::min(tiles_x - 1, int(std::floor(u1)) / kTile);
-      ty0 = std::max(0, int(std::floor(v0)) / kTile), ty1 = std::min(tiles_y - 1, int(std::floor(v1)) / kTile);
-    }
-    const float zn = float(std::max(z0, near)), zf = float(z1);
-    for (int ty = ty0; ty <= ty1; ++ty)
-      for (int tx = tx0; tx <= tx1; ++tx) {
-        const std::size_t i = std::size_t(ty) * std::size_t(tiles_x) + std::size_t(tx);
-        zmin[i] = std::min(zmin[i], zn);
-        zmax[i] = std::max(zmax[i], zf);
+      float inv[3], step[3];
+      for (int k = 0; k < na; ++k) inv[k] = float(A[k] * c0 + B[k] * r + C[k]), step[k] = float(A[k]);
+      for (int u = c0; u <= c1; ++u) {
+        float mn = inv[0];
+        for (int k = 1; k < na; ++k) mn = std::min(mn, inv[k]);
+        for (int k = 0; k < na; ++k) inv[k] += step[k];
+        if (mn > 0) row[u] = std::min(row[u], 1.f / mn);  // mn <= 0: the ray misses the box (margin pixel)
       }
+    }
+  };
+  // The boxes: the octants (4^3 voxels) of a block whose max summary holds an occupied cell,
+  // or the whole block when it is stored at scale 3. Octants are 8 times smaller in volume
+  // than blocks: the bound skips the free half of a block that a surface crosses.
+  const double half_edge = edge / 2;
+  for (const Block& b : m.blocks) {
+    if (!b.alive || b.max_field <= 0) continue;
+    const Vec3 lo_K = m.voxelCorner(b.coord * kBlockSize);
+    if (b.scale == kBlockMaxScale) {
+      fillBox(lo_K, edge);
+      continue;
+    }
+    // Summaries of scale 2 (2^3 cells of 4 voxels): the cells themselves at scale 2, else the
+    // pyramid level after those of the scales between.
+    const Cell* octants = b.scale == 2 ? b.cells.data() : b.pyr_max.data() + (b.scale == 0 ? cellCount(1) : 0);
+    for (int k = 0; k < 8; ++k) {
+      const Cell& mx = octants[k];
+      if (!(mx.weight && fieldOf(mx) > 0)) continue;
+      fillBox(lo_K + Vec3((k & 1) * half_edge, ((k >> 1) & 1) * half_edge, (k >> 2) * half_edge), half_edge);
+    }
   }
 }
 
@@ -212,9 +300,8 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
   const Eigen::Matrix3d R = T_KC.linear();
   const Vec3 o = T_KC.translation();
   const double near = m.cfg.near_plane, far = m.cfg.far_plane;
-  const int tiles_x = (cam.width + kTile - 1) / kTile, tiles_y = (cam.height + kTile - 1) / kTile;
-  std::vector<float> tile_zmin, tile_zmax;  // a few thousand floats per call
-  if (bounded) surfaceBounds(m, cam, T_KC, tiles_x, tiles_y, tile_zmin, tile_zmax);
+  thread_local cv::Mat bound;  // kept between calls: one image per thread that renders
+  if (bounded) surfaceBounds(m, cam, T_KC, bound);
   const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
   auto rows = [&](int r0, int r1) {
     for (int row = r0; row < r1; ++row) {
@@ -227,10 +314,9 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
         seg_row[u] = kNotMapped;
         double t0 = near, t1 = far;
         if (bounded) {
-          const std::size_t tile = std::size_t(row / kTile) * std::size_t(tiles_x) + std::size_t(u / kTile);
-          if (!(tile_zmin[tile] <= far)) continue;  // no surface block projects here
-          t0 = std::max(near, double(tile_zmin[tile]) - m.v);
-          t1 = std::min(far, double(tile_zmax[tile]) + 1e-3 * m.v);
+          const float z = bound.ptr<float>(row)[u];
+          if (!(z <= far)) continue;  // no surface block projects here
+          t0 = std::max(near, double(z) - m.v);
         }
         Hit hit;
         if (!castRay(m, o, R * cam.ray(u, row), t0, t1, hit)) continue;
