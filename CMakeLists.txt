@@ -14,7 +14,7 @@ option(FA_BUILD_TESTS "Build the tests" ON)
 option(FA_BUILD_BENCHMARKS "Build the benchmarks" ON)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs ximgproc)
 find_package(TBB REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(yaml-cpp REQUIRED)
@@ -23,6 +23,7 @@ find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev)
+find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian libnanoflann-dev, header-only)
 
 # Root of the shared, read-only data (../shared/data from the project root).
 set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared RGB-D data")
@@ -38,7 +39,7 @@ target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json)
 target_include_directories(findanything PRIVATE ${OCTOMAP_INCLUDE_DIRS})
-target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES})
+target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann)
 # Reported by the benchmarks (fa bench).
 target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 
