@@ -3,7 +3,7 @@
 # in Release into build/.
 BUILD_DIR ?= build
 JOBS ?= $(shell nproc)
-DEMO_OUT ?= demo-output
+DEMO_OUT ?= out/demo
 
 .PHONY: demo test deps build clean
 

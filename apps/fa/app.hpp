@@ -9,6 +9,7 @@
 #include "fa/core/config.hpp"
 #include "fa/dataset/dataset.hpp"
 #include "fa/map/map_config.hpp"
+#include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/sim_config.hpp"
 
 namespace fa::app {
@@ -18,12 +19,18 @@ struct Settings {
   dataset::DatasetConfig dataset;
   sim::SimConfig sim;
   map::MapConfig map;
+  pipeline::SemanticConfig semantic;
   ConfigSchema schema;
 
   Settings() {
     schema.section("dataset", dataset);
     schema.section("sim", sim);
     schema.section("map", map);
+    schema.section("sim_segmenter", semantic.sim_segmenter);
+    schema.section("graph_segmenter", semantic.graph_segmenter);
+    schema.section("tracking", semantic.tracking);
+    schema.section("sim_encoder", semantic.sim_encoder);
+    schema.section("fusion", semantic.fusion);
   }
   Settings(const Settings&) = delete;
 };
@@ -50,5 +57,7 @@ void registerSim(CLI::App& app, Settings& s);
 void registerDemo(CLI::App& app, Settings& s);
 void registerBench(CLI::App& app, Settings& s);
 void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
+void registerQuery(CLI::App& app, Settings& s);  // fa query
+void registerEval(CLI::App& app, Settings& s);   // fa eval
 
 }  // namespace fa::app

@@ -20,7 +20,9 @@ struct MapOptions {
   ConfigOptions cfg;
   std::string dataset, out, format, poses = "gt";
   std::size_t frames = 0, every = 1;
-  bool no_segments = false;
+  std::string segmenter, encoder;
+  bool no_segments = false, no_fusion = false, no_overseg = false, dense = false;
+  int dense_stride = 4;
 };
 
 struct MeshOptions {
@@ -36,16 +38,25 @@ void runMap(Settings& s, const MapOptions& o) {
   pipeline::MapBuildOptions opts;
   opts.max_frames = o.frames;
   opts.every = o.every;
-  opts.instance_segments = !o.no_segments;
-  const auto r = pipeline::buildMap(*ds, s.map, opts);
+  // Default backends: the simulation ones where the dataset has ground truth, else the
+  // dataset's instance ids, else geometry only.
+  const bool has_gt = ds->format() == "synthetic" || ds->format() == "replica-sem";
+  opts.segmenter = !o.segmenter.empty() ? o.segmenter : (o.no_segments ? "none" : (has_gt ? "sim" : (ds->hasInstances() ? "gt" : "none")));
+  opts.encoder = !o.encoder.empty() ? o.encoder : (has_gt && opts.segmenter != "none" && opts.segmenter != "gt" ? "sim" : "none");
+  if (o.no_fusion) s.semantic.fusion.fuse = false;
+  if (o.no_overseg) s.semantic.tracking.prefer_smallest = false;
+  opts.dense_baseline = o.dense;
+  opts.dense.pixel_stride = o.dense_stride;
+  std::fprintf(stderr, "segmenter %s, encoder %s\n", opts.segmenter.c_str(), opts.encoder.c_str());
+  const auto r = pipeline::buildMap(*ds, s.map, opts, s.semantic);
   const auto o2 = pipeline::writeMapOutputs(r, *ds, o.out);
   std::printf("%s", fmt::format("mapped {} frames of {} ({}x{}), voxel {} m, range {} m, {} thread(s)\n"
                                 "  integration median {:.1f} ms per frame; {} blocks, {:.2f} MiB\n"
-                                "  mesh {} vertices, {} triangles; ray-cast view {:.1f} ms\n"
-                                "  wrote {}/map.famap, mesh.ply, mesh.png, render.png, map.json\n",
+                                "  mesh {} vertices, {} triangles; ray-cast view {:.1f} ms; {} segments\n"
+                                "  wrote {}/map.famap, segments.fasegs, mesh.ply, mesh.png, render.png, map.json\n",
                                 r.frames, o.dataset, ds->camera().width, ds->camera().height, s.map.voxel_size,
                                 s.map.far_plane, s.map.threads, o2.integrate_ms_median, r.map.blockCount(),
-                                r.map.memoryBytes() / 1048576.0, o2.mesh_vertices, o2.mesh_triangles, o2.render_ms, o.out)
+                                r.map.memoryBytes() / 1048576.0, o2.mesh_vertices, o2.mesh_triangles, o2.render_ms, r.segments.size(), o.out)
                         .c_str());
 }
 
@@ -60,7 +71,13 @@ void registerMap(CLI::App& app, Settings& s) {
   cmd->add_option("--poses", o->poses, "pose source: gt (the dataset's ground truth)")->capture_default_str();
   cmd->add_option("--frames", o->frames, "at most this many frames (0 = all)");
   cmd->add_option("--every", o->every, "use every n-th frame")->capture_default_str();
-  cmd->add_flag("--no-segments", o->no_segments, "do not integrate the dataset's instance ids as segment ids");
+  cmd->add_flag("--no-segments", o->no_segments, "geometry only (the same as --segmenter none)");
+  cmd->add_option("--segmenter", o->segmenter, "sim (needs ground truth), graph, gt (the dataset's instance ids) or none; "
+                  "default: sim where the dataset has labels, else gt or none");
+  cmd->add_option("--encoder", o->encoder, "sim (needs ground truth) or none; default: sim with the sim segmenter");
+  cmd->add_flag("--no-fusion", o->no_fusion, "ablation: keep each segment's first feature (fusion.fuse=false)");
+  cmd->add_flag("--no-oversegmentation", o->no_overseg, "ablation: masks largest first, no finer-segment rule");
+  cmd->add_flag("--dense-baseline", o->dense, "also fuse one feature per voxel (RayFronts-style baseline, memory report)");
   addConfigOptions(cmd, o->cfg);
   cmd->callback([&s, o] { runMap(s, *o); });
 

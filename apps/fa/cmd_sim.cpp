@@ -1,9 +1,13 @@
 // fa sim: generate a synthetic indoor dataset with full ground truth.
 #include <cstdio>
+#include <fstream>
+#include <iterator>
 
 #include <fmt/format.h>
 
 #include "app.hpp"
+#include "fa/core/image_io.hpp"
+#include "fa/pipeline/demo_report.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/writer.hpp"
 
@@ -69,30 +73,58 @@ void registerSim(CLI::App& app, Settings& s) {
 
 void registerDemo(CLI::App& app, Settings& s) {
   auto opts = std::make_shared<SimOptions>();
-  auto* cmd = app.add_subcommand("demo", "the main job on the embedded default scene: generate it, map it, write mesh and pictures");
-  opts->out = "demo-output";
-  cmd->add_option("--out", opts->out, "output folder (the scene goes to OUT/scene)")->capture_default_str();
+  auto demo = std::make_shared<pipeline::DemoOptions>();
+  auto* cmd = app.add_subcommand("demo", "the main job on the embedded default scene: generate it (once), map it with the "
+                                         "sim backends, evaluate, query; writes report.json, report.md, pictures, meshes");
+  opts->out = "out/demo";
+  cmd->add_option("--out", opts->out, "output folder (the scene goes to OUT/scene, the map to OUT/map)")->capture_default_str();
+  cmd->add_option("--every", demo->every, "map every n-th frame")->capture_default_str();
+  cmd->add_flag("!--no-ablations", demo->ablations, "skip the ablation and dense-baseline runs");
   addSimShortcuts(cmd, *opts);
   addConfigOptions(cmd, opts->cfg);
-  cmd->callback([&s, opts] {
+  cmd->callback([&s, opts, demo] {
     applySimShortcuts(s, *opts);
     resolveConfig(s, opts->cfg, "sim");
-    std::printf("FindAnything demo: generating the embedded default scene (seed %llu)\n",
-                static_cast<unsigned long long>(s.sim.seed));
-    const std::filesystem::path out(opts->out);
-    printSummary(sim::writeSyntheticDataset(s.sim, out / "scene"));
-    // Map the scene with its ground-truth poses; instance ids stand in for segment ids until
-    // the segmentation stages land.
-    std::printf("FindAnything demo: mapping the scene (voxel %g m, range %g m)\n", s.map.voxel_size, s.map.far_plane);
-    const auto ds = dataset::openDataset(out / "scene", s.dataset);
-    const auto r = pipeline::buildMap(*ds, s.map);
-    const auto o = pipeline::writeMapOutputs(r, *ds, out / "map");
-    std::printf("%s", fmt::format("  {} frames, integration median {:.1f} ms per frame, {} blocks, {:.2f} MiB\n"
-                                  "  mesh {} vertices, {} triangles -> {}/map/mesh.ply, picture {}/map/mesh.png\n"
-                                  "next: ./build/fa info {}/scene, ./build/fa mesh {}/map/map.famap --out mesh.ply\n",
-                                  r.frames, o.integrate_ms_median, r.map.blockCount(), r.map.memoryBytes() / 1048576.0,
-                                  o.mesh_vertices, o.mesh_triangles, opts->out, opts->out, opts->out, opts->out)
-                          .c_str());
+    const std::filesystem::path out(opts->out), scene = out / "scene";
+    // Generated once: a scene folder written with the same simulator settings is reused.
+    std::string stamp;  // every sim.* field, as text
+    for (const auto& f : s.schema.fields())
+      if (f.key.rfind("sim.", 0) == 0) stamp += f.key + "=" + s.schema.get(f.key) + "\n";
+    const auto stamp_file = scene / ".fa-sim-config";
+    bool reuse = false;
+    if (std::filesystem::exists(scene / "scene.json") && std::filesystem::exists(stamp_file)) {
+      std::ifstream in(stamp_file);
+      const std::string old((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+      reuse = old == stamp;
+    }
+    if (reuse) {
+      std::printf("FindAnything demo: reusing the scene in %s (same simulator settings)\n", scene.string().c_str());
+    } else {
+      std::printf("FindAnything demo: generating the embedded default scene (seed %llu)\n",
+                  static_cast<unsigned long long>(s.sim.seed));
+      printSummary(sim::writeSyntheticDataset(s.sim, scene));
+      writeFileAtomic(stamp_file, stamp);
+    }
+    const auto report = pipeline::runSemanticDemo(scene, out, s.map, s.semantic, *demo);
+    // The short summary.
+    std::printf("\n%s", fmt::format("{:<22} {:>7} {:>7}\n", "run (findanything)", "mAcc", "f-mIoU").c_str());
+    std::printf("%s", fmt::format("{:<22} {:>7.2f} {:>7.2f}\n", "full fusion", report["semantic"]["mAcc"].get<double>(),
+                                  report["semantic"]["fmIoU"].get<double>()).c_str());
+    if (report.contains("ablations"))
+      for (const auto& [name, j] : report["ablations"].items())
+        std::printf("%s", fmt::format("{:<22} {:>7.2f} {:>7.2f}\n", name, j["mAcc"].get<double>(), j["fmIoU"].get<double>()).c_str());
+    std::printf("\nstage medians (ms per frame):");
+    for (const auto& [stage, j] : report["timing_ms"].items()) std::printf(" %s %.2f", stage.c_str(), j["median"].get<double>());
+    std::printf("\n\n");
+    for (const auto& q : report["queries"]) {
+      const auto& t = q["top"][0];
+      std::printf("%s", fmt::format("query {:<20} top-1: segment {} score {:.3f}, GT {} in {}\n", "\"" + q["text"].get<std::string>() + "\"",
+                                    t["segment"].get<std::uint32_t>(), t["score"].get<double>(), t["gt_class"].get<std::string>(),
+                                    t["gt_room"].get<std::string>()).c_str());
+    }
+    std::printf("\nwrote %s/report.json, report.md, query_*.png / .ply, map/ (map.famap, segments.fasegs, mesh.ply, "
+                "mesh.png, render.png)\nnext: ./build/fa query %s/map \"sofa\" --png sofa.png\n",
+                opts->out.c_str(), opts->out.c_str());
   });
 }
 

@@ -40,6 +40,8 @@ int main(int argc, char** argv) {
   fa::app::registerDemo(app, settings);
   fa::app::registerBench(app, settings);
   fa::app::registerMap(app, settings);
+  fa::app::registerQuery(app, settings);
+  fa::app::registerEval(app, settings);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

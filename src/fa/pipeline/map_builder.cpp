@@ -1,15 +1,20 @@
 #include "fa/pipeline/map_builder.hpp"
 
 #include <algorithm>
-
 #include <chrono>
+#include <fstream>
 
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/core/progress.hpp"
+#include "fa/dataset/ground_truth.hpp"
+#include "fa/features/encoders.hpp"
 #include "fa/map/mesher.hpp"
+#include "fa/segments/segmenters.hpp"
 #include "fa/viz/mesh_render.hpp"
 
 namespace fa::pipeline {
@@ -20,16 +25,63 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts) {
-  MapBuildResult r{map::OccupancyMap(cfg)};
+namespace {
+
+class Stopwatch {
+ public:
+  Stopwatch() : t0_(std::chrono::steady_clock::now()) {}
+  /// Milliseconds since the last lap (or construction).
+  double lap() {
+    const auto t = std::chrono::steady_clock::now();
+    const double ms = std::chrono::duration<double, std::milli>(t - t0_).count();
+    t0_ = t;
+    return ms;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point t0_;
+};
+
+}  // namespace
+
+MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts,
+                        const SemanticConfig& sem) {
+  const bool gt_ids = opts.segmenter == "gt", no_ids = opts.segmenter == "none";
+  const bool tracked = !gt_ids && !no_ids;
+  if (gt_ids && !ds.hasInstances())
+    throw std::invalid_argument(fmt::format("segmenter 'gt' needs a dataset with instance images ({} has none)", ds.format()));
+  const auto gt = dataset::openGroundTruth(ds);
+  std::unique_ptr<segments::Segmenter> segmenter;
+  if (tracked) segmenter = segments::makeSegmenter(opts.segmenter, sem.sim_segmenter, sem.graph_segmenter, gt ? &gt->tables() : nullptr);
+  const auto encoder = features::makeImageEncoder(opts.encoder, sem.sim_encoder, gt ? &gt->tables() : nullptr);
+  if (encoder->dim() > 0 && no_ids)
+    throw std::invalid_argument("an image encoder needs segments: choose a segmenter other than 'none'");
+  MapBuildResult r{map::OccupancyMap(cfg), features::SegmentTable(encoder->dim(), sem.fusion)};
+  r.segmenter = opts.segmenter;
+  r.encoder = opts.encoder;
+  if (opts.dense_baseline) {
+    if (encoder->dim() == 0) throw std::invalid_argument("the dense baseline needs an image encoder");
+    r.dense = std::make_unique<features::DenseFeatureMap>(encoder->dim(), cfg.voxel_size, opts.dense);
+  }
+  segments::SegmentTracker tracker(sem.tracking);
   const std::size_t every = std::max<std::size_t>(1, opts.every);
   std::size_t total = (ds.size() + every - 1) / every;
   if (opts.max_frames) total = std::min(total, opts.max_frames);
   Progress bar("map", total);
+  // Per-frame buffers, kept across frames.
   RgbdFrame frame;
-  cv::Mat ids;
+  dataset::FrameLabels labels;
+  cv::Mat ids, map_ids;
+  segments::MaskSet masks;
+  features::PatchFeatures patches;
   Vec3 down_sum = Vec3::Zero();
-  const bool use_ids = opts.instance_segments && ds.hasInstances();
+  const bool need_labels = (segmenter && segmenter->needsGroundTruth()) || encoder->needsGroundTruth();
+  if (need_labels && !gt)
+    throw std::invalid_argument(fmt::format("the sim backends read ground-truth labels, and {} has none: use --segmenter graph "
+                                            "--encoder none on data without labels",
+                                            ds.root().string()));
+  auto& T = r.timing_ms;
+  const int geometry_every = std::max(1, sem.fusion.geometry_every);
   for (std::size_t k = 0; k < total; ++k) {
     const std::size_t i = k * every;
     ds.load(i, frame);
@@ -37,15 +89,67 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       ++r.skipped_no_pose;
       continue;
     }
-    if (use_ids) ids = ds.loadInstances(i);
+    const Transform& T_KC = *frame.T_WC;
+    if (need_labels) gt->load(i, labels);
+    Stopwatch sw;
+    const cv::Mat* segment_image = nullptr;
+    if (gt_ids) {
+      ids = ds.loadInstances(i);
+      segment_image = &ids;
+    } else if (tracked) {
+      r.map.lookupSegments(frame.depth, ds.camera(), T_KC, map_ids);
+      T["render_ids"].push_back(sw.lap());
+      segments::SegmenterInput sin{&frame.colour, &frame.depth, need_labels ? &labels : nullptr, i};
+      segmenter->segment(sin, masks);
+      T["segment"].push_back(sw.lap());
+      const auto ts = tracker.track(masks, frame.depth, map_ids, r.segments.nextId(), ids);
+      T["track"].push_back(sw.lap());
+      r.masks += std::size_t(ts.masks_kept);
+      r.new_ids += std::size_t(ts.new_ids);
+      segment_image = &ids;
+      if (encoder->dim() > 0) {
+        features::EncoderInput ein{&frame.colour, &frame.depth, need_labels ? &labels : nullptr, i};
+        encoder->encode(ein, patches);
+        T["encode"].push_back(sw.lap());
+      }
+      r.segments.fuse(ids, patches, int(i));  // with dim 0: pixel counts only
+      T["fuse"].push_back(sw.lap());
+    }
     r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
-        frame.depth, opts.colour ? &frame.colour : nullptr, use_ids ? &ids : nullptr, ds.camera(), *frame.T_WC)));
-    r.last_T_KC = *frame.T_WC;
-    down_sum += frame.T_WC->linear().col(1);  // camera y points down in OpenCV axes
+        frame.depth, opts.colour ? &frame.colour : nullptr, segment_image, ds.camera(), T_KC)));
+    T["integrate"].push_back(sw.lap());
+    if (tracked && (r.frames + 1) % std::size_t(geometry_every) == 0) {
+      r.segments.updateGeometry(r.map);
+      T["geometry"].push_back(sw.lap());
+    }
+    if (r.dense) {
+      r.dense->fuse(frame.depth, ds.camera(), T_KC, patches, r.map);
+      T["dense_fuse"].push_back(sw.lap());
+    }
+    r.last_T_KC = T_KC;
+    r.poses_T_KC.push_back(T_KC);
+    down_sum += T_KC.linear().col(1);  // camera y points down in OpenCV axes
     ++r.frames;
     if (opts.progress) bar.update(k + 1);
   }
   if (opts.progress) bar.finish();
+  if (gt_ids) {
+    // The dataset's instance ids are the segments: a table of ids (no features).
+    map::RenderOutput unused;
+    r.map.forEachBlock([&](const map::BlockView& b) {
+      const int n = b.cells_per_edge;
+      for (int z = 0; z < n; ++z)
+        for (int y = 0; y < n; ++y)
+          for (int x = 0; x < n; ++x) {
+            const auto d = b.cell(x, y, z);
+            if (d.segment != map::kNoId && d.segment != map::kNotMapped && r.segments.row(d.segment) < 0) {
+              cv::Mat one(1, 1, CV_32SC1, cv::Scalar(int(d.segment)));
+              r.segments.fuse(one, features::PatchFeatures{}, 0);
+            }
+          }
+    });
+  }
+  r.segments.updateGeometry(r.map);
   if (down_sum.norm() > 0) r.up_K = -down_sum.normalized();
   return r;
 }
@@ -54,34 +158,49 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
 
 namespace fa::pipeline {
 
+namespace {
+/// A stable, distinct colour per segment id (for pictures).
+cv::Vec3b idColour(std::uint32_t id) {
+  std::uint64_t h = id * 0x9E3779B97F4A7C15ULL;
+  h ^= h >> 29;
+  return {std::uint8_t(64 + (h & 0xBF)), std::uint8_t(64 + ((h >> 8) & 0xBF)), std::uint8_t(64 + ((h >> 16) & 0xBF))};
+}
+}  // namespace
+
 MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out) {
   std::filesystem::create_directories(out);
   const auto& cfg = r.map.config();
   r.map.save(out / "map.famap");
+  r.segments.save(out / "segments.fasegs");
   const auto mesh = map::extractMesh(r.map);
   map::writeMeshPly(mesh, out / "mesh.ply");
   viz::writeMeshOverviewPng(mesh, r.up_K, out / "mesh.png");
   MapOutputs o;
   o.mesh_vertices = mesh.vertices_K.size();
   o.mesh_triangles = mesh.triangles.size();
-  std::vector<double> total;
-  for (const auto& st : r.stats) total.push_back(st.total_ms);
-  o.integrate_ms_median = median(total);
+  o.integrate_ms_median = median(r.timing_ms.count("integrate") ? r.timing_ms.at("integrate") : std::vector<double>{});
   if (r.frames) {
     map::RenderOutput view;
     const auto t0 = std::chrono::steady_clock::now();
     r.map.render(ds.camera(), r.last_T_KC, view);
     o.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    cv::Mat d8, dcol, both;
+    cv::Mat d8, dcol, seg(view.segments.size(), CV_8UC3, cv::Scalar(0, 0, 0)), both;
     view.depth.convertTo(d8, CV_8U, 255.0 / cfg.far_plane);
     cv::applyColorMap(d8, dcol, cv::COLORMAP_TURBO);
     dcol.setTo(cv::Scalar(0, 0, 0), view.depth == 0);
-    cv::hconcat(view.colour, dcol, both);
+    for (int v = 0; v < seg.rows; ++v)
+      for (int u = 0; u < seg.cols; ++u) {
+        const auto id = std::uint32_t(view.segments.at<std::int32_t>(v, u));
+        if (id != map::kNoId && id != map::kNotMapped) seg.at<cv::Vec3b>(v, u) = idColour(id);
+      }
+    cv::hconcat(std::vector<cv::Mat>{view.colour, dcol, seg}, both);
     writeImage(out / "render.png", both);
   }
   nlohmann::json j;
   j["dataset"] = ds.root().string();
   j["format"] = ds.format();
+  j["segmenter"] = r.segmenter;
+  j["encoder"] = r.encoder;
   j["frames_integrated"] = r.frames;
   j["frames_without_pose"] = r.skipped_no_pose;
   j["width"] = ds.camera().width;
@@ -90,15 +209,42 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   j["far_plane_m"] = cfg.far_plane;
   j["threads"] = cfg.threads;
   j["integrate_ms_median"] = o.integrate_ms_median;
+  for (const auto& [stage, ms] : r.timing_ms) j["timing_ms"][stage]["median"] = median(ms);
   j["render_ms"] = o.render_ms;
   j["blocks"] = r.map.blockCount();
   j["nodes"] = r.map.nodeCount();
   j["map_bytes"] = r.map.memoryBytes();
+  j["segments"] = r.segments.size();
+  j["segment_table_bytes"] = r.segments.memoryBytes();
   j["mesh_vertices"] = o.mesh_vertices;
   j["mesh_triangles"] = o.mesh_triangles;
   j["up_K"] = {r.up_K.x(), r.up_K.y(), r.up_K.z()};
+  const Transform& T = r.last_T_KC;
+  j["last_T_KC"] = std::vector<double>(T.matrix().data(), T.matrix().data() + 16);  // column-major 4x4
   writeFileAtomic(out / "map.json", j.dump(2) + "\n");
   return o;
+}
+
+LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::is_directory(dir_or_file) ? dir_or_file : dir_or_file.parent_path();
+  const fs::path map_file = fs::is_directory(dir_or_file) ? dir / "map.famap" : dir_or_file;
+  LoadedMap out{map::OccupancyMap::load(map_file), features::SegmentTable::load(dir / "segments.fasegs")};
+  const fs::path info = dir / "map.json";
+  if (fs::exists(info)) {
+    std::ifstream in(info);
+    const auto j = nlohmann::json::parse(in, nullptr, false);
+    if (j.is_discarded()) throw InputError(info, "not valid JSON");
+    if (j.contains("up_K") && j["up_K"].size() == 3)
+      out.up_K = Vec3(j["up_K"][0].get<double>(), j["up_K"][1].get<double>(), j["up_K"][2].get<double>());
+    out.encoder = j.value("encoder", "");
+    if (j.contains("last_T_KC") && j["last_T_KC"].size() == 16) {
+      Mat4 M;
+      for (int k = 0; k < 16; ++k) M.data()[k] = j["last_T_KC"][std::size_t(k)].get<double>();
+      out.last_T_KC = fromMatrix(M);
+    }
+  }
+  return out;
 }
 
 }  // namespace fa::pipeline

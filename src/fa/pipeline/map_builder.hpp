@@ -1,33 +1,72 @@
 #pragma once
-// The mapping job over a dataset: every frame's depth (with colour and, when the dataset has
-// them, ground-truth instance ids as segment ids) integrated with the dataset's poses into
-// one occupancy submap anchored at the world origin (K = W).
+// The mapping job over a dataset, per frame (system.md steps 3-5, ground-truth poses):
+//   1. render the map's segment ids into the view (id lookup from the current depth, before
+//      integration): R_t
+//   2. class-agnostic masks E_t from the segmenter
+//   3. segment tracking in image space: R_t + E_t -> the per-pixel id image K_t
+//   4. dense features F_t from the image encoder, fused per segment (equation (1))
+//   5. depth + colour + K_t integrated into the occupancy submap (anchored at the world
+//      origin, K = W)
+// Segmenter "gt" skips 1-3 and integrates the dataset's instance ids as K_t; "none" maps
+// geometry only.
 #include <filesystem>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
 #include <vector>
 
 #include "fa/dataset/dataset.hpp"
+#include "fa/features/dense_feature_map.hpp"
+#include "fa/features/segment_table.hpp"
+#include "fa/features/sim_encoder.hpp"
 #include "fa/map/occupancy_map.hpp"
+#include "fa/segments/graph_segmenter.hpp"
+#include "fa/segments/sim_segmenter.hpp"
+#include "fa/segments/tracker.hpp"
 
 namespace fa::pipeline {
+
+/// The configuration sections of the semantic stages.
+struct SemanticConfig {
+  segments::SimSegmenterConfig sim_segmenter;
+  segments::GraphSegmenterConfig graph_segmenter;
+  segments::TrackerConfig tracking;
+  features::SimEncoderConfig sim_encoder;
+  features::FusionConfig fusion;
+};
 
 struct MapBuildOptions {
   std::size_t max_frames = 0;  ///< 0 = every frame
   std::size_t every = 1;       ///< use every n-th frame
   bool colour = true;
-  bool instance_segments = true;  ///< integrate the dataset's instance ids as segment ids
-  bool progress = true;           ///< frames done, rate and ETA on stderr
+  std::string segmenter = "gt";  ///< gt (the dataset's instance ids), sim, graph or none
+  std::string encoder = "none";  ///< sim or none
+  bool dense_baseline = false;   ///< also fuse one feature per voxel (the RayFronts-style baseline)
+  features::DenseFeatureConfig dense;
+  bool progress = true;          ///< frames done, rate and ETA on stderr
 };
 
 struct MapBuildResult {
   map::OccupancyMap map;
+  features::SegmentTable segments;
+  std::unique_ptr<features::DenseFeatureMap> dense;  ///< with MapBuildOptions::dense_baseline
+  std::string segmenter, encoder;
   std::size_t frames = 0, skipped_no_pose = 0;
   std::vector<map::IntegrationStats> stats;  ///< per integrated frame
+  /// Per-frame milliseconds of each stage: render_ids, segment, track, encode, fuse,
+  /// integrate, geometry (segment statistics refresh), dense_fuse.
+  std::map<std::string, std::vector<double>> timing_ms;
+  std::size_t masks = 0, new_ids = 0;        ///< totals over the sequence
   Vec3 up_K = Vec3::UnitZ();                 ///< world up in K, estimated from the camera poses
   Transform last_T_KC = Transform::Identity();  ///< pose of the last integrated frame
+  std::vector<Transform> poses_T_KC;         ///< every integrated frame's pose
 };
 
-/// Throws fa::InputError (naming the file) on unreadable frames.
-MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts = {});
+/// Throws fa::InputError (naming the file) on unreadable frames, std::invalid_argument for
+/// an unknown backend or one the dataset cannot feed (sim backends need ground truth).
+MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts = {},
+                        const SemanticConfig& sem = {});
 
 struct MapOutputs {
   double integrate_ms_median = 0, render_ms = 0;
@@ -35,9 +74,22 @@ struct MapOutputs {
 };
 
 /// Writes what a user looks at after mapping, into `out` (created): map.famap (the map),
-/// mesh.ply (marching cubes with colour and segment ids), mesh.png (a picture of the mesh),
-/// render.png (the map ray-cast from the last mapped pose: colour | depth) and map.json.
+/// segments.fasegs (the segment table), mesh.ply (marching cubes with colour and segment
+/// ids), mesh.png (a picture of the mesh), render.png (the map ray-cast from the last mapped
+/// pose: colour | depth | segments) and map.json.
 MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out);
+
+/// A saved map folder: the octree, the segment table and map.json's up direction.
+struct LoadedMap {
+  map::OccupancyMap map;
+  features::SegmentTable segments;
+  Vec3 up_K = Vec3::UnitZ();
+  std::string encoder;  ///< the encoder the features came from
+  std::optional<Transform> last_T_KC;
+};
+/// Loads map.famap, segments.fasegs and map.json from a folder written by writeMapOutputs
+/// (or map.famap itself, with the others beside it). Throws fa::InputError naming the file.
+LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file);
 
 /// Median of a list (0 for an empty list).
 double median(std::vector<double> v);

@@ -1,0 +1,141 @@
+// fa query MAP "text": the segments that best match a natural-language query.
+// fa eval MAP --gt DATASET: 3-D semantic accuracy under either published protocol.
+#include <cstdio>
+#include <fstream>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "app.hpp"
+#include "fa/core/error.hpp"
+#include "fa/core/image_io.hpp"
+#include "fa/eval/map_eval.hpp"
+#include "fa/features/encoders.hpp"
+#include "fa/map/mesher.hpp"
+#include "fa/query/query.hpp"
+#include "fa/viz/mesh_render.hpp"
+
+namespace fa::app {
+namespace {
+
+struct QueryOptions {
+  ConfigOptions cfg;
+  std::string map, text, png, ply, json_file, templates = "imagenet";
+  std::size_t top = 5;
+  bool json = false;
+};
+
+std::vector<std::string> queryTemplates(const std::string& which) {
+  if (which == "imagenet") return eval::imagenetTemplates();
+  if (which == "photo") return {eval::kFindAnythingPrompt};
+  if (which == "none") return {"{}"};
+  throw InputError("--templates " + which, "expected imagenet (CLIP's 80), photo (\"a photo of a {}.\") or none");
+}
+
+nlohmann::json hitJson(const query::Hit& h) {
+  nlohmann::json j;
+  j["segment"] = h.segment.id;
+  j["score"] = h.score;
+  j["voxels"] = h.segment.voxels;
+  j["centroid"] = {h.segment.centroid_K.x(), h.segment.centroid_K.y(), h.segment.centroid_K.z()};
+  if (!h.segment.box_K.isEmpty()) {
+    j["bbox_min"] = {h.segment.box_K.min().x(), h.segment.box_K.min().y(), h.segment.box_K.min().z()};
+    j["bbox_max"] = {h.segment.box_K.max().x(), h.segment.box_K.max().y(), h.segment.box_K.max().z()};
+  }
+  j["pixels"] = h.segment.pixels;
+  return j;
+}
+
+void runQuery(Settings& s, const QueryOptions& o) {
+  resolveConfig(s, o.cfg, "");
+  const auto m = pipeline::loadMapFolder(o.map);
+  if (m.segments.dim() == 0)
+    throw InputError(o.map, "this map has no features (it was built with --encoder none): nothing to query");
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr);
+  const auto q = query::embedQuery(*text, o.text, queryTemplates(o.templates));
+  const auto act = query::activations(m.segments, q);
+  const auto hits = query::topK(m.segments, act, o.top);
+  nlohmann::json j;
+  j["text"] = o.text;
+  j["map"] = o.map;
+  j["templates"] = o.templates;
+  for (const auto& h : hits) j["top"].push_back(hitJson(h));
+  if (!o.png.empty() || !o.ply.empty()) {
+    const auto mesh = query::activationMesh(map::extractMesh(m.map), m.segments, act);
+    if (!o.ply.empty()) map::writeMeshPly(mesh, o.ply);
+    if (!o.png.empty()) viz::writeMeshOverviewPng(mesh, m.up_K, o.png);
+  }
+  if (!o.json_file.empty()) writeFileAtomic(o.json_file, j.dump(2) + "\n");
+  if (o.json) {
+    std::printf("%s\n", j.dump(2).c_str());
+    return;
+  }
+  std::printf("query \"%s\": %zu of %zu segments shown\n", o.text.c_str(), hits.size(), m.segments.size());
+  std::printf("  rank  segment   score  voxels  centroid (m)\n");
+  for (std::size_t k = 0; k < hits.size(); ++k) {
+    const auto& h = hits[k];
+    std::printf("  %4zu  %7u  %6.3f  %6u  (%.2f, %.2f, %.2f)\n", k + 1, h.segment.id, h.score, h.segment.voxels,
+                h.segment.centroid_K.x(), h.segment.centroid_K.y(), h.segment.centroid_K.z());
+  }
+  if (!o.png.empty()) std::printf("  activation picture: %s\n", o.png.c_str());
+  if (!o.ply.empty()) std::printf("  activation mesh: %s\n", o.ply.c_str());
+}
+
+struct EvalOptions {
+  ConfigOptions cfg;
+  std::string map, gt, protocol = "findanything", json_file, prompt = eval::kFindAnythingPrompt;
+};
+
+void runEval(Settings& s, const EvalOptions& o) {
+  resolveConfig(s, o.cfg, "");
+  if (o.protocol != "findanything" && o.protocol != "rayfronts")
+    throw InputError("--protocol " + o.protocol, "expected findanything or rayfronts");
+  const auto m = pipeline::loadMapFolder(o.map);
+  if (m.segments.dim() == 0) throw InputError(o.map, "this map has no features (built with --encoder none)");
+  const auto gt = eval::datasetGroundTruth(o.gt, m.map.voxelSize());
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr);
+  eval::MapEvalOptions opt;
+  opt.protocol = o.protocol;
+  opt.prompt = o.prompt;
+  const auto ct = eval::classText(gt, *text, opt);
+  const auto ev = eval::evaluateSegmentMap(m.map, m.segments, gt, ct, opt, o.gt);
+  const auto& res = ev.result;
+  std::printf("%s", fmt::format("protocol {}: mAcc {:.2f}, f-mIoU {:.2f}, mIoU {:.2f}, acc {:.2f} ({} {} counted; "
+                                "{} predicted points, {} without a segment left out)\n",
+                                res.protocol, res.mAcc, res.fmIoU, res.mIoU, res.acc, res.units,
+                                o.protocol == "findanything" ? "mesh vertices" : "GT voxels", ev.predicted, ev.unlabelled)
+                        .c_str());
+  std::printf("%s\n", res.toMarkdownTable().c_str());
+  if (!o.json_file.empty()) writeFileAtomic(o.json_file, ev.toJson().dump(2) + "\n");
+}
+
+}  // namespace
+
+void registerQuery(CLI::App& app, Settings& s) {
+  auto o = std::make_shared<QueryOptions>();
+  auto* cmd = app.add_subcommand("query", "rank the segments of a saved map by similarity to a text query");
+  cmd->add_option("map", o->map, "map folder written by fa map (or its map.famap)")->required();
+  cmd->add_option("text", o->text, "the query, e.g. \"fire extinguisher\"")->required();
+  cmd->add_option("--top", o->top, "number of segments to list")->capture_default_str();
+  cmd->add_option("--templates", o->templates, "prompt templates: imagenet (CLIP's 80), photo or none")->capture_default_str();
+  cmd->add_flag("--json", o->json, "print JSON instead of a table");
+  cmd->add_option("--json-file", o->json_file, "also write the JSON to this file");
+  cmd->add_option("--png", o->png, "write a picture of the map coloured by activation (heat map)");
+  cmd->add_option("--ply", o->ply, "write the mesh coloured by activation");
+  addConfigOptions(cmd, o->cfg);
+  cmd->callback([&s, o] { runQuery(s, *o); });
+}
+
+void registerEval(CLI::App& app, Settings& s) {
+  auto o = std::make_shared<EvalOptions>();
+  auto* cmd = app.add_subcommand("eval", "3-D semantic accuracy of a saved map against a dataset's ground truth");
+  cmd->add_option("map", o->map, "map folder written by fa map")->required();
+  cmd->add_option("--gt", o->gt, "dataset folder with ground truth (synthetic scene or replica-sem)")->required();
+  cmd->add_option("--protocol", o->protocol, "findanything (FindAnything's released eval) or rayfronts")->capture_default_str();
+  cmd->add_option("--prompt", o->prompt, "findanything protocol: the class prompt template")->capture_default_str();
+  cmd->add_option("--json", o->json_file, "write the result (mAcc, fmIoU, mIoU, acc, protocol, per_class) to this file");
+  addConfigOptions(cmd, o->cfg);
+  cmd->callback([&s, o] { runEval(s, *o); });
+}
+
+}  // namespace fa::app

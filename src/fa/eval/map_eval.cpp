@@ -1,0 +1,118 @@
+#include "fa/eval/map_eval.hpp"
+
+#include <stdexcept>
+
+#include "fa/core/error.hpp"
+#include "fa/dataset/dataset.hpp"
+#include "fa/map/mesher.hpp"
+
+namespace fa::eval {
+
+LabelledPoints datasetGroundTruth(const std::filesystem::path& dir, double voxel_size) {
+  if (std::filesystem::exists(dir / "gt_points.ply")) return syntheticGroundTruth(dir);
+  BackProjectOptions o;
+  o.voxel_size = voxel_size;
+  return backProjectGroundTruth(dir, o);
+}
+
+FeatureMatrix classText(const LabelledPoints& gt, features::TextEncoder& text, const MapEvalOptions& opt) {
+  const auto templates = opt.protocol == "rayfronts" ? imagenetTemplates() : std::vector<std::string>{opt.prompt};
+  return embedClasses(gt.class_names, templates, [&](const std::string& s) { return text.embed(s); });
+}
+
+namespace {
+
+SemanticResult run(const SegmentedPoints& pred, const LabelledPoints& gt, const FeatureMatrix& class_text,
+                   const MapEvalOptions& opt, double voxel_size, const std::string& scene) {
+  if (opt.protocol == "findanything") return evaluateFindAnything(pred, gt, class_text, {}, scene);
+  if (opt.protocol == "rayfronts") {
+    const auto gt_voxels = voxeliseMajority(gt, voxel_size, rayFrontsIgnoredClasses());
+    return evaluateRayFronts(pred, gt_voxels, class_text, {}, scene);
+  }
+  throw std::invalid_argument("unknown protocol '" + opt.protocol + "' (valid: findanything, rayfronts)");
+}
+
+}  // namespace
+
+nlohmann::json MapEvalResult::toJson() const {
+  auto j = result.toJson(true);
+  j["predicted"] = predicted;
+  j["unlabelled"] = unlabelled;
+  return j;
+}
+
+MapEvalResult evaluateSegmentMap(const map::OccupancyMap& map, const features::SegmentTable& table,
+                                 const LabelledPoints& gt, const FeatureMatrix& class_text, const MapEvalOptions& opt,
+                                 const std::string& scene) {
+  if (table.dim() == 0) throw std::invalid_argument("the map has no features (built with --encoder none): nothing to evaluate");
+  SegmentedPoints pred;
+  MapEvalResult out;
+  pred.segment_features = table.featureMatrix();
+  auto add = [&](const Eigen::Vector3f& p, std::int32_t row) {
+    if (row < 0) {
+      ++out.unlabelled;
+      return;
+    }
+    pred.xyz.push_back(p);
+    pred.segment.push_back(row);
+    ++out.predicted;
+  };
+  auto rowOf = [&](std::uint32_t id) -> std::int32_t {
+    if (id == map::kNoId || id == map::kNotMapped) return -1;
+    const int r = table.row(id);
+    return r < 0 || table.segments()[std::size_t(r)].pixels <= 0 ? -1 : r;
+  };
+  if (opt.protocol == "findanything") {
+    const auto mesh = map::extractMesh(map);
+    for (std::size_t i = 0; i < mesh.vertices_K.size(); ++i) add(mesh.vertices_K[i], rowOf(mesh.segments[i]));
+  } else {
+    const double v = map.voxelSize(), half = map.config().map_size / 2.0;
+    map.forEachBlock([&](const map::BlockView& b) {
+      const int n = b.cells_per_edge, e = 1 << b.scale;
+      for (int z = 0; z < n; ++z)
+        for (int y = 0; y < n; ++y)
+          for (int x = 0; x < n; ++x) {
+            const auto d = b.cell(x, y, z);
+            if (!d.weight || d.occupancy <= map.config().occupied_threshold) continue;
+            // Every finest voxel of a coarse cell is a predicted voxel.
+            for (int k = 0; k < e * e * e; ++k) {
+              const Eigen::Vector3d c =
+                  (b.coord.cast<double>() * map::kBlockSize + Eigen::Vector3d(x * e + k % e, y * e + (k / e) % e, z * e + k / (e * e)) +
+                   Eigen::Vector3d::Constant(0.5 - half)) * v;
+              add(c.cast<float>(), rowOf(d.segment));
+            }
+          }
+    });
+  }
+  out.result = run(pred, gt, class_text, opt, map.voxelSize(), scene);
+  return out;
+}
+
+MapEvalResult evaluateDenseMap(const features::DenseFeatureMap& dense, const map::OccupancyMap& map,
+                               const LabelledPoints& gt, const FeatureMatrix& class_text, const MapEvalOptions& opt,
+                               const std::string& scene) {
+  SegmentedPoints pred;
+  MapEvalResult out;
+  pred.segment_features = dense.featureMatrix();
+  if (opt.protocol == "findanything") {
+    const auto mesh = map::extractMesh(map);
+    for (const auto& p : mesh.vertices_K) {
+      const int r = dense.rowNear(p.cast<double>());
+      if (r < 0) {
+        ++out.unlabelled;
+        continue;
+      }
+      pred.xyz.push_back(p);
+      pred.segment.push_back(r);
+    }
+  } else {
+    pred.xyz = toPointList(dense.centres());
+    pred.segment.resize(pred.xyz.size());
+    for (std::size_t i = 0; i < pred.segment.size(); ++i) pred.segment[i] = std::int32_t(i);
+  }
+  out.predicted = pred.xyz.size();
+  out.result = run(pred, gt, class_text, opt, map.voxelSize(), scene);
+  return out;
+}
+
+}  // namespace fa::eval
