@@ -411,3 +411,26 @@ TEST(OccupancyMap, MeanPyramidIsTheMeanOfObservedChildren) {
 
 }  // namespace
 }  // namespace fa::map
+
+namespace fa::map {
+namespace {
+
+// The bounded render on two threads: the workers read the caller's bound image.
+TEST(OccupancyMap, TwoThreadRenderEqualsReference) {
+  const auto& s = seq();
+  MapConfig cfg;
+  cfg.threads = 2;
+  OccupancyMap map(cfg);
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  integrateSequence(map, depth, colour, ids, T_WC);
+  RenderOutput fast, ref;
+  map.render(s.cam, T_WC, fast);
+  map.renderReference(s.cam, T_WC, ref);
+  EXPECT_EQ(cv::countNonZero(fast.depth != ref.depth), 0);
+  EXPECT_EQ(cv::countNonZero(fast.segments != ref.segments), 0);
+  EXPECT_GT(cv::countNonZero(fast.depth > 0), 1000);
+}
+
+}  // namespace
+}  // namespace fa::map

@@ -300,7 +300,11 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
   const Eigen::Matrix3d R = T_KC.linear();
   const Vec3 o = T_KC.translation();
   const double near = m.cfg.near_plane, far = m.cfg.far_plane;
-  thread_local cv::Mat bound;  // kept between calls: one image per thread that renders
+  // Kept between calls, one image per calling thread. The workers below must read the
+  // caller's image through this reference: naming a thread_local inside the parallel body
+  // would give each worker its own (empty) instance.
+  thread_local cv::Mat bound_storage;
+  cv::Mat& bound = bound_storage;
   if (bounded) surfaceBounds(m, cam, T_KC, bound);
   const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
   auto rows = [&](int r0, int r1) {
