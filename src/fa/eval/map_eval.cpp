@@ -1,5 +1,6 @@
 #include "fa/eval/map_eval.hpp"
 
+#include <cmath>
 #include <stdexcept>
 
 #include "fa/core/error.hpp"
@@ -66,22 +67,12 @@ MapEvalResult evaluateSegmentMap(const map::OccupancyMap& map, const features::S
     const auto mesh = map::extractMesh(map);
     for (std::size_t i = 0; i < mesh.vertices_K.size(); ++i) add(mesh.vertices_K[i], rowOf(mesh.segments[i]));
   } else {
-    const double v = map.voxelSize(), half = map.config().map_size / 2.0;
-    map.forEachBlock([&](const map::BlockView& b) {
-      const int n = b.cells_per_edge, e = 1 << b.scale;
-      for (int z = 0; z < n; ++z)
-        for (int y = 0; y < n; ++y)
-          for (int x = 0; x < n; ++x) {
-            const auto d = b.cell(x, y, z);
-            if (!d.weight || d.occupancy <= map.config().occupied_threshold) continue;
-            // Every finest voxel of a coarse cell is a predicted voxel.
-            for (int k = 0; k < e * e * e; ++k) {
-              const Eigen::Vector3d c =
-                  (b.coord.cast<double>() * map::kBlockSize + Eigen::Vector3d(x * e + k % e, y * e + (k / e) % e, z * e + k / (e * e)) +
-                   Eigen::Vector3d::Constant(0.5 - half)) * v;
-              add(c.cast<float>(), rowOf(d.segment));
-            }
-          }
+    // Every finest voxel of a coarse cell is a predicted voxel.
+    const double v = map.voxelSize();
+    map.forEachOccupiedCell([&](const Vec3& lo, double edge, const map::VoxelData& d) {
+      const int e = int(std::lround(edge / v));
+      for (int k = 0; k < e * e * e; ++k)
+        add((lo + (Vec3(k % e, (k / e) % e, k / (e * e)) + Vec3::Constant(0.5)) * v).cast<float>(), rowOf(d.segment));
     });
   }
   out.result = run(pred, gt, class_text, opt, map.voxelSize(), scene);

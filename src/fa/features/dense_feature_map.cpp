@@ -4,16 +4,6 @@
 #include <cmath>
 
 namespace fa::features {
-namespace {
-constexpr int kBias = 1 << 20;  // voxel indices are packed as 21-bit unsigned fields
-std::uint64_t pack(int x, int y, int z) {
-  return (std::uint64_t(std::uint32_t(x + kBias) & 0x1FFFFF) << 42) | (std::uint64_t(std::uint32_t(y + kBias) & 0x1FFFFF) << 21) |
-         std::uint64_t(std::uint32_t(z + kBias) & 0x1FFFFF);
-}
-Eigen::Vector3i unpack(std::uint64_t k) {
-  return {int((k >> 42) & 0x1FFFFF) - kBias, int((k >> 21) & 0x1FFFFF) - kBias, int(k & 0x1FFFFF) - kBias};
-}
-}  // namespace
 
 DenseFeatureMap::DenseFeatureMap(int dim, double voxel_size, const DenseFeatureConfig& cfg)
     : dim_(dim), v_(voxel_size), cfg_(cfg) {}
@@ -34,7 +24,7 @@ void DenseFeatureMap::fuse(const cv::Mat& depth, const PinholeCamera& cam, const
       if (!(z >= near && z <= far)) continue;
       const Vec3 p = T_KC * cam.backProject(u, v, z);
       if (map.state(p) != map::Occupancy::Occupied) continue;
-      const auto key = pack(int(std::floor(p.x() / v_)), int(std::floor(p.y() / v_)), int(std::floor(p.z() / v_)));
+      const auto key = packVoxelKey(Eigen::Vector3i(int(std::floor(p.x() / v_)), int(std::floor(p.y() / v_)), int(std::floor(p.z() / v_))));
       auto [it, inserted] = row_of_.try_emplace(key, std::uint32_t(count_.size()));
       const std::size_t row = it->second;
       if (inserted) {
@@ -64,13 +54,13 @@ void DenseFeatureMap::fuse(const cv::Mat& depth, const PinholeCamera& cam, const
 
 int DenseFeatureMap::rowNear(const Vec3& p) const {
   const Eigen::Vector3i c(int(std::floor(p.x() / v_)), int(std::floor(p.y() / v_)), int(std::floor(p.z() / v_)));
-  if (const auto it = row_of_.find(pack(c.x(), c.y(), c.z())); it != row_of_.end()) return int(it->second);
+  if (const auto it = row_of_.find(packVoxelKey(c)); it != row_of_.end()) return int(it->second);
   int best = -1;
   double best_d = 1e300;
   for (int dz = -1; dz <= 1; ++dz)
     for (int dy = -1; dy <= 1; ++dy)
       for (int dx = -1; dx <= 1; ++dx) {
-        const auto it = row_of_.find(pack(c.x() + dx, c.y() + dy, c.z() + dz));
+        const auto it = row_of_.find(packVoxelKey(c + Eigen::Vector3i(dx, dy, dz)));
         if (it == row_of_.end()) continue;
         const double d = ((Eigen::Vector3d(c.x() + dx, c.y() + dy, c.z() + dz) + Eigen::Vector3d::Constant(0.5)) * v_ - p).squaredNorm();
         if (d < best_d) best_d = d, best = int(it->second);
@@ -81,7 +71,7 @@ int DenseFeatureMap::rowNear(const Vec3& p) const {
 std::vector<Eigen::Vector3d> DenseFeatureMap::centres() const {
   std::vector<Eigen::Vector3d> out;
   out.reserve(keys_.size());
-  for (auto k : keys_) out.push_back((unpack(k).cast<double>() + Eigen::Vector3d::Constant(0.5)) * v_);
+  for (auto k : keys_) out.push_back((unpackVoxelKey(k).cast<double>() + Eigen::Vector3d::Constant(0.5)) * v_);
   return out;
 }
 

@@ -17,6 +17,7 @@
 #include <tsl/robin_map.h>
 
 #include "fa/core/camera.hpp"
+#include "fa/core/voxel_key.hpp"
 #include "fa/features/encoder.hpp"
 #include "fa/map/occupancy_map.hpp"
 
@@ -29,17 +30,6 @@ struct DenseFeatureConfig {
 
 class DenseFeatureMap {
  public:
-  /// Mixes every bit of a packed voxel key: with the identity hash, robin_map's power-of-two
-  /// buckets see only z, probe chains explode and the table grows without bound.
-  struct KeyHash {
-    std::size_t operator()(std::uint64_t k) const noexcept {
-      k ^= k >> 33;
-      k *= 0xFF51AFD7ED558CCDULL;
-      k ^= k >> 33;
-      k *= 0xC4CEB9FE1A85EC53ULL;
-      return std::size_t(k ^ (k >> 33));
-    }
-  };
   DenseFeatureMap(int dim, double voxel_size, const DenseFeatureConfig& cfg = {});
   /// Fuses one frame (depth CV_32FC1 metres, registered to the features' image).
   void fuse(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC, const PatchFeatures& F,
@@ -57,7 +47,7 @@ class DenseFeatureMap {
   int dim_;
   double v_;
   DenseFeatureConfig cfg_;
-  tsl::robin_map<std::uint64_t, std::uint32_t, KeyHash> row_of_;
+  tsl::robin_map<std::uint64_t, std::uint32_t, VoxelKeyHash> row_of_;
   std::vector<std::uint64_t> keys_;
   std::vector<std::uint32_t> count_;
   static constexpr std::size_t kChunk = 4096;  ///< voxels per feature chunk

@@ -169,25 +169,17 @@ FusionStats SegmentTable::fuse(const cv::Mat& K, const PatchFeatures& F, int fra
 void SegmentTable::updateGeometry(const map::OccupancyMap& map) {
   std::vector<Vec3> sums(info_.size(), Vec3::Zero());
   for (auto& s : info_) s.voxels = 0, s.box_K.setEmpty();
-  const double v = map.voxelSize(), half = map.config().map_size / 2.0;
-  const float occupied = map.config().occupied_threshold;
-  map.forEachBlock([&](const map::BlockView& b) {
-    const int n = b.cells_per_edge, e = 1 << b.scale;
-    for (int z = 0; z < n; ++z)
-      for (int y = 0; y < n; ++y)
-        for (int x = 0; x < n; ++x) {
-          const map::VoxelData d = b.cell(x, y, z);
-          if (!d.weight || d.occupancy <= occupied || d.segment == map::kNoId || d.segment == map::kNotMapped) continue;
-          const int r = row(d.segment);
-          if (r < 0) continue;
-          const Vec3 lo = (b.coord.cast<double>() * map::kBlockSize + Vec3(x, y, z) * e - Vec3::Constant(half)) * v;
-          const double count = double(e) * e * e;
-          SegmentInfo& s = info_[std::size_t(r)];
-          s.voxels += std::uint32_t(count);
-          sums[std::size_t(r)] += count * (lo + Vec3::Constant(0.5 * e * v));
-          s.box_K.extend(lo);
-          s.box_K.extend(lo + Vec3::Constant(e * v));
-        }
+  map.forEachOccupiedCell([&](const Vec3& lo, double edge, const map::VoxelData& d) {
+    if (d.segment == map::kNoId || d.segment == map::kNotMapped) return;
+    const int r = row(d.segment);
+    if (r < 0) return;
+    const int e = 1 << d.scale;
+    const double count = double(e) * e * e;  // finest voxels in the cell
+    SegmentInfo& s = info_[std::size_t(r)];
+    s.voxels += std::uint32_t(count);
+    sums[std::size_t(r)] += count * (lo + Vec3::Constant(0.5 * edge));
+    s.box_K.extend(lo);
+    s.box_K.extend(lo + Vec3::Constant(edge));
   });
   for (std::size_t r = 0; r < info_.size(); ++r)
     info_[r].centroid_K = info_[r].voxels ? Vec3(sums[r] / double(info_[r].voxels)) : Vec3::Zero();

@@ -8,6 +8,7 @@
 
 #include <tsl/robin_map.h>
 
+#include "fa/core/voxel_key.hpp"
 #include "fa/map/depth_pyramid.hpp"
 #include "fa/map/occupancy_map.hpp"
 
@@ -95,18 +96,8 @@ inline std::uint64_t blockKey(const Eigen::Vector3i& c) {
          std::uint64_t(std::uint32_t(c.z()));
 }
 
-/// Mixes all bits of a block key: std::hash<uint64_t> is the identity, and the hash map's
-/// power-of-two buckets would then see only the packed z coordinate (long probe chains).
-struct BlockKeyHash {
-  std::size_t operator()(std::uint64_t k) const noexcept {
-    k ^= k >> 33;
-    k *= 0xFF51AFD7ED558CCDULL;
-    k ^= k >> 33;
-    k *= 0xC4CEB9FE1A85EC53ULL;
-    k ^= k >> 33;
-    return std::size_t(k);
-  }
-};
+/// Block keys are hashed with every bit mixed (see voxel_key.hpp).
+using BlockKeyHash = VoxelKeyHash;
 
 struct OccupancyMap::Impl {
   MapConfig cfg;

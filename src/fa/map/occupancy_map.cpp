@@ -477,6 +477,33 @@ float OccupancyMap::maxOccupancy(const Eigen::AlignedBox3d& box) const {
   return best;
 }
 
+void OccupancyMap::forEachOccupiedCell(const std::function<void(const Vec3&, double, const VoxelData&)>& f) const {
+  const Impl& m = *impl_;
+  const float occupied = m.cfg.occupied_threshold;
+  for (const Block& b : m.blocks) {
+    if (!b.alive || b.max_field <= 0) continue;  // no occupied cell inside
+    const int n = cellsPerEdge(b.scale), e = 1 << b.scale;
+    const Vec3 lo = m.voxelCorner(b.coord * kBlockSize);
+    const double edge = e * m.v;
+    for (int z = 0, i = 0; z < n; ++z)
+      for (int y = 0; y < n; ++y)
+        for (int x = 0; x < n; ++x, ++i) {
+          const Cell& c = b.cells[std::size_t(i)];
+          if (!c.weight || occOf(c) <= occupied) continue;
+          VoxelData d;
+          d.occupancy = d.mean_occupancy = occOf(c);
+          d.weight = c.weight;
+          d.observed = c.observed;
+          d.scale = b.scale;
+          if (!b.ids.empty()) {
+            d.segment = b.ids[std::size_t(i)];
+            d.b = b.rgb[3 * std::size_t(i)], d.g = b.rgb[3 * std::size_t(i) + 1], d.r = b.rgb[3 * std::size_t(i) + 2];
+          }
+          f(lo + Vec3(x, y, z) * edge, edge, d);
+        }
+  }
+}
+
 void OccupancyMap::forEachBlock(const std::function<void(const BlockView&)>& f) const {
   const Impl& m = *impl_;
   for (const Block& b : m.blocks) {

@@ -152,6 +152,10 @@ class OccupancyMap {
   /// Bytes held by the map (pools, blocks with their cells and attributes, the hash).
   std::size_t memoryBytes() const;
   void forEachBlock(const std::function<void(const BlockView&)>& f) const;
+  /// Every occupied cell (observed, mean log-odds above occupied_threshold) of every block:
+  /// its min corner in K (m), its edge (m) and its data. Reads the cells in place (no
+  /// per-cell std::function), for segment statistics and evaluation.
+  void forEachOccupiedCell(const std::function<void(const Vec3& lo_K, double edge, const VoxelData&)>& f) const;
   /// Octree invariants (child min >= parent min, child max <= parent max, observed iff all
   /// children observed, blocks are leaves with a parent, hash consistent with the tree).
   /// Returns the violations found, empty when the map is consistent.

@@ -10,6 +10,7 @@
 #include <tsl/robin_map.h>
 
 #include "fa/core/image_io.hpp"
+#include "fa/core/voxel_key.hpp"
 #include "fa/dataset/ground_truth.hpp"
 #include "fa/eval/map_eval.hpp"
 #include "fa/features/encoders.hpp"
@@ -50,7 +51,7 @@ class GtLookup {
       for (int dz = -1; dz <= 1; ++dz)
         for (int dy = -1; dy <= 1; ++dy)
           for (int dx = -1; dx <= 1; ++dx) {
-            const auto it = cells_.find(pack(c + Eigen::Vector3i(dx, dy, dz)));
+            const auto it = cells_.find(packVoxelKey(c + Eigen::Vector3i(dx, dy, dz)));
             if (it == cells_.end()) continue;
             for (auto i : it->second) {
               const double d = (gt_.xyz[i].cast<double>() - p).squaredNorm();
@@ -69,31 +70,19 @@ class GtLookup {
   Eigen::Vector3i cell(const Vec3& p) const {
     return {int(std::floor(p.x() / v_)), int(std::floor(p.y() / v_)), int(std::floor(p.z() / v_))};
   }
-  static std::uint64_t pack(const Eigen::Vector3i& c) {
-    return (std::uint64_t(std::uint32_t(c.x() + (1 << 20)) & 0x1FFFFF) << 42) |
-           (std::uint64_t(std::uint32_t(c.y() + (1 << 20)) & 0x1FFFFF) << 21) | std::uint64_t(std::uint32_t(c.z() + (1 << 20)) & 0x1FFFFF);
-  }
-  std::uint64_t key(const Vec3& p) const { return pack(cell(p)); }
+  std::uint64_t key(const Vec3& p) const { return packVoxelKey(cell(p)); }
   const eval::LabelledPoints& gt_;
   double v_;
-  tsl::robin_map<std::uint64_t, std::vector<std::uint32_t>, features::DenseFeatureMap::KeyHash> cells_;
+  tsl::robin_map<std::uint64_t, std::vector<std::uint32_t>, VoxelKeyHash> cells_;
 };
 
 /// Occupied voxel centres of the given segment ids.
 std::map<std::uint32_t, std::vector<Vec3>> segmentVoxels(const map::OccupancyMap& m, const std::vector<std::uint32_t>& ids) {
   std::map<std::uint32_t, std::vector<Vec3>> out;
   for (auto id : ids) out[id];
-  const double v = m.voxelSize(), half = m.config().map_size / 2.0;
-  m.forEachBlock([&](const map::BlockView& b) {
-    const int n = b.cells_per_edge, e = 1 << b.scale;
-    for (int z = 0; z < n; ++z)
-      for (int y = 0; y < n; ++y)
-        for (int x = 0; x < n; ++x) {
-          const auto d = b.cell(x, y, z);
-          const auto it = out.find(d.segment);
-          if (it == out.end() || !d.weight || d.occupancy <= m.config().occupied_threshold) continue;
-          it->second.push_back((b.coord.cast<double>() * map::kBlockSize + Vec3(x, y, z) * e + Vec3::Constant(0.5 * e - half)) * v);
-        }
+  m.forEachOccupiedCell([&](const Vec3& lo, double edge, const map::VoxelData& d) {
+    const auto it = out.find(d.segment);
+    if (it != out.end()) it->second.push_back(lo + Vec3::Constant(0.5 * edge));
   });
   return out;
 }
