@@ -16,9 +16,8 @@
 
 namespace fa::map {
 namespace {
-// What a block without surface attributes reads: no id, no votes.
+// What a block without surface attributes reads: no id.
 const std::array<std::uint32_t, 512> kZeroIds{};
-const std::array<std::uint8_t, 512> kZeroVotes{};
 }  // namespace
 
 void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC,
@@ -82,7 +81,6 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
       std::uint64_t cached_key = ~std::uint64_t(0);
       const Cell* cells = nullptr;
       const std::uint32_t* cell_ids = kZeroIds.data();
-      const std::uint8_t* cell_votes = kZeroVotes.data();
       int s = 0, ny = 8, nz = 64;
       for (u = 0; u < depth.cols; ++u) {
         const int x = X[std::size_t(u)], y = Y[std::size_t(u)], z = Z[std::size_t(u)];
@@ -100,7 +98,6 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
             cells = b.cells.data();
             s = b.scale, ny = cellsPerEdge(s), nz = ny * ny;
             cell_ids = b.ids.empty() ? kZeroIds.data() : b.ids.data();
-            cell_votes = b.votes.empty() ? kZeroVotes.data() : b.votes.data();
           }
         }
         if (!cells) {  // not in a block: free or unknown space, no surface here yet
@@ -108,8 +105,11 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
           continue;
         }
         const std::size_t i = std::size_t(((x & 7) >> s) + ny * ((y & 7) >> s) + nz * ((z & 7) >> s));
-        const std::uint32_t id = cell_votes[i] ? cell_ids[i] : kNoId;
-        out[u] = cells[i].weight ? id : kNotMapped;
+        // No vote check: the integrator keeps votes > 0 exactly where ids != kNoId
+        // (checkInvariants tests it). Selecting with a mask, not a branch: whether the cell
+        // is observed varies unpredictably from pixel to pixel.
+        const std::uint32_t observed = 0u - std::uint32_t(cells[i].weight != 0);
+        out[u] = (cell_ids[i] & observed) | (kNotMapped & ~observed);
       }
     }
   };

@@ -557,6 +557,12 @@ std::vector<std::string> OccupancyMap::checkInvariants() const {
         bool all = true;
         for (const Cell& cell : b.cells) all = all && cell.observed;
         if (all != b.observed) err(fmt::format("block {} observed flag {} but cells say {}", ci, b.observed, all));
+        // The id lookup relies on it: a cell has votes exactly when it has an id.
+        for (std::size_t i = 0; i < b.ids.size(); ++i)
+          if ((b.votes[i] > 0) != (b.ids[i] != kNoId)) {
+            err(fmt::format("block {} cell {}: id {} with {} votes", ci, i, b.ids[i], b.votes[i]));
+            break;
+          }
       } else {
         const Node& ch = m.nodes[std::size_t(ci)];
         if (ch.parent != ni) err(fmt::format("node {} has parent {}, expected {}", ci, ch.parent, ni));

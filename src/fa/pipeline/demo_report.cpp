@@ -205,7 +205,9 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
       md += fmt::format("| {} | {:.2f} | {:.2f} | {} |\n", name, j["mAcc"].get<double>(), j["fmIoU"].get<double>(),
                         j.contains("feature_bytes") ? fmt::format("{:.2f} MiB", j["feature_bytes"].get<double>() / 1048576.0) : "");
   md += "\n| stage | median ms per frame |\n|---|---:|\n";
-  for (const auto& [stage, j] : report["timing_ms"].items()) md += fmt::format("| {} | {:.2f} |\n", stage, j["median"].get<double>());
+  for (const auto& [stage, j] : report["timing_ms"].items())
+    md += fmt::format("| {}{} | {:.2f} |\n", stage, stage == "geometry" ? fmt::format(" (every {}th frame)", sem.fusion.geometry_every) : "",
+                      j["median"].get<double>());
   md += "\n## Queries\n";
   for (const auto& q : report["queries"]) {
     md += fmt::format("\n### \"{}\" ({})\n\n| rank | segment | score | GT class | GT room |\n|---|---:|---:|---|---|\n",
