@@ -99,8 +99,8 @@ IntegrationBenchResult runIntegrationBench(const dataset::Dataset& ds, const map
   if (opts.peer == BenchPeer::Octomap) {
     octomap.emplace(OctomapPeerConfig{cfg.voxel_size, cfg.far_plane, false});
     octomap_discrete.emplace(OctomapPeerConfig{cfg.voxel_size, cfg.far_plane, true});
-    r.octomap = MethodTimes{octomap->name()};
-    r.octomap_discrete = MethodTimes{octomap_discrete->name()};
+    r.octomap.emplace().name = octomap->name();
+    r.octomap_discrete.emplace().name = octomap_discrete->name();
   }
 
   RgbdFrame frame;

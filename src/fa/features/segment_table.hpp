@@ -74,6 +74,12 @@ class SegmentTable {
   /// image size = K's size). With dim 0 (or empty F) only pixel counts are kept.
   FusionStats fuse(const cv::Mat& K, const PatchFeatures& F, int frame);
 
+  /// Adds a segment without features or pixels (e.g. ids that come from ground truth);
+  /// nothing when the id is already there.
+  void insert(std::uint32_t id, int frame) {
+    if (row(id) < 0) addSegment(id, frame);
+  }
+
   /// Refreshes voxel count, centroid and box of every segment from the map's occupied cells.
   void updateGeometry(const map::OccupancyMap& map);
 

@@ -251,7 +251,6 @@ TEST(OccupancyMap, SegmentLookupReadsTheIntegratedIds) {
 }
 
 TEST(OccupancyMap, CollisionBoxQuery) {
-  const auto& s = seq();
   OccupancyMap map;
   cv::Mat depth, colour, ids;
   Transform T_WC;

@@ -56,7 +56,9 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
   const auto encoder = features::makeImageEncoder(opts.encoder, sem.sim_encoder, gt ? &gt->tables() : nullptr);
   if (encoder->dim() > 0 && no_ids)
     throw std::invalid_argument("an image encoder needs segments: choose a segmenter other than 'none'");
-  MapBuildResult r{map::OccupancyMap(cfg), features::SegmentTable(encoder->dim(), sem.fusion)};
+  MapBuildResult r;
+  r.map = map::OccupancyMap(cfg);
+  r.segments = features::SegmentTable(encoder->dim(), sem.fusion);
   r.segmenter = opts.segmenter;
   r.encoder = opts.encoder;
   if (opts.dense_baseline) {
@@ -135,18 +137,8 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
   if (opts.progress) bar.finish();
   if (gt_ids) {
     // The dataset's instance ids are the segments: a table of ids (no features).
-    map::RenderOutput unused;
-    r.map.forEachBlock([&](const map::BlockView& b) {
-      const int n = b.cells_per_edge;
-      for (int z = 0; z < n; ++z)
-        for (int y = 0; y < n; ++y)
-          for (int x = 0; x < n; ++x) {
-            const auto d = b.cell(x, y, z);
-            if (d.segment != map::kNoId && d.segment != map::kNotMapped && r.segments.row(d.segment) < 0) {
-              cv::Mat one(1, 1, CV_32SC1, cv::Scalar(int(d.segment)));
-              r.segments.fuse(one, features::PatchFeatures{}, 0);
-            }
-          }
+    r.map.forEachOccupiedCell([&](const Vec3&, double, const map::VoxelData& d) {
+      if (d.segment != map::kNoId && d.segment != map::kNotMapped) r.segments.insert(d.segment, 0);
     });
   }
   r.segments.updateGeometry(r.map);
@@ -229,7 +221,9 @@ LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file) {
   namespace fs = std::filesystem;
   const fs::path dir = fs::is_directory(dir_or_file) ? dir_or_file : dir_or_file.parent_path();
   const fs::path map_file = fs::is_directory(dir_or_file) ? dir / "map.famap" : dir_or_file;
-  LoadedMap out{map::OccupancyMap::load(map_file), features::SegmentTable::load(dir / "segments.fasegs")};
+  LoadedMap out;
+  out.map = map::OccupancyMap::load(map_file);
+  out.segments = features::SegmentTable::load(dir / "segments.fasegs");
   const fs::path info = dir / "map.json";
   if (fs::exists(info)) {
     std::ifstream in(info);
