@@ -23,6 +23,7 @@ find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev)
+find_package(ZLIB REQUIRED)  # gzip-compressed CLIP merges file (Debian zlib1g-dev)
 find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian libnanoflann-dev, header-only)
 
 # Root of the shared, read-only data (../shared/data from the project root).
@@ -37,7 +38,7 @@ add_library(findanything ${FA_LIB_SOURCES})
 target_include_directories(findanything PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
-  spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json)
+  spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_include_directories(findanything PRIVATE ${OCTOMAP_INCLUDE_DIRS})
 target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann)
 # Reported by the benchmarks (fa bench).

@@ -20,6 +20,7 @@ PACKAGES=(
   robin-map-dev          # tsl::robin_map: the O(1) block hash beside the octree
   liboctomap-dev         # OctoMap, the side-by-side baseline of fa bench integrate
   libnanoflann-dev       # k-d tree (nearest neighbours) of the semantic evaluation
+  zlib1g-dev             # reads CLIP's gzip-compressed BPE merges
 )
 
 missing=()

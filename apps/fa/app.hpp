@@ -59,5 +59,6 @@ void registerBench(CLI::App& app, Settings& s);
 void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
 void registerQuery(CLI::App& app, Settings& s);  // fa query
 void registerEval(CLI::App& app, Settings& s);   // fa eval
+void registerTokenize(CLI::App& app);            // fa tokenize
 
 }  // namespace fa::app

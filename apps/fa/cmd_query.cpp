@@ -10,6 +10,7 @@
 #include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/eval/map_eval.hpp"
+#include "fa/features/clip_tokenizer.hpp"
 #include "fa/features/encoders.hpp"
 #include "fa/map/mesher.hpp"
 #include "fa/query/query.hpp"
@@ -124,6 +125,26 @@ void registerQuery(CLI::App& app, Settings& s) {
   cmd->add_option("--ply", o->ply, "write the mesh coloured by activation");
   addConfigOptions(cmd, o->cfg);
   cmd->callback([&s, o] { runQuery(s, *o); });
+}
+
+void registerTokenize(CLI::App& app) {
+  struct Options {
+    std::string vocab;
+    std::vector<std::string> texts;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("tokenize", "CLIP token ids of texts, one line each (start and end tokens included)");
+  cmd->add_option("--vocab", o->vocab, "CLIP's BPE merges file (bpe_simple_vocab_16e6.txt.gz)")->required();
+  cmd->add_option("texts", o->texts, "texts to tokenize")->required();
+  cmd->callback([o] {
+    const features::ClipTokenizer tok(o->vocab);
+    for (const auto& t : o->texts) {
+      const auto ids = tok.tokenize(t);
+      std::string line;
+      for (std::size_t i = 0; i < ids.size(); ++i) line += (i ? " " : "") + std::to_string(ids[i]);
+      std::printf("%s\n", line.c_str());
+    }
+  });
 }
 
 void registerEval(CLI::App& app, Settings& s) {
