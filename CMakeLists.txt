@@ -23,6 +23,7 @@ find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev)
+find_package(Torch REQUIRED)  # the clip backend's TorchScript models (Debian libtorch-dev 1.13)
 find_package(ZLIB REQUIRED)  # gzip-compressed CLIP merges file (Debian zlib1g-dev)
 find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian libnanoflann-dev, header-only)
 
@@ -40,7 +41,7 @@ target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_include_directories(findanything PRIVATE ${OCTOMAP_INCLUDE_DIRS})
-target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann)
+target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann ${TORCH_LIBRARIES})
 # Reported by the benchmarks (fa bench).
 target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 

@@ -21,6 +21,8 @@ PACKAGES=(
   liboctomap-dev         # OctoMap, the side-by-side baseline of fa bench integrate
   libnanoflann-dev       # k-d tree (nearest neighbours) of the semantic evaluation
   zlib1g-dev             # reads CLIP's gzip-compressed BPE merges
+  libtorch-dev           # TorchScript models of the clip backend (libtorch 1.13, CPU)
+  libopenblas0-pthread   # a fast BLAS for libtorch (Debian's default reference BLAS is 10x slower)
 )
 
 missing=()

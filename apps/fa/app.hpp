@@ -31,6 +31,7 @@ struct Settings {
     schema.section("tracking", semantic.tracking);
     schema.section("sim_encoder", semantic.sim_encoder);
     schema.section("fusion", semantic.fusion);
+    schema.section("clip", semantic.clip);
   }
   Settings(const Settings&) = delete;
 };
@@ -60,5 +61,6 @@ void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
 void registerQuery(CLI::App& app, Settings& s);  // fa query
 void registerEval(CLI::App& app, Settings& s);   // fa eval
 void registerTokenize(CLI::App& app);            // fa tokenize
+void registerModels(CLI::App& app);              // fa models tiny
 
 }  // namespace fa::app

@@ -52,7 +52,7 @@ void runQuery(Settings& s, const QueryOptions& o) {
   const auto m = pipeline::loadMapFolder(o.map);
   if (m.segments.dim() == 0)
     throw InputError(o.map, "this map has no features (it was built with --encoder none): nothing to query");
-  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr);
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
   const auto q = query::embedQuery(*text, o.text, queryTemplates(o.templates));
   const auto act = query::activations(m.segments, q);
   const auto hits = query::topK(m.segments, act, o.top);
@@ -94,7 +94,7 @@ void runEval(Settings& s, const EvalOptions& o) {
   const auto m = pipeline::loadMapFolder(o.map);
   if (m.segments.dim() == 0) throw InputError(o.map, "this map has no features (built with --encoder none)");
   const auto gt = eval::datasetGroundTruth(o.gt, m.map.voxelSize());
-  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr);
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
   eval::MapEvalOptions opt;
   opt.protocol = o.protocol;
   opt.prompt = o.prompt;
@@ -144,6 +144,30 @@ void registerTokenize(CLI::App& app) {
       for (std::size_t i = 0; i < ids.size(); ++i) line += (i ? " " : "") + std::to_string(ids[i]);
       std::printf("%s\n", line.c_str());
     }
+  });
+}
+
+void registerModels(CLI::App& app) {
+  struct Options {
+    std::string dir, vocab;
+    int dim = 32;
+  };
+  auto o = std::make_shared<Options>();
+  auto* models = app.add_subcommand("models", "model files for the real backends");
+  models->require_subcommand(1);
+  auto* tiny = models->add_subcommand("tiny", "write tiny random models that meet the clip contracts (no weights needed)");
+  tiny->add_option("dir", o->dir, "output folder")->required();
+  tiny->add_option("--dim", o->dim, "feature dimension")->capture_default_str();
+  tiny->add_option("--vocab", o->vocab, "CLIP's BPE merges file to copy beside them (the text encoder needs it)");
+  tiny->callback([o] {
+    features::writeTinyClipModels(o->dir, o->dim);
+    if (!o->vocab.empty()) {
+      if (!std::filesystem::exists(o->vocab)) throw InputError(o->vocab, "BPE merges file not found");
+      std::filesystem::copy_file(o->vocab, std::filesystem::path(o->dir) / std::filesystem::path(o->vocab).filename(),
+                                 std::filesystem::copy_options::overwrite_existing);
+    }
+    std::printf("wrote %s/clip_image.pt and clip_text.pt (dimension %d)%s\n", o->dir.c_str(), o->dim,
+                o->vocab.empty() ? "; copy bpe_simple_vocab_16e6.txt.gz there for the text encoder" : "");
   });
 }
 

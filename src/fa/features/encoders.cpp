@@ -11,12 +11,13 @@
 
 namespace fa::features {
 
-std::vector<std::string> imageEncoderNames() { return {"sim", "none"}; }
-std::vector<std::string> textEncoderNames() { return {"sim"}; }
+std::vector<std::string> imageEncoderNames() { return {"sim", "clip", "none"}; }
+std::vector<std::string> textEncoderNames() { return {"sim", "clip"}; }
 
 std::unique_ptr<ImageEncoder> makeImageEncoder(const std::string& name, const SimEncoderConfig& sim,
-                                               const dataset::GroundTruthTables* gt) {
+                                               const dataset::GroundTruthTables* gt, const ClipConfig& clip) {
   if (name == "none") return std::make_unique<NoneImageEncoder>();
+  if (name == "clip") return makeClipImageEncoder(clip);
   if (name == "sim") {
     if (!gt)
       throw std::invalid_argument(
@@ -29,8 +30,9 @@ std::unique_ptr<ImageEncoder> makeImageEncoder(const std::string& name, const Si
 }
 
 std::unique_ptr<TextEncoder> makeTextEncoder(const std::string& name, const SimEncoderConfig& sim,
-                                             const dataset::GroundTruthTables* gt) {
+                                             const dataset::GroundTruthTables* gt, const ClipConfig& clip) {
   if (name == "sim") return std::make_unique<SimTextEncoder>(sim, gt);
+  if (name == "clip") return makeClipTextEncoder(clip);
   if (name == "none")
     throw std::invalid_argument(fmt::format("encoder 'none' has no text encoder: it makes no features to query "
                                             "(valid text encoders: {})",

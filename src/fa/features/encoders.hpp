@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "fa/dataset/ground_truth.hpp"
+#include "fa/features/clip_encoder.hpp"
 #include "fa/features/encoder.hpp"
 #include "fa/features/sim_encoder.hpp"
 
@@ -21,13 +22,13 @@ std::vector<std::string> textEncoderNames();
 /// uses). Throws std::invalid_argument for an unknown name (listing the valid ones) or for
 /// "sim" without ground truth.
 std::unique_ptr<ImageEncoder> makeImageEncoder(const std::string& name, const SimEncoderConfig& sim,
-                                               const dataset::GroundTruthTables* gt);
+                                               const dataset::GroundTruthTables* gt, const ClipConfig& clip = {});
 
 /// The text encoder matching image encoder `name`. "sim" uses `gt` (optional) to know the
 /// dataset's class, part and room names. Throws std::invalid_argument for "none" (it has no
 /// text side) and for unknown names.
 std::unique_ptr<TextEncoder> makeTextEncoder(const std::string& name, const SimEncoderConfig& sim,
-                                             const dataset::GroundTruthTables* gt);
+                                             const dataset::GroundTruthTables* gt, const ClipConfig& clip = {});
 
 /// The names the sim vocabulary knows: the built-in ones plus, with `gt`, the dataset's class,
 /// part ("chair seat") and room-type names; normalised, sorted, unique.

@@ -573,13 +573,14 @@ TEST(NoneEncoder, HasNoTextSideAndUnknownNamesThrow) {
     }
     return std::string("(no exception)");
   };
-  const auto unknown = message([&] { makeImageEncoder("clip", SimEncoderConfig{}, &gt); });
+  const auto unknown = message([&] { makeImageEncoder("dino", SimEncoderConfig{}, &gt); });
+  EXPECT_NE(unknown.find("dino"), std::string::npos) << unknown;
   EXPECT_NE(unknown.find("clip"), std::string::npos) << unknown;
   EXPECT_NE(unknown.find("sim"), std::string::npos) << unknown;
   EXPECT_NE(unknown.find("none"), std::string::npos) << unknown;
   const auto none_text = message([&] { makeTextEncoder("none", SimEncoderConfig{}, &gt); });
   EXPECT_NE(none_text.find("sim"), std::string::npos) << none_text;
-  EXPECT_NE(message([&] { makeTextEncoder("clip", SimEncoderConfig{}, &gt); }).find("valid"), std::string::npos);
+  EXPECT_NE(message([&] { makeTextEncoder("dino", SimEncoderConfig{}, &gt); }).find("valid"), std::string::npos);
   EXPECT_NE(message([&] { makeImageEncoder("sim", SimEncoderConfig{}, nullptr); }).find("ground-truth"),
             std::string::npos);
   EXPECT_EQ(makeImageEncoder("sim", SimEncoderConfig{}, &gt)->dim(), 768);

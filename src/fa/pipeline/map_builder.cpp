@@ -53,7 +53,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
   const auto gt = dataset::openGroundTruth(ds);
   std::unique_ptr<segments::Segmenter> segmenter;
   if (tracked) segmenter = segments::makeSegmenter(opts.segmenter, sem.sim_segmenter, sem.graph_segmenter, gt ? &gt->tables() : nullptr);
-  const auto encoder = features::makeImageEncoder(opts.encoder, sem.sim_encoder, gt ? &gt->tables() : nullptr);
+  const auto encoder = features::makeImageEncoder(opts.encoder, sem.sim_encoder, gt ? &gt->tables() : nullptr, sem.clip);
   if (encoder->dim() > 0 && no_ids)
     throw std::invalid_argument("an image encoder needs segments: choose a segmenter other than 'none'");
   MapBuildResult r;

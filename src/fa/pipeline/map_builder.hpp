@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "fa/dataset/dataset.hpp"
+#include "fa/features/clip_encoder.hpp"
 #include "fa/features/dense_feature_map.hpp"
 #include "fa/features/segment_table.hpp"
 #include "fa/features/sim_encoder.hpp"
@@ -34,6 +35,7 @@ struct SemanticConfig {
   segments::TrackerConfig tracking;
   features::SimEncoderConfig sim_encoder;
   features::FusionConfig fusion;
+  features::ClipConfig clip;
 };
 
 struct MapBuildOptions {
@@ -41,7 +43,7 @@ struct MapBuildOptions {
   std::size_t every = 1;       ///< use every n-th frame
   bool colour = true;
   std::string segmenter = "gt";  ///< gt (the dataset's instance ids), sim, graph or none
-  std::string encoder = "none";  ///< sim or none
+  std::string encoder = "none";  ///< sim, clip (TorchScript models, SemanticConfig::clip) or none
   bool dense_baseline = false;   ///< also fuse one feature per voxel (the RayFronts-style baseline)
   features::DenseFeatureConfig dense;
   bool progress = true;          ///< frames done, rate and ETA on stderr
