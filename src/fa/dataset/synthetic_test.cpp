@@ -1,5 +1,6 @@
 // The synthetic reader reads back exactly what fa sim wrote.
 #include "fa/dataset/synthetic.hpp"
+#include "fa/sim/test_scene.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -17,12 +18,8 @@ namespace {
 using test::TempDir;
 
 sim::SimConfig smallSim() {
-  sim::SimConfig cfg;
-  cfg.width = 128;
-  cfg.height = 96;
-  cfg.frames = 6;
+  auto cfg = sim::test::smallScene(128, 96, 6, 10);
   cfg.depth_noise = "none";
-  cfg.gt_points_per_m2 = 10;
   return cfg;
 }
 

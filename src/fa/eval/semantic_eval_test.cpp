@@ -2,6 +2,7 @@
 // and metrics are worked out by hand below, plus the ground-truth construction (PLY reader,
 // majority voxels, a generated synthetic scene, Replica office0 when the shared data is there).
 #include "fa/eval/semantic_eval.hpp"
+#include "fa/sim/test_scene.hpp"
 
 #include <algorithm>
 #include <array>
@@ -553,12 +554,8 @@ TEST(GroundTruthPoints, VoxeliseByMajorityVote) {
 
 TEST(GroundTruthPoints, GeneratedSyntheticScene) {
   TempDir dir("gt_sim");
-  sim::SimConfig cfg;
-  cfg.width = 96;
-  cfg.height = 72;
-  cfg.frames = 3;
+  auto cfg = sim::test::smallScene(96, 72, 3, 5);
   cfg.depth_noise = "none";
-  cfg.gt_points_per_m2 = 5;
   cfg.stereo = false;
   const auto summary = sim::writeSyntheticDataset(cfg, dir.path(), false);
 

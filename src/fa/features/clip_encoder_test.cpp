@@ -1,5 +1,6 @@
 // The clip backend with tiny TorchScript models the test builds (no weights, no Python).
 #include "fa/features/clip_encoder.hpp"
+#include "fa/sim/test_scene.hpp"
 
 #include <cmath>
 
@@ -92,11 +93,7 @@ TEST(ClipEncoder, MissingOrWrongModelsAreRejectedByName) {
 TEST(ClipEncoder, MapAndQueryWithTinyModels) {
   if (!std::filesystem::exists(kVocab)) GTEST_SKIP() << "../shared/data/clip is absent";
   TempDir dir("clipmap");
-  sim::SimConfig sc;
-  sc.width = 128;
-  sc.height = 96;
-  sc.frames = 8;
-  sc.gt_points_per_m2 = 5;
+  auto sc = sim::test::smallScene(128, 96, 8, 5);
   sim::writeSyntheticDataset(sc, dir / "scene", false);
   const auto t = runFa("models tiny " + quoted(dir / "models") + " --vocab " + quoted(kVocab));
   ASSERT_EQ(t.exit_code, 0) << t.err;

@@ -2,6 +2,7 @@
 // structure (related names, room types, templates), mixtures, parts, context, a slow
 // per-pixel reference of the fast histogram path, a rendered synthetic scene, the factory.
 #include "fa/features/sim_encoder.hpp"
+#include "fa/sim/test_scene.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -481,12 +482,8 @@ TEST(SimEncoder, RejectsMissingOrBadLabels) {
 // over the scene's class prompts matches the dominant class of most clean cells.
 TEST(SimEncoder, ClassifiesCellsOfARenderedSyntheticScene) {
   dataset::test::TempDir dir("sim_encoder");
-  sim::SimConfig sc;
-  sc.width = 160;
-  sc.height = 120;
-  sc.frames = 4;
+  auto sc = sim::test::smallScene(160, 120, 4, 5);
   sc.depth_noise = "none";
-  sc.gt_points_per_m2 = 5;
   sim::writeSyntheticDataset(sc, dir.path(), false);
   const auto ds = dataset::openDataset(dir.path());
   const auto gt = dataset::openGroundTruth(*ds);

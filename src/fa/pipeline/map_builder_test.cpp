@@ -1,5 +1,6 @@
 // fa map / fa mesh end to end on a small synthetic dataset, and their bad-input behaviour.
 #include "fa/pipeline/map_builder.hpp"
+#include "fa/sim/test_scene.hpp"
 
 #include <fstream>
 
@@ -18,11 +19,7 @@ using dataset::test::runFa;
 
 TEST(FaMap, MapsASyntheticSceneAndReexportsTheMesh) {
   TempDir dir("famap");
-  sim::SimConfig cfg;
-  cfg.width = 128;
-  cfg.height = 96;
-  cfg.frames = 12;
-  cfg.gt_points_per_m2 = 5;
+  auto cfg = sim::test::smallScene(128, 96, 12, 5);
   sim::writeSyntheticDataset(cfg, dir / "scene", false);
   const auto r = runFa("map -q " + quoted(dir / "scene") + " --out " + quoted(dir / "map"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -63,11 +60,7 @@ namespace {
 // saved folder later, evaluate it.
 TEST(SemanticPipeline, MapQueryAndEvalASyntheticScene) {
   TempDir dir("fasem");
-  sim::SimConfig cfg;
-  cfg.width = 160;
-  cfg.height = 120;
-  cfg.frames = 40;
-  cfg.gt_points_per_m2 = 50;
+  auto cfg = sim::test::smallScene(160, 120, 40, 50);
   sim::writeSyntheticDataset(cfg, dir / "scene", false);
   const auto r = runFa("map -q " + quoted(dir / "scene") + " --out " + quoted(dir / "map") + " --segmenter sim --encoder sim");
   ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -101,11 +94,7 @@ TEST(SemanticPipeline, MapQueryAndEvalASyntheticScene) {
 // report.json carries every key the demo promises.
 TEST(SemanticPipeline, DemoReportHasEveryKey) {
   TempDir dir("fademo");
-  sim::SimConfig cfg;
-  cfg.width = 128;
-  cfg.height = 96;
-  cfg.frames = 24;
-  cfg.gt_points_per_m2 = 50;
+  auto cfg = sim::test::smallScene(128, 96, 24, 50);
   sim::writeSyntheticDataset(cfg, dir / "scene", false);
   map::MapConfig mc;
   DemoOptions opts;
