@@ -325,12 +325,16 @@ TEST(OccupancyMap, RenderedDepthMatchesTheScene) {
 namespace fa::map {
 namespace {
 
-// The tile-bounded fast path starts each ray at a conservative bound: it must find the same
-// first crossing as marching from the near plane, from poses inside and outside the mapped
-// region (looking at the map from afar and from very close).
-TEST(OccupancyMap, BoundedRenderEqualsReference) {
+// The bounded fast path starts each ray at a conservative per-pixel bound: it must find the
+// same first crossing as marching from the near plane, from poses inside and outside the
+// mapped region, on one thread and on two (the workers read the caller's bound image).
+class BoundedRender : public ::testing::TestWithParam<int> {};
+
+TEST_P(BoundedRender, EqualsReference) {
   const auto& s = seq();
-  OccupancyMap map;
+  MapConfig cfg;
+  cfg.threads = GetParam();
+  OccupancyMap map(cfg);
   cv::Mat depth, colour, ids;
   Transform T_WC;
   integrateSequence(map, depth, colour, ids, T_WC);
@@ -357,6 +361,8 @@ TEST(OccupancyMap, BoundedRenderEqualsReference) {
     EXPECT_LE(differ, hits / 10000);
   }
 }
+
+INSTANTIATE_TEST_SUITE_P(Threads, BoundedRender, ::testing::Values(1, 2));
 
 }  // namespace
 }  // namespace fa::map
@@ -411,25 +417,3 @@ TEST(OccupancyMap, MeanPyramidIsTheMeanOfObservedChildren) {
 }  // namespace
 }  // namespace fa::map
 
-namespace fa::map {
-namespace {
-
-// The bounded render on two threads: the workers read the caller's bound image.
-TEST(OccupancyMap, TwoThreadRenderEqualsReference) {
-  const auto& s = seq();
-  MapConfig cfg;
-  cfg.threads = 2;
-  OccupancyMap map(cfg);
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
-  RenderOutput fast, ref;
-  map.render(s.cam, T_WC, fast);
-  map.renderReference(s.cam, T_WC, ref);
-  EXPECT_EQ(cv::countNonZero(fast.depth != ref.depth), 0);
-  EXPECT_EQ(cv::countNonZero(fast.segments != ref.segments), 0);
-  EXPECT_GT(cv::countNonZero(fast.depth > 0), 1000);
-}
-
-}  // namespace
-}  // namespace fa::map
