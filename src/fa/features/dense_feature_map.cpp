@@ -8,8 +8,8 @@ namespace fa::features {
 DenseFeatureMap::DenseFeatureMap(int dim, double voxel_size, const DenseFeatureConfig& cfg)
     : dim_(dim), v_(voxel_size), cfg_(cfg) {}
 
-float* DenseFeatureMap::mean32(std::size_t row) { return chunks32_[row / kChunk].get() + (row % kChunk) * std::size_t(dim_); }
-Eigen::half* DenseFeatureMap::mean16(std::size_t row) { return chunks16_[row / kChunk].get() + (row % kChunk) * std::size_t(dim_); }
+float* DenseFeatureMap::mean32(std::size_t row) const { return chunks32_[row / kChunk].get() + (row % kChunk) * std::size_t(dim_); }
+Eigen::half* DenseFeatureMap::mean16(std::size_t row) const { return chunks16_[row / kChunk].get() + (row % kChunk) * std::size_t(dim_); }
 
 void DenseFeatureMap::fuse(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC, const PatchFeatures& F,
                            const map::OccupancyMap& map) {
@@ -78,8 +78,7 @@ std::vector<Eigen::Vector3d> DenseFeatureMap::centres() const {
 Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> DenseFeatureMap::featureMatrix() const {
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> M(Eigen::Index(count_.size()), dim_);
   for (std::size_t r = 0; r < count_.size(); ++r) {
-    auto* self = const_cast<DenseFeatureMap*>(this);  // the accessors do not modify
-    for (int i = 0; i < dim_; ++i) M(Eigen::Index(r), i) = cfg_.fp16 ? float(self->mean16(r)[i]) : self->mean32(r)[i];
+    for (int i = 0; i < dim_; ++i) M(Eigen::Index(r), i) = cfg_.fp16 ? float(mean16(r)[i]) : mean32(r)[i];
     const float n = M.row(Eigen::Index(r)).norm();
     if (n > 0) M.row(Eigen::Index(r)) /= n;
   }

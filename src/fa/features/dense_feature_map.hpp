@@ -51,8 +51,8 @@ class DenseFeatureMap {
   std::vector<std::uint64_t> keys_;
   std::vector<std::uint32_t> count_;
   static constexpr std::size_t kChunk = 4096;  ///< voxels per feature chunk
-  float* mean32(std::size_t row);
-  Eigen::half* mean16(std::size_t row);
+  float* mean32(std::size_t row) const;
+  Eigen::half* mean16(std::size_t row) const;
   std::vector<std::unique_ptr<float[]>> chunks32_;
   std::vector<std::unique_ptr<Eigen::half[]>> chunks16_;
 };

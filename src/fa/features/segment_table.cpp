@@ -70,7 +70,8 @@ FusionStats SegmentTable::fuse(const cv::Mat& K, const PatchFeatures& F, int fra
   const int W = K.cols, H = K.rows;
   const int cols = features ? F.cols : 1, rows = features ? F.rows : 1, cells = cols * rows;
   // Patch cell of every pixel column and row (nearest), or the two bilinear neighbours.
-  std::vector<float> wx, wy;  // small (image width / height): bilinear weight of the first neighbour
+  std::vector<float>& wx = wx_;  // bilinear weight of the first neighbour, per column / row
+  std::vector<float>& wy = wy_;
   col_cell_.resize(std::size_t(W));
   row_cell_.resize(std::size_t(H));
   if (bilinear_ && features) {

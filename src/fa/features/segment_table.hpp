@@ -119,7 +119,8 @@ class SegmentTable {
   std::vector<std::uint32_t> slot_rows_;     ///< slot -> row
   std::vector<float> hist_;                  ///< slot x cells: pixel weight of each patch cell
   std::vector<float> sum_, mean_;            ///< dim
-  std::vector<int> col_cell_, row_cell_;     ///< nearest cell of each pixel column / row
+  std::vector<int> col_cell_, row_cell_;     ///< nearest (bilinear: first) cell of each pixel column / row
+  std::vector<float> wx_, wy_;               ///< bilinear weight of that first cell
 };
 
 }  // namespace fa::features

@@ -17,6 +17,19 @@ void growPool(std::vector<T>& pool) {
   if (pool.size() == pool.capacity()) pool.reserve(pool.capacity() + pool.capacity() / 4 + 256);
 }
 
+/// A free slot of a pool: the last one freed, else a new one at the end.
+template <class T>
+std::int32_t takeSlot(std::vector<T>& pool, std::vector<std::int32_t>& free_list) {
+  if (!free_list.empty()) {
+    const std::int32_t i = free_list.back();
+    free_list.pop_back();
+    return i;
+  }
+  growPool(pool);
+  pool.emplace_back();
+  return std::int32_t(pool.size() - 1);
+}
+
 }  // namespace
 
 OccupancyMap::Impl::Impl(const MapConfig& c) : cfg(c), v(c.voxel_size), inv_v(1.0 / c.voxel_size), half(c.map_size / 2) {
@@ -31,16 +44,8 @@ OccupancyMap::Impl::Impl(const MapConfig& c) : cfg(c), v(c.voxel_size), inv_v(1.
 }
 
 std::int32_t OccupancyMap::Impl::newNode(const Eigen::Vector3i& corner, int size, std::int32_t parent) {
-  std::int32_t i;
-  if (!free_nodes.empty()) {
-    i = free_nodes.back();
-    free_nodes.pop_back();
-    nodes[std::size_t(i)] = Node{};
-  } else {
-    i = std::int32_t(nodes.size());
-    growPool(nodes);
-    nodes.emplace_back();
-  }
+  const std::int32_t i = takeSlot(nodes, free_nodes);
+  nodes[std::size_t(i)] = Node{};
   Node& n = nodes[std::size_t(i)];
   n.corner = corner;
   n.size = size;
@@ -51,15 +56,7 @@ std::int32_t OccupancyMap::Impl::newNode(const Eigen::Vector3i& corner, int size
 
 std::int32_t OccupancyMap::Impl::newBlock(const Eigen::Vector3i& coord, std::int32_t parent, const Cell& init,
                                           int scale) {
-  std::int32_t i;
-  if (!free_blocks.empty()) {
-    i = free_blocks.back();
-    free_blocks.pop_back();
-  } else {
-    i = std::int32_t(blocks.size());
-    growPool(blocks);
-    blocks.emplace_back();
-  }
+  const std::int32_t i = takeSlot(blocks, free_blocks);  // a reused block keeps its arrays' capacity
   Block& b = blocks[std::size_t(i)];
   b.coord = coord;
   b.parent = parent;
