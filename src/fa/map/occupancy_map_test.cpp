@@ -364,6 +364,47 @@ TEST_P(BoundedRender, EqualsReference) {
 
 INSTANTIATE_TEST_SUITE_P(Threads, BoundedRender, ::testing::Values(1, 2));
 
+// An independent reference for both: march each ray in steps of 1/16 voxel through the public
+// point query and stop at the first observed cell with positive log-odds. The ray cast must
+// find the same cell (its id) and a depth within one cell of where the march entered it.
+TEST(OccupancyMap, RenderAgreesWithAFineMarchThroughPointQueries) {
+  const auto& s = seq();
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  integrateSequence(map, depth, colour, ids, T_WC);
+  RenderOutput out;
+  map.render(s.cam, T_WC, out);
+  const double v = map.voxelSize(), near = map.config().near_plane, far = map.config().far_plane;
+  std::size_t rays = 0, agree = 0, both_hit = 0;
+  for (int row = 0; row < s.cam.height; row += 3)
+    for (int u = 0; u < s.cam.width; u += 3) {
+      ++rays;
+      const Vec3 d_K = T_WC.linear() * s.cam.ray(u, row);
+      double t_hit = -1;
+      std::optional<VoxelData> hit;
+      for (double t = near; t <= far; t += v / 16) {
+        const auto data = map.data(T_WC.translation() + d_K * t);
+        if (data && data->weight > 0 && data->occupancy > 0 && data->scale < 3) {
+          t_hit = t, hit = data;
+          break;
+        }
+      }
+      const float z = out.depth.at<float>(row, u);
+      if (t_hit < 0) {
+        agree += z == 0;
+        continue;
+      }
+      if (z <= 0) continue;
+      ++both_hit;
+      const double cell = v * (1 << hit->scale) * std::sqrt(3.0);  // a cell's diagonal, in depth units <= this
+      agree += std::abs(z - t_hit) <= cell && std::uint32_t(out.segments.at<std::int32_t>(row, u)) == hit->segment;
+    }
+  std::printf("fine march: %zu rays, %zu hit by both, %.4f agree\n", rays, both_hit, double(agree) / double(rays));
+  EXPECT_GT(both_hit, rays / 2);
+  EXPECT_GE(double(agree), 0.99 * double(rays));
+}
+
 }  // namespace
 }  // namespace fa::map
 

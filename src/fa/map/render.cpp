@@ -1,23 +1,28 @@
 // Ray casting of the occupancy map: depth, normals, colour and segment ids from any pose.
 //
-// Every ray is marched through the octree (skipping empty octants whole, cell-exact
-// Amanatides-Woo traversal inside blocks) to the first occupied cell; the zero crossing of
-// the occupancy is interpolated between that cell's sample and the previous one.
-//
-// Fast path: most of a ray's length lies in free or unknown space before the surface. The
-// blocks that hold an occupied cell are projected once per view into a grid of 8x8-pixel
-// tiles, each tile keeping the nearest and farthest depth of the surface blocks whose
-// projection overlaps it. A pixel's ray starts at its tile's nearest depth (less one voxel,
-// so that the cell in front of the surface is sampled for the interpolation) and stops at
-// the farthest: the bound is conservative (perspective projection maps a box to the convex
-// hull of its projected corners), so the first occupied cell is the same as from the near
-// plane. Pixels of tiles without surface blocks are empty at once. renderReference() marches
-// every ray from the near plane to the far plane; the tests compare the two.
+// Per view, three steps:
+// 1. A view grid: the block-sized regions of the frustum's bounding box, each a block that
+//    holds an occupied cell (with a 512-bit occupancy mask) or an empty region (free or
+//    unknown), filled by one descent of the octree. Rays step through it with integer
+//    increments: no hash lookup or tree walk per step.
+// 2. A per-pixel bound (fast path only): the scale-1 cells (2^3 voxels) that hold an occupied
+//    cell are projected, and each pixel keeps the nearest depth at which its ray enters one of
+//    them (an exact slab test per pixel, SSE2). No occupied cell lies in front of it.
+// 3. Every ray is marched from its bound (less one voxel, so that the cell in front of the
+//    surface is sampled) through the grid and the cells of surface blocks (Amanatides & Woo) to
+//    the first occupied cell; the zero crossing of the occupancy is interpolated between that
+//    cell's sample and the previous one (RayCaster documents the samples).
+// renderReference() marches every ray from the near plane instead; the tests compare the two,
+// and both with an independent fine march through the public point query.
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
 #include <vector>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -28,15 +33,90 @@
 namespace fa::map {
 namespace {
 
-// Ray parameter at which the ray o + t d leaves the axis-aligned cube [lo, lo + size);
-// inv_d = 1 / d per component (0 for a zero component, which never limits).
-double exitT(const Vec3& o, const Vec3& inv_d, const Vec3& lo, double size) {
-  double t = std::numeric_limits<double>::infinity();
+constexpr std::int32_t kUnknownRegion = -1;  // a block-sized region never observed (in part)
+constexpr std::int32_t kFreeRegion = -2;     // observed throughout, nothing occupied
+
+/// The blocks a view can reach, as a dense grid of block-sized regions over the frustum's
+/// bounding box: each region is a block with an occupied cell (its index) or an empty region
+/// (free or unknown). Built once per view from the octree (one descent over the nodes that
+/// meet the box), so that a ray steps from region to region with integer increments instead
+/// of a hash lookup and a tree walk per step. Kept between views (no per-frame allocation
+/// once it has grown).
+struct ViewGrid {
+  Eigen::Vector3i lo{0, 0, 0};   ///< block coordinates of the first region
+  Eigen::Vector3i dim{0, 0, 0};  ///< regions per axis
+  std::vector<std::int32_t> region;  ///< >= 0: index into surface; else kUnknownRegion / kFreeRegion
+  /// What the march reads of a block, packed (a Block is large and its cells live elsewhere:
+  /// reading both per region cost two cache misses).
+  struct Surface {
+    const Cell* cells;
+    const Block* block;
+    int scale;
+    /// Bit i: cell i is occupied (observed, log-odds > 0). The march reads these 64 bytes
+    /// instead of the block's cells (up to 2 KiB, which missed the cache on most steps).
+    std::array<std::uint64_t, 8> occupied;
+  };
+  std::vector<Surface> surface;
+};
+
+void buildViewGrid(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, ViewGrid& g) {
+  // Bounding box of the frustum between the near and the far plane (pixel corners with a
+  // pixel of margin), in block coordinates, one block of margin, clipped to the map.
+  Eigen::AlignedBox3d box_K;
+  for (double z : {m.cfg.near_plane, m.cfg.far_plane})
+    for (double u : {-1.0, double(cam.width)})
+      for (double v : {-1.0, double(cam.height)}) box_K.extend(T_KC * (cam.ray(u, v) * z));
+  box_K.extend(T_KC.translation());
+  const int n_blocks = 2 * m.half / kBlockSize;
+  Eigen::Vector3i lo, hi;
   for (int a = 0; a < 3; ++a) {
-    if (inv_d[a] > 0) t = std::min(t, (lo[a] + size - o[a]) * inv_d[a]);
-    else if (inv_d[a] < 0) t = std::min(t, (lo[a] - o[a]) * inv_d[a]);
+    lo[a] = std::clamp(fastFloor(box_K.min()[a] * m.inv_v + m.half) / kBlockSize - 1, 0, n_blocks - 1);
+    hi[a] = std::clamp(fastFloor(box_K.max()[a] * m.inv_v + m.half) / kBlockSize + 1, 0, n_blocks - 1);
   }
-  return t;
+  g.lo = lo;
+  g.dim = hi - lo + Eigen::Vector3i::Ones();
+  g.region.assign(std::size_t(g.dim.prod()), kUnknownRegion);
+  g.surface.clear();
+  auto fill = [&](const Eigen::Vector3i& b0, int size_blocks, std::int32_t value) {
+    const Eigen::Vector3i a = (b0 - lo).cwiseMax(0), b = (b0 + Eigen::Vector3i::Constant(size_blocks) - lo).cwiseMin(g.dim);
+    for (int z = a.z(); z < b.z(); ++z)
+      for (int y = a.y(); y < b.y(); ++y)
+        std::fill_n(&g.region[std::size_t(a.x() + g.dim.x() * (y + g.dim.y() * z))], std::max(0, b.x() - a.x()), value);
+  };
+  // Depth-first over the nodes that meet the box; missing children stay unknown.
+  std::array<std::int32_t, 256> stack;
+  int top = 0;
+  stack[std::size_t(top++)] = 0;
+  while (top > 0) {
+    const Node& n = m.nodes[std::size_t(stack[std::size_t(--top)])];
+    const Eigen::Vector3i b0 = n.corner / kBlockSize;
+    const int nb = n.size / kBlockSize;
+    if (((b0 + Eigen::Vector3i::Constant(nb)).array() <= lo.array()).any() || (b0.array() > hi.array()).any()) continue;
+    if (!n.hasChildren()) {
+      if (n.observed) fill(b0, nb, kFreeRegion);
+      continue;
+    }
+    for (int c = 0; c < 8; ++c) {
+      const std::int32_t ci = n.child[std::size_t(c)];
+      if (ci < 0) continue;
+      if (n.child_is_block & (1u << c)) {
+        const Block& b = m.blocks[std::size_t(ci)];
+        if ((b.coord.array() < lo.array()).any() || (b.coord.array() > hi.array()).any()) continue;
+        if (b.max_field > 0) {
+          fill(b.coord, 1, std::int32_t(g.surface.size()));
+          ViewGrid::Surface& sf = g.surface.emplace_back();
+          sf.cells = b.cells.data(), sf.block = &b, sf.scale = b.scale;
+          sf.occupied.fill(0);
+          for (std::size_t i = 0; i < b.cells.size(); ++i)
+            sf.occupied[i >> 6] |= std::uint64_t(b.cells[i].weight != 0 && b.cells[i].occ_q > 0) << (i & 63);
+        } else {
+          fill(b.coord, 1, b.observed ? kFreeRegion : kUnknownRegion);
+        }
+      } else {
+        stack[std::size_t(top++)] = ci;
+      }
+    }
+  }
 }
 
 struct Hit {
@@ -45,248 +125,267 @@ struct Hit {
   std::size_t cell = 0;
 };
 
-/// Marches the ray o + t d (d with camera z = 1, so t is the depth along the optical axis)
-/// from t_begin to t_end; returns the first zero crossing into an occupied cell.
-bool castRay(const OccupancyMap::Impl& m, const Vec3& o, const Vec3& d, double t_begin, double t_end, Hit& hit) {
-  const double v = m.v, t_near = m.cfg.near_plane;
-  const double eps = 1e-3 * v;  // past an octant's exit face, so the next lookup lands in the next octant
-  Vec3 inv_d;
-  for (int a = 0; a < 3; ++a) inv_d[a] = std::abs(d[a]) > 1e-12 ? 1.0 / d[a] : 0.0;
-  // The largest ancestor of node ni (ni included) that holds no occupied cell: a ray can skip
-  // it whole (its max field covers every observed cell below; unknown space has no surface).
-  auto climbEmpty = [&](std::int32_t ni) {
-    while (m.nodes[std::size_t(ni)].parent >= 0 && m.nodes[std::size_t(m.nodes[std::size_t(ni)].parent)].max_field <= 0)
-      ni = m.nodes[std::size_t(ni)].parent;
-    return ni;
-  };
-  constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
-  double t = t_begin, prev_t = t_begin;
-  float prev = kUnknown;  // the last sample (mean log-odds), NaN when unknown
-  // A skipped region is summarised by one sample at its exit face: the interpolation of a
-  // crossing right behind it then spans a fraction of a cell, not the whole region.
-  auto skipTo = [&](double t_exit, float sample) {
-    t = std::max(t, t_exit);
-    prev = sample, prev_t = t;
-    t += eps;
-  };
-  std::int32_t node_hint = 0;  // the last node visited: the next one is close in the tree
-  while (t < t_end) {
-    const Vec3 p = o + d * t;
-    const Eigen::Vector3i vox = m.voxelIndex(p);
-    if (!m.inside(vox)) return false;
-    const Block* b = m.findBlock(vox);
-    if (!b) {
-      // Skip the whole empty (free or unknown) octant the point lies in.
-      node_hint = m.deepestNodeFrom(node_hint, vox);
-      const Node& n = m.nodes[std::size_t(node_hint)];
-      if (n.max_field <= 0) {  // nothing occupied anywhere in this node: skip the largest such ancestor
-        const Node& tn = m.nodes[std::size_t(climbEmpty(node_hint))];
-        skipTo(exitT(o, inv_d, m.voxelCorner(tn.corner), tn.size * v), tn.observed ? -1.f : kUnknown);
-        continue;
-      }
-      Eigen::Vector3i corner = n.corner;
-      int size = n.size;
-      float sample = n.data.weight ? occOf(n.data) : kUnknown;
-      if (n.hasChildren()) {  // the missing child octant is unknown
-        size = n.size / 2;
-        const Eigen::Vector3i rel = vox - n.corner;
-        corner += Eigen::Vector3i((rel.x() >= size) * size, (rel.y() >= size) * size, (rel.z() >= size) * size);
-        sample = kUnknown;
-      }
-      skipTo(exitT(o, inv_d, m.voxelCorner(corner), size * v), sample);
-      continue;
-    }
-    node_hint = b->parent;
-    const Vec3 block_lo = m.voxelCorner(b->coord * kBlockSize);
-    if (b->max_field <= 0) {  // nothing occupied inside: skip the block, or a larger empty ancestor
-      const float sample = b->observed ? -1.f : kUnknown;
-      if (m.nodes[std::size_t(b->parent)].max_field <= 0) {
-        const Node& tn = m.nodes[std::size_t(climbEmpty(b->parent))];
-        skipTo(exitT(o, inv_d, m.voxelCorner(tn.corner), tn.size * v), sample);
-      } else {
-        skipTo(exitT(o, inv_d, block_lo, kBlockSize * v), sample);
-      }
-      continue;
-    }
-    // Cell-exact traversal of the block (Amanatides & Woo): each cell is sampled once, at
-    // the middle of the ray's segment inside it; the zero crossing is interpolated between
-    // consecutive samples.
-    const int s = b->scale, nc = cellsPerEdge(s);
-    const double cell = v * (1 << s);
-    const Eigen::Vector3i lv = vox - b->coord * kBlockSize;
-    Eigen::Vector3i c(std::clamp(lv.x(), 0, kBlockSize - 1) >> s, std::clamp(lv.y(), 0, kBlockSize - 1) >> s,
-                      std::clamp(lv.z(), 0, kBlockSize - 1) >> s);
-    Eigen::Vector3i step;
-    Vec3 t_max, t_delta;
-    for (int a = 0; a < 3; ++a) {
-      step[a] = d[a] > 0 ? 1 : (d[a] < 0 ? -1 : 0);
-      if (step[a] == 0) {
-        t_max[a] = t_delta[a] = std::numeric_limits<double>::infinity();
-        continue;
-      }
-      const double boundary = block_lo[a] + (c[a] + (step[a] > 0 ? 1 : 0)) * cell;
-      t_max[a] = (boundary - o[a]) * inv_d[a];
-      t_delta[a] = cell * std::abs(inv_d[a]);
-    }
-    // The first cell is entered where the ray crosses its last boundary (or at the near
-    // plane): the same sample point whether the march started in front of the block or not.
-    double t_enter = t_near;
-    for (int a = 0; a < 3; ++a)
-      if (step[a] != 0) t_enter = std::max(t_enter, t_max[a] - t_delta[a]);
-    t_enter = std::min(t_enter, t);
-    double t_leave = t;
-    while (t_enter < t_end) {
-      int axis = 0;
-      if (t_max[1] < t_max[axis]) axis = 1;
-      if (t_max[2] < t_max[axis]) axis = 2;
-      t_leave = std::max(t_max[axis], t_enter);
-      const double t_mid = 0.5 * (t_enter + std::min(t_leave, t_end));
-      const std::size_t ci = b->index(c.x(), c.y(), c.z());
-      const Cell& cc = b->cells[ci];
-      const float occ = cc.weight ? occOf(cc) : kUnknown;
-      if (occ > 0) {  // the first occupied cell along the ray is the surface
-        // Interpolate the zero crossing when the previous sample was observed and not
-        // occupied; coming from unknown space, the cell entry is the best estimate.
-        const double th = prev <= 0 ? prev_t + (t_mid - prev_t) * double(prev / (prev - occ)) : t_enter;
-        hit.depth = float(th);
-        hit.block = b;
-        hit.cell = ci;
-        return true;
-      }
-      prev = occ, prev_t = t_mid;
-      c[axis] += step[axis];
-      if (c[axis] < 0 || c[axis] >= nc) break;  // left the block
-      t_max[axis] += t_delta[axis];
-      t_enter = t_leave;
-    }
-    t = std::max(t, t_leave + eps);
-  }
-  return false;
+/// Index (0, 1, 2) of the smallest of three values, without branches.
+inline int argMin3(const float* v) {
+  const int a = v[1] < v[0];
+  return v[2] < v[a] ? 2 : a;
 }
 
-/// Per pixel, a lower bound of the depth at which its ray can first meet a block that holds an
-/// occupied cell (+inf: it meets none). Each such block is projected (clipped at the near
-/// plane), the convex hull of its projected corners is scan-converted with half a pixel of
-/// margin, and the covered pixels keep the minimum of the block's nearest depth.
-void surfaceBounds(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, cv::Mat& bound) {
-  bound.create(cam.height, cam.width, CV_32FC1);
-  bound.setTo(std::numeric_limits<float>::infinity());
+/// Marches rays of one view through its view grid.
+///
+/// A ray q(t) = Q + D t (voxel units relative to the grid's first region; D from the pixel
+/// ray with camera z = 1, so t is the depth along the optical axis) is cut into segments:
+/// block-sized empty regions (sampled once, at their exit, with log-odds -1 if free and
+/// unknown otherwise) and, inside blocks that hold an occupied cell, cells at the block's scale
+/// (sampled at the middle of the ray's segment in the cell; Amanatides & Woo traversal). The
+/// surface is the first observed cell with positive log-odds; its depth is the zero crossing
+/// interpolated between the previous sample and this one, or the cell's entry when the
+/// previous segment was unknown. A segment's sample does not depend on where the march started
+/// inside it, so any start in front of the segment before the surface gives the same answer
+/// (the bounded fast path relies on it).
+struct RayCaster {
+  const OccupancyMap::Impl& m;
+  const ViewGrid& g;
+  Eigen::Vector3f Q;
+  float t_near;
+  int stride[3];
+
+  RayCaster(const OccupancyMap::Impl& map, const ViewGrid& grid, const Vec3& o_K)
+      : m(map), g(grid), t_near(float(map.cfg.near_plane)), stride{1, grid.dim.x(), grid.dim.x() * grid.dim.y()} {
+    Q = ((o_K * m.inv_v).array() + double(m.half) - (g.lo * kBlockSize).cast<double>().array()).matrix().cast<float>();
+  }
+
+  bool cast(const Eigen::Vector3f& D, float t_begin, float t_end, Hit& hit) const {
+    constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
+    constexpr float kB = float(kBlockSize);
+    float inv_d[3], face[3];
+    int step[3], b[3], rstep[3];
+    for (int a = 0; a < 3; ++a) {
+      const float q = Q[a] + D[a] * t_begin;
+      if (!(q >= 0.f)) return false;  // outside the grid (and the map)
+      b[a] = int(q) / kBlockSize;      // q >= 0: truncation is floor
+      if (b[a] >= g.dim[a]) return false;
+      step[a] = D[a] > 0 ? 1 : (D[a] < 0 ? -1 : 0);
+      inv_d[a] = step[a] != 0 ? 1.f / D[a] : 0.f;
+      // The coordinate of the block face the ray heads for along a, relative to the block.
+      face[a] = step[a] > 0 ? kB : 0.f;
+      rstep[a] = step[a] * stride[a];
+    }
+    int ri = b[0] + stride[1] * b[1] + stride[2] * b[2];
+    float t = t_begin, prev = kUnknown, prev_t = t_begin;
+    while (t < t_end) {
+      // Exit of the current region: the nearest of the faces the ray heads for.
+      float t_exit[3];
+      for (int a = 0; a < 3; ++a)
+        t_exit[a] = step[a] != 0 ? (float(b[a] * kBlockSize) + face[a] - Q[a]) * inv_d[a] : std::numeric_limits<float>::infinity();
+      const int axis = argMin3(t_exit);
+      const std::int32_t r = g.region[std::size_t(ri)];
+      if (r < 0) {  // an empty region: one sample at its exit
+        prev = r == kFreeRegion ? -1.f : kUnknown;
+        prev_t = t_exit[axis];
+      } else if (traverseBlock(g.surface[std::size_t(r)], b, D, step, inv_d, t, t_end, prev, prev_t, hit)) {
+        return true;
+      }
+      b[axis] += step[axis];
+      if (unsigned(b[axis]) >= unsigned(g.dim[axis])) return false;
+      ri += rstep[axis];
+      t = t_exit[axis];
+    }
+    return false;
+  }
+
+  /// The cells of one block from depth t on; true at the surface.
+  bool traverseBlock(const ViewGrid::Surface& blk, const int* b, const Eigen::Vector3f& D, const int* step, const float* inv_d,
+                     float t, float t_end, float& prev, float& prev_t, Hit& hit) const {
+    constexpr float kInf = std::numeric_limits<float>::infinity();
+    constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
+    const int s = blk.scale, nc = cellsPerEdge(s);
+    static constexpr float kInvCellSize[4] = {1.f, 0.5f, 0.25f, 0.125f};
+    const float cs = float(1 << s), inv_cs = kInvCellSize[s];
+    int c[3], cstep[3];
+    float c_max[3], c_delta[3];
+    float t_enter = t_near;
+    for (int a = 0; a < 3; ++a) {
+      const float base = float(b[a] * kBlockSize);
+      // Truncation: a slightly negative coordinate (the entry face, rounded) clamps to 0 too.
+      c[a] = std::min(int(std::max((Q[a] + D[a] * t - base) * inv_cs, 0.f)), nc - 1);
+      cstep[a] = step[a] * (a == 0 ? 1 : a == 1 ? nc : nc * nc);
+      if (step[a] == 0) {
+        c_max[a] = c_delta[a] = kInf;
+        continue;
+      }
+      c_max[a] = (base + float(c[a] + (step[a] > 0)) * cs - Q[a]) * inv_d[a];
+      c_delta[a] = cs * std::abs(inv_d[a]);
+      // The cell is entered where the ray crosses its last boundary (or at the near plane):
+      // the same sample point wherever the march started.
+      t_enter = std::max(t_enter, c_max[a] - c_delta[a]);
+    }
+    t_enter = std::min(t_enter, t);
+    // The stepping state in registers (an array indexed by the chosen axis would put a
+    // store-to-load round trip on the loop's critical path): the three boundary depths, the
+    // cell index, and the steps left on each axis before the ray leaves the block.
+    float tx = c_max[0], ty = c_max[1], tz = c_max[2];
+    const float dx = c_delta[0], dy = c_delta[1], dz = c_delta[2];
+    int ci = c[0] + nc * (c[1] + nc * c[2]);
+    const int sx = cstep[0], sy = cstep[1], sz = cstep[2];
+    int lx = step[0] > 0 ? nc - 1 - c[0] : c[0], ly = step[1] > 0 ? nc - 1 - c[1] : c[1], lz = step[2] > 0 ? nc - 1 - c[2] : c[2];
+    const Cell* cells = blk.cells;
+    const std::uint64_t* bits = blk.occupied.data();
+    int prev_ci = -1;  // the previous cell of this block, read only at the surface
+    while (t_enter < t_end) {
+      const bool mx = tx <= ty && tx <= tz, my = !mx && ty <= tz, mz = !mx && !my;
+      const float t_leave = std::max(std::min(tx, std::min(ty, tz)), t_enter);
+      const float t_mid = 0.5f * (t_enter + std::min(t_leave, t_end));
+      if ((bits[ci >> 6] >> (ci & 63)) & 1) {  // the first occupied cell along the ray is the surface
+        if (prev_ci >= 0) prev = cells[prev_ci].weight ? occOf(cells[prev_ci]) : kUnknown;
+        const float occ = occOf(cells[ci]);
+        hit.depth = prev <= 0 ? prev_t + (t_mid - prev_t) * (prev / (prev - occ)) : t_enter;
+        hit.block = blk.block;
+        hit.cell = std::size_t(ci);
+        return true;
+      }
+      prev_ci = ci, prev_t = t_mid;
+      lx -= mx, ly -= my, lz -= mz;
+      if ((lx | ly | lz) < 0) {  // left the block: its last cell is the previous sample
+        prev = cells[prev_ci].weight ? occOf(cells[prev_ci]) : kUnknown;
+        return false;
+      }
+      ci += (mx ? sx : 0) + (my ? sy : 0) + (mz ? sz : 0);
+      tx += mx ? dx : 0.f, ty += my ? dy : 0.f, tz += mz ? dz : 0.f;
+      t_enter = t_leave;
+    }
+    return false;
+  }
+};
+
+/// Per pixel, the inverse of a lower bound of the depth at which its ray can first meet an
+/// occupied cell (0: it meets none): the maximum, over the scale-1 cells (2^3 voxels) that hold
+/// an occupied cell in the blocks of the view grid, of the inverse depth at which the ray enters
+/// the cell's box. The inverse is stored so that the pixel loop needs no division.
+///
+/// Each box is visited over the bounding rectangle of its projected corners (the whole image
+/// when it crosses the near plane) with an exact slab test per pixel centre: the entry depth is
+/// the largest of the per-axis entry depths, the exit the smallest of the exit depths, and
+/// 1 / t is affine in (u, v) for a face, d_a(u, v) / (face_a - o_a). The test is widened by a
+/// relative 1e-3 so that rounding never drops a pixel whose ray grazes the box (a lower bound
+/// may only be too small, never too large).
+///
+/// Writes rows [row_lo, row_hi) of inv_bound (allocated by the caller): threads take bands of
+/// rows, each visiting every box.
+void surfaceBounds(const OccupancyMap::Impl& m, const ViewGrid& grid, const PinholeCamera& cam, const Transform& T_KC,
+                   cv::Mat& inv_bound, int row_lo, int row_hi) {
+  for (int r = row_lo; r < row_hi; ++r) std::fill_n(inv_bound.ptr<float>(r), cam.width, 0.f);
   const Eigen::Matrix3d R_CK = T_KC.linear().transpose();
   const Vec3 t_CK = -R_CK * T_KC.translation();
   const Eigen::Matrix3d R_KC = T_KC.linear();
   const Vec3 o_K = T_KC.translation();
-  const double near = m.cfg.near_plane, far = m.cfg.far_plane, edge = kBlockSize * m.v;
-  static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
-                                        {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
-  std::array<Eigen::Vector2d, 20> pts;
-  std::array<Eigen::Vector2d, 41> hull;
-  // One box (min corner lo_K, edge e) at a time.
+  const double near = m.cfg.near_plane, far = m.cfg.far_plane;
+  const float inv_near = float(1.0 / near);
+  // d_a(u, v) = alpha_a u + beta_a v + gamma_a: the K-frame direction of pixel (u, v)'s ray.
+  Vec3 alpha, beta, gamma;
+  for (int a = 0; a < 3; ++a) {
+    alpha[a] = R_KC(a, 0) / cam.fx;
+    beta[a] = R_KC(a, 1) / cam.fy;
+    gamma[a] = R_KC(a, 2) - R_KC(a, 0) * cam.cx / cam.fx - R_KC(a, 1) * cam.cy / cam.fy;
+  }
   auto fillBox = [&](const Vec3& lo_K, double e) {
+    // Depth range and image rectangle of the part of the box in front of the near plane: its
+    // corners there and the crossings of its edges with the plane, projected.
+    static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
+                                          {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
     const Vec3 lo_C = R_CK * lo_K + t_CK;
     std::array<Vec3, 8> c;
     double z0 = std::numeric_limits<double>::infinity(), z1 = -z0;
     for (int k = 0; k < 8; ++k) {
-      c[std::size_t(k)] = lo_C + R_CK.col(0) * (e * (k & 1)) + R_CK.col(1) * (e * ((k >> 1) & 1)) +
-                          R_CK.col(2) * (e * ((k >> 2) & 1));
+      c[std::size_t(k)] = lo_C + R_CK.col(0) * (e * (k & 1)) + R_CK.col(1) * (e * ((k >> 1) & 1)) + R_CK.col(2) * (e * (k >> 2));
       z0 = std::min(z0, c[std::size_t(k)].z()), z1 = std::max(z1, c[std::size_t(k)].z());
     }
     if (z1 < near || z0 > far) return;
-    // The part of the box in front of the near plane: its corners there and the crossings
-    // of its edges with the plane, projected.
-    int n = 0;
-    auto project = [&](const Vec3& p) { pts[std::size_t(n++)] = {cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy}; };
-    for (const auto& p : c)
+    double u0 = std::numeric_limits<double>::infinity(), u1 = -u0, v0 = u0, v1 = -u0;
+    auto project = [&](const Vec3& p) {
+      const double u = cam.fx * p.x() / p.z() + cam.cx, v = cam.fy * p.y() / p.z() + cam.cy;
+      u0 = std::min(u0, u), u1 = std::max(u1, u), v0 = std::min(v0, v), v1 = std::max(v1, v);
+    };
+    for (const Vec3& p : c)
       if (p.z() >= near) project(p);
     if (z0 < near)
-      for (const auto& e : kEdges) {
-        const Vec3 &p = c[std::size_t(e[0])], &q = c[std::size_t(e[1])];
+      for (const auto& ed : kEdges) {
+        const Vec3 &p = c[std::size_t(ed[0])], &q = c[std::size_t(ed[1])];
         if ((p.z() < near) != (q.z() < near)) project(p + (q - p) * ((near - p.z()) / (q.z() - p.z())));
       }
-    // Convex hull (Andrew's monotone chain), counter-clockwise in image coordinates.
-    std::sort(pts.begin(), pts.begin() + n, [](const auto& a, const auto& b) { return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y()); });
-    auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
-      return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
-    };
-    int h = 0;
-    for (int i = 0; i < n; ++i) {
-      while (h >= 2 && cross(hull[std::size_t(h - 2)], hull[std::size_t(h - 1)], pts[std::size_t(i)]) <= 0) --h;
-      hull[std::size_t(h++)] = pts[std::size_t(i)];
-    }
-    for (int i = n - 2, lower = h + 1; i >= 0; --i) {
-      while (h >= lower && cross(hull[std::size_t(h - 2)], hull[std::size_t(h - 1)], pts[std::size_t(i)]) <= 0) --h;
-      hull[std::size_t(h++)] = pts[std::size_t(i)];
-    }
-    if (h > 1) --h;  // the last point repeats the first
-    double vmin = hull[0].y(), vmax = vmin;
-    for (int i = 1; i < h; ++i) vmin = std::min(vmin, hull[std::size_t(i)].y()), vmax = std::max(vmax, hull[std::size_t(i)].y());
-    const int r0 = std::max(0, int(std::ceil(vmin - 0.5))), r1 = std::min(cam.height - 1, int(std::floor(vmax + 0.5)));
-    // Exact entry depth of a pixel's ray into the box: t = max over the axes whose slab the
-    // camera is outside of, t_a = (face_a - o_a) / d_a(u, v); 1 / t_a is affine in (u, v),
-    // so the pixel loop adds three increments and divides once.
-    double A[3], B[3], C[3];
-    int na = 0;
+    const int c0 = std::max(0, int(std::floor(u0)) - 1), c1 = std::min(cam.width - 1, int(std::ceil(u1)) + 1);
+    const int r0 = std::max(row_lo, int(std::floor(v0)) - 1), r1 = std::min(row_hi - 1, int(std::ceil(v1)) + 1);
+    if (c0 > c1 || r0 > r1) return;
+    // Per axis, the faces' inverse-depth coefficients: entry (camera outside the slab only) and
+    // exit (the far face; inside the slab, whichever face the ray heads for: the larger value).
+    float en[3][3], ex0[3][3], ex1[3][3];  // [axis][alpha, beta, gamma] scaled by 1 / (face - o)
+    int n_en = 0;
     for (int a = 0; a < 3; ++a) {
       const double lo = lo_K[a], hi = lo + e;
-      if (o_K[a] >= lo && o_K[a] <= hi) continue;  // inside the slab: no constraint
-      const double w = 1.0 / ((o_K[a] < lo ? lo : hi) - o_K[a]);
-      A[na] = R_KC(a, 0) / cam.fx * w;
-      B[na] = R_KC(a, 1) / cam.fy * w;
-      C[na] = (R_KC(a, 2) - R_KC(a, 0) * cam.cx / cam.fx - R_KC(a, 1) * cam.cy / cam.fy) * w;
-      ++na;
+      auto coeff = [&](double face, float* out) {
+        const double w = 1.0 / (face - o_K[a]);
+        out[0] = float(alpha[a] * w), out[1] = float(beta[a] * w), out[2] = float(gamma[a] * w);
+      };
+      if (o_K[a] < lo) {
+        coeff(lo, en[n_en++]), coeff(hi, ex0[a]), coeff(hi, ex1[a]);
+      } else if (o_K[a] > hi) {
+        coeff(hi, en[n_en++]), coeff(lo, ex0[a]), coeff(lo, ex1[a]);
+      } else {
+        coeff(lo, ex0[a]), coeff(hi, ex1[a]);
+      }
     }
+    for (int k = n_en; k < 3; ++k) en[k][0] = en[k][1] = 0, en[k][2] = inv_near;  // no constraint
+    constexpr float kWiden = 1.f + 1e-3f;
     for (int r = r0; r <= r1; ++r) {
-      // x-extent of the hull over the band [r - 0.5, r + 0.5]: each edge clipped to the band.
-      const double ya = r - 0.5, yb = r + 0.5;
-      double xmin = std::numeric_limits<double>::infinity(), xmax = -xmin;
-      for (int i = 0; i < h; ++i) {
-        const Eigen::Vector2d& p = hull[std::size_t(i)];
-        const Eigen::Vector2d& q = hull[std::size_t((i + 1) % h)];
-        const double lo = std::max(ya, std::min(p.y(), q.y())), hi = std::min(yb, std::max(p.y(), q.y()));
-        if (lo > hi) continue;
-        if (p.y() == q.y()) {
-          xmin = std::min({xmin, p.x(), q.x()}), xmax = std::max({xmax, p.x(), q.x()});
-          continue;
+      float* row = inv_bound.ptr<float>(r);
+      const float fr = float(r);
+      float e_base[3], x0_base[3], x1_base[3];
+      for (int k = 0; k < 3; ++k) {
+        e_base[k] = en[k][1] * fr + en[k][2];
+        x0_base[k] = ex0[k][1] * fr + ex0[k][2];
+        x1_base[k] = ex1[k][1] * fr + ex1[k][2];
+      }
+      int u = c0;
+#if defined(__SSE2__)
+      const __m128 inv_near4 = _mm_set1_ps(inv_near), widen = _mm_set1_ps(kWiden), zero = _mm_setzero_ps();
+      for (; u + 4 <= c1 + 1; u += 4) {
+        const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u));
+        __m128 ie = inv_near4, ix = _mm_set1_ps(-std::numeric_limits<float>::infinity());
+        for (int k = 0; k < 3; ++k) {
+          ie = _mm_min_ps(ie, _mm_add_ps(_mm_mul_ps(_mm_set1_ps(en[k][0]), fu), _mm_set1_ps(e_base[k])));
+          const __m128 a = _mm_add_ps(_mm_mul_ps(_mm_set1_ps(ex0[k][0]), fu), _mm_set1_ps(x0_base[k]));
+          const __m128 b = _mm_add_ps(_mm_mul_ps(_mm_set1_ps(ex1[k][0]), fu), _mm_set1_ps(x1_base[k]));
+          ix = _mm_max_ps(ix, _mm_max_ps(a, b));
         }
-        const double xa = p.x() + (q.x() - p.x()) * (lo - p.y()) / (q.y() - p.y());
-        const double xb = p.x() + (q.x() - p.x()) * (hi - p.y()) / (q.y() - p.y());
-        xmin = std::min({xmin, xa, xb}), xmax = std::max({xmax, xa, xb});
+        // Hit: entry before exit (1 / entry >= 1 / exit), and in front of the camera.
+        const __m128 hit = _mm_and_ps(_mm_cmpge_ps(_mm_mul_ps(ie, widen), ix), _mm_cmpgt_ps(ie, zero));
+        const __m128 cur = _mm_loadu_ps(row + u);
+        _mm_storeu_ps(row + u, _mm_max_ps(cur, _mm_and_ps(hit, ie)));
       }
-      if (h == 1) xmin = xmax = hull[0].x();
-      const int c0 = std::max(0, int(std::ceil(xmin - 0.5))), c1 = std::min(cam.width - 1, int(std::floor(xmax + 0.5)));
-      float* row = bound.ptr<float>(r);
-      if (c0 > c1) continue;
-      if (na == 0) {  // the camera is inside the box
-        for (int u = c0; u <= c1; ++u) row[u] = std::min(row[u], float(near));
-        continue;
-      }
-      float inv[3], step[3];
-      for (int k = 0; k < na; ++k) inv[k] = float(A[k] * c0 + B[k] * r + C[k]), step[k] = float(A[k]);
-      for (int u = c0; u <= c1; ++u) {
-        float mn = inv[0];
-        for (int k = 1; k < na; ++k) mn = std::min(mn, inv[k]);
-        for (int k = 0; k < na; ++k) inv[k] += step[k];
-        if (mn > 0) row[u] = std::min(row[u], 1.f / mn);  // mn <= 0: the ray misses the box (margin pixel)
+#endif
+      for (; u <= c1; ++u) {
+        const float fu = float(u);
+        float ie = inv_near, ix = -std::numeric_limits<float>::infinity();
+        for (int k = 0; k < 3; ++k) {
+          ie = std::min(ie, en[k][0] * fu + e_base[k]);
+          ix = std::max({ix, ex0[k][0] * fu + x0_base[k], ex1[k][0] * fu + x1_base[k]});
+        }
+        if (ie * kWiden >= ix && ie > 0) row[u] = std::max(row[u], ie);
       }
     }
   };
-  // The boxes: the octants (4^3 voxels) of a block whose max summary holds an occupied cell,
-  // or the whole block when it is stored at scale 3. Octants are 8 times smaller in volume
-  // than blocks: the bound skips the free half of a block that a surface crosses.
-  const double half_edge = edge / 2;
-  for (const Block& b : m.blocks) {
-    if (!b.alive || b.max_field <= 0) continue;
+  // The boxes: the cells of scale 1 (2^3 voxels) of each block in view whose summary holds an
+  // occupied cell (the block's cells at scale 1 and coarser, else its first pyramid level).
+  for (const ViewGrid::Surface& sf : grid.surface) {
+    const Block& b = *sf.block;
     const Vec3 lo_K = m.voxelCorner(b.coord * kBlockSize);
-    if (b.scale == kBlockMaxScale) {
-      fillBox(lo_K, edge);
-      continue;
-    }
-    // Summaries of scale 2 (2^3 cells of 4 voxels): the cells themselves at scale 2, else the
-    // pyramid level after those of the scales between.
-    const Cell* octants = b.scale == 2 ? b.cells.data() : b.pyr_max.data() + (b.scale == 0 ? cellCount(1) : 0);
-    for (int k = 0; k < 8; ++k) {
-      const Cell& mx = octants[k];
+    const int s = std::max(1, int(b.scale)), n = cellsPerEdge(s);
+    const Cell* boxes = b.scale >= 1 ? b.cells.data() : b.pyr_max.data();
+    const double e = m.v * (1 << s);
+    for (int k = 0; k < n * n * n; ++k) {
+      const Cell& mx = boxes[k];
       if (!(mx.weight && fieldOf(mx) > 0)) continue;
-      fillBox(lo_K + Vec3((k & 1) * half_edge, ((k >> 1) & 1) * half_edge, (k >> 2) * half_edge), half_edge);
+      fillBox(lo_K + Vec3(k % n, (k / n) % n, k / (n * n)) * e, e);
     }
   }
 }
@@ -297,16 +396,37 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
   out.normals.create(cam.height, cam.width, CV_32FC3);
   out.colour.create(cam.height, cam.width, CV_8UC3);
   out.segments.create(cam.height, cam.width, CV_32SC1);
-  const Eigen::Matrix3d R = T_KC.linear();
-  const Vec3 o = T_KC.translation();
   const double near = m.cfg.near_plane, far = m.cfg.far_plane;
   // Kept between calls, one image per calling thread. The workers below must read the
   // caller's image through this reference: naming a thread_local inside the parallel body
   // would give each worker its own (empty) instance.
   thread_local cv::Mat bound_storage;
+  thread_local ViewGrid grid_storage;
   cv::Mat& bound = bound_storage;
-  if (bounded) surfaceBounds(m, cam, T_KC, bound);
+  ViewGrid& grid = grid_storage;
   const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
+  // Rows [0, height) split over the threads, f(row_lo, row_hi) per part.
+  auto parallelRows = [&](int grain, auto&& f) {
+    if (threads == 1) return f(0, cam.height);
+    tbb::task_arena arena(threads);
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<int>(0, cam.height, grain),
+                        [&](const tbb::blocked_range<int>& r) { f(r.begin(), r.end()); });
+    });
+  };
+  buildViewGrid(m, cam, T_KC, grid);
+  if (bounded) {
+    bound.create(cam.height, cam.width, CV_32FC1);
+    // Bands of rows, each thread visiting every box for its band: few and large (the box set-up
+    // is repeated per band).
+    const int band = (cam.height + std::max(1, threads) - 1) / std::max(1, threads);
+    parallelRows(band, [&](int r0, int r1) { surfaceBounds(m, grid, cam, T_KC, bound, r0, r1); });
+  }
+  const RayCaster caster(m, grid, T_KC.translation());
+  // Pixel rays in voxel units: D(u, v) = D_0 + u D_u + v D_v.
+  const Eigen::Matrix3d R = T_KC.linear() * m.inv_v;
+  const Eigen::Vector3f D_0 = (R * cam.ray(0, 0)).cast<float>();
+  const Eigen::Vector3f D_u = (R.col(0) / cam.fx).cast<float>(), D_v = (R.col(1) / cam.fy).cast<float>();
   auto rows = [&](int r0, int r1) {
     for (int row = r0; row < r1; ++row) {
       float* depth_row = out.depth.ptr<float>(row);
@@ -316,14 +436,14 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
         depth_row[u] = 0.f;
         colour_row[3 * u] = colour_row[3 * u + 1] = colour_row[3 * u + 2] = 0;
         seg_row[u] = kNotMapped;
-        double t0 = near, t1 = far;
+        float t0 = float(near);
         if (bounded) {
-          const float z = bound.ptr<float>(row)[u];
-          if (!(z <= far)) continue;  // no surface block projects here
-          t0 = std::max(near, double(z) - m.v);
+          const float inv_z = bound.ptr<float>(row)[u];
+          if (!(inv_z * float(far) >= 1.f)) continue;  // no occupied cell within range on this ray
+          t0 = std::max(float(near), 1.f / inv_z - float(m.v));
         }
         Hit hit;
-        if (!castRay(m, o, R * cam.ray(u, row), t0, t1, hit)) continue;
+        if (!caster.cast(D_0 + D_u * float(u) + D_v * float(row), t0, float(far), hit)) continue;
         depth_row[u] = hit.depth;
         if (!hit.block->ids.empty()) {
           seg_row[u] = hit.block->ids[hit.cell];
@@ -334,21 +454,14 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
       }
     }
   };
-  if (threads == 1) {
-    rows(0, cam.height);
-  } else {
-    tbb::task_arena arena(threads);
-    arena.execute([&] {
-      tbb::parallel_for(tbb::blocked_range<int>(0, cam.height, 4),
-                        [&](const tbb::blocked_range<int>& r) { rows(r.begin(), r.end()); });
-    });
-  }
+  parallelRows(4, rows);
   // Normals from the rendered depth (cross product of neighbouring back-projected points).
   const float ifx = float(1.0 / cam.fx), ify = float(1.0 / cam.fy), cx = float(cam.cx), cy = float(cam.cy);
   auto backProject = [&](int u, int v, float z) {
     return Eigen::Vector3f((float(u) - cx) * ifx * z, (float(v) - cy) * ify * z, z);
   };
-  for (int row = 0; row < cam.height; ++row) {
+  parallelRows(16, [&](int r0, int r1) {
+  for (int row = r0; row < r1; ++row) {
     auto* n_row = out.normals.ptr<cv::Vec3f>(row);
     const float* z_row = out.depth.ptr<float>(row);
     const float* z_next = out.depth.ptr<float>(std::min(row + 1, cam.height - 1));
@@ -366,6 +479,7 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
       n_row[u] = cv::Vec3f(n.x(), n.y(), n.z());
     }
   }
+  });
 }
 
 }  // namespace
