@@ -82,7 +82,8 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
       const Cell* cells = nullptr;
       const std::uint32_t* cell_ids = kZeroIds.data();
       int s = 0, ny = 8, nz = 64;
-      for (u = 0; u < depth.cols; ++u) {
+      const int cols = depth.cols;  // a local: the stores through `out` could alias depth.cols
+      for (u = 0; u < cols; ++u) {
         const int x = X[std::size_t(u)], y = Y[std::size_t(u)], z = Z[std::size_t(u)];
         if (x < 0) {
           out[u] = kNotMapped;
@@ -105,11 +106,12 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
           continue;
         }
         const std::size_t i = std::size_t(((x & 7) >> s) + ny * ((y & 7) >> s) + nz * ((z & 7) >> s));
-        // No vote check: the integrator keeps votes > 0 exactly where ids != kNoId
-        // (checkInvariants tests it). Selecting with a mask, not a branch: whether the cell
-        // is observed varies unpredictably from pixel to pixel.
-        const std::uint32_t observed = 0u - std::uint32_t(cells[i].weight != 0);
-        out[u] = (cell_ids[i] & observed) | (kNotMapped & ~observed);
+        // A cell with an id was observed (ids are written by surface updates, which add a
+        // sample, and weights never drop to zero; checkInvariants tests it), so the cell's
+        // weight is read only for cells without one. No vote check either: the integrator
+        // keeps votes > 0 exactly where ids != kNoId.
+        const std::uint32_t id = cell_ids[i];
+        out[u] = id != kNoId ? id : (cells[i].weight != 0 ? kNoId : kNotMapped);
       }
     }
   };

@@ -554,12 +554,18 @@ std::vector<std::string> OccupancyMap::checkInvariants() const {
         bool all = true;
         for (const Cell& cell : b.cells) all = all && cell.observed;
         if (all != b.observed) err(fmt::format("block {} observed flag {} but cells say {}", ci, b.observed, all));
-        // The id lookup relies on it: a cell has votes exactly when it has an id.
-        for (std::size_t i = 0; i < b.ids.size(); ++i)
+        // The id lookup relies on these: a cell has votes exactly when it has an id, and a
+        // cell with an id is observed.
+        for (std::size_t i = 0; i < b.ids.size(); ++i) {
           if ((b.votes[i] > 0) != (b.ids[i] != kNoId)) {
             err(fmt::format("block {} cell {}: id {} with {} votes", ci, i, b.ids[i], b.votes[i]));
             break;
           }
+          if (b.ids[i] != kNoId && b.cells[i].weight == 0) {
+            err(fmt::format("block {} cell {}: id {} in an unobserved cell", ci, i, b.ids[i]));
+            break;
+          }
+        }
       } else {
         const Node& ch = m.nodes[std::size_t(ci)];
         if (ch.parent != ni) err(fmt::format("node {} has parent {}, expected {}", ci, ch.parent, ni));
