@@ -32,6 +32,7 @@ struct Settings {
     schema.section("sim_encoder", semantic.sim_encoder);
     schema.section("fusion", semantic.fusion);
     schema.section("clip", semantic.clip);
+    schema.section("efficientsam", semantic.efficientsam);
   }
   Settings(const Settings&) = delete;
 };

@@ -43,7 +43,7 @@ void runMap(Settings& s, const MapOptions& o) {
   const bool has_gt = ds->format() == "synthetic" || ds->format() == "replica-sem";
   opts.segmenter = !o.segmenter.empty() ? o.segmenter : (o.no_segments ? "none" : (has_gt ? "sim" : (ds->hasInstances() ? "gt" : "none")));
   opts.encoder = !o.encoder.empty() ? o.encoder : (has_gt && opts.segmenter != "none" && opts.segmenter != "gt" ? "sim" : "none");
-  if (!o.models.empty()) s.semantic.clip.models = o.models;
+  if (!o.models.empty()) s.semantic.clip.models = s.semantic.efficientsam.models = o.models;
   if (o.no_fusion) s.semantic.fusion.fuse = false;
   if (o.no_overseg) s.semantic.tracking.prefer_smallest = false;
   opts.dense_baseline = o.dense;
@@ -77,11 +77,11 @@ void registerMap(CLI::App& app, Settings& s) {
   cmd->add_option("--frames", o->frames, "at most this many frames (0 = all)");
   cmd->add_option("--every", o->every, "use every n-th frame")->capture_default_str();
   cmd->add_flag("--no-segments", o->no_segments, "geometry only (the same as --segmenter none)");
-  cmd->add_option("--segmenter", o->segmenter, "sim (needs ground truth), graph, gt (the dataset's instance ids) or none; "
+  cmd->add_option("--segmenter", o->segmenter, "sim (needs ground truth), graph, efficientsam (TorchScript model, see --models), gt (the dataset's instance ids) or none; "
                   "default: sim where the dataset has labels, else gt or none");
   cmd->add_option("--encoder", o->encoder, "sim (needs ground truth), clip (TorchScript models, see --models) or none; "
                   "default: sim with the sim segmenter");
-  cmd->add_option("--models", o->models, "folder of the clip models (sets clip.models)");
+  cmd->add_option("--models", o->models, "folder of the TorchScript models (sets clip.models and efficientsam.models)");
   cmd->add_flag("--no-fusion", o->no_fusion, "ablation: keep each segment's first feature (fusion.fuse=false)");
   cmd->add_flag("--no-oversegmentation", o->no_overseg, "ablation: masks largest first, no finer-segment rule");
   cmd->add_flag("--dense-baseline", o->dense, "also fuse one feature per voxel (RayFronts-style baseline, memory report)");

@@ -12,6 +12,7 @@
 #include "fa/eval/map_eval.hpp"
 #include "fa/features/clip_tokenizer.hpp"
 #include "fa/features/encoders.hpp"
+#include "fa/segments/efficientsam_segmenter.hpp"
 #include "fa/map/mesher.hpp"
 #include "fa/query/query.hpp"
 #include "fa/viz/mesh_render.hpp"
@@ -155,18 +156,19 @@ void registerModels(CLI::App& app) {
   auto o = std::make_shared<Options>();
   auto* models = app.add_subcommand("models", "model files for the real backends");
   models->require_subcommand(1);
-  auto* tiny = models->add_subcommand("tiny", "write tiny random models that meet the clip contracts (no weights needed)");
+  auto* tiny = models->add_subcommand("tiny", "write tiny random models that meet the clip and efficientsam contracts (no weights needed)");
   tiny->add_option("dir", o->dir, "output folder")->required();
   tiny->add_option("--dim", o->dim, "feature dimension")->capture_default_str();
   tiny->add_option("--vocab", o->vocab, "CLIP's BPE merges file to copy beside them (the text encoder needs it)");
   tiny->callback([o] {
     features::writeTinyClipModels(o->dir, o->dim);
+    segments::writeTinyEfficientSamModel(o->dir);
     if (!o->vocab.empty()) {
       if (!std::filesystem::exists(o->vocab)) throw InputError(o->vocab, "BPE merges file not found");
       std::filesystem::copy_file(o->vocab, std::filesystem::path(o->dir) / std::filesystem::path(o->vocab).filename(),
                                  std::filesystem::copy_options::overwrite_existing);
     }
-    std::printf("wrote %s/clip_image.pt and clip_text.pt (dimension %d)%s\n", o->dir.c_str(), o->dim,
+    std::printf("wrote %s/clip_image.pt, clip_text.pt (dimension %d) and efficientsam.pt%s\n", o->dir.c_str(), o->dim,
                 o->vocab.empty() ? "; copy bpe_simple_vocab_16e6.txt.gz there for the text encoder" : "");
   });
 }

@@ -52,7 +52,8 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     throw std::invalid_argument(fmt::format("segmenter 'gt' needs a dataset with instance images ({} has none)", ds.format()));
   const auto gt = dataset::openGroundTruth(ds);
   std::unique_ptr<segments::Segmenter> segmenter;
-  if (tracked) segmenter = segments::makeSegmenter(opts.segmenter, sem.sim_segmenter, sem.graph_segmenter, gt ? &gt->tables() : nullptr);
+  if (tracked) segmenter = segments::makeSegmenter(opts.segmenter, sem.sim_segmenter, sem.graph_segmenter, gt ? &gt->tables() : nullptr,
+                                                          sem.efficientsam);
   const auto encoder = features::makeImageEncoder(opts.encoder, sem.sim_encoder, gt ? &gt->tables() : nullptr, sem.clip);
   if (encoder->dim() > 0 && no_ids)
     throw std::invalid_argument("an image encoder needs segments: choose a segmenter other than 'none'");

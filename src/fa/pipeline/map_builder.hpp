@@ -22,6 +22,7 @@
 #include "fa/features/segment_table.hpp"
 #include "fa/features/sim_encoder.hpp"
 #include "fa/map/occupancy_map.hpp"
+#include "fa/segments/everything.hpp"
 #include "fa/segments/graph_segmenter.hpp"
 #include "fa/segments/sim_segmenter.hpp"
 #include "fa/segments/tracker.hpp"
@@ -36,13 +37,14 @@ struct SemanticConfig {
   features::SimEncoderConfig sim_encoder;
   features::FusionConfig fusion;
   features::ClipConfig clip;
+  segments::EfficientSamConfig efficientsam;
 };
 
 struct MapBuildOptions {
   std::size_t max_frames = 0;  ///< 0 = every frame
   std::size_t every = 1;       ///< use every n-th frame
   bool colour = true;
-  std::string segmenter = "gt";  ///< gt (the dataset's instance ids), sim, graph or none
+  std::string segmenter = "gt";  ///< gt (the dataset's instance ids), sim, graph, efficientsam or none
   std::string encoder = "none";  ///< sim, clip (TorchScript models, SemanticConfig::clip) or none
   bool dense_baseline = false;   ///< also fuse one feature per voxel (the RayFronts-style baseline)
   features::DenseFeatureConfig dense;

@@ -1,5 +1,7 @@
 #include "fa/segments/segmenters.hpp"
 
+#include "fa/segments/efficientsam_segmenter.hpp"
+
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
@@ -9,12 +11,13 @@
 namespace fa::segments {
 
 const std::vector<std::string>& segmenterNames() {
-  static const std::vector<std::string> names = {"sim", "graph"};
+  static const std::vector<std::string> names = {"sim", "graph", "efficientsam"};
   return names;
 }
 
 std::unique_ptr<Segmenter> makeSegmenter(const std::string& name, const SimSegmenterConfig& sim,
-                                         const GraphSegmenterConfig& graph, const dataset::GroundTruthTables* gt) {
+                                         const GraphSegmenterConfig& graph, const dataset::GroundTruthTables* gt,
+                                         const EfficientSamConfig& efficientsam) {
   if (name == "sim") {
     if (!gt)
       throw std::invalid_argument(
@@ -23,6 +26,7 @@ std::unique_ptr<Segmenter> makeSegmenter(const std::string& name, const SimSegme
     return std::make_unique<SimSegmenter>(sim, *gt);
   }
   if (name == "graph") return std::make_unique<GraphSegmenter>(graph);
+  if (name == "efficientsam") return makeEfficientSamSegmenter(efficientsam);
   throw std::invalid_argument(
       fmt::format("unknown segmenter '{}' (valid: {})", name, fmt::join(segmenterNames(), ", ")));
 }

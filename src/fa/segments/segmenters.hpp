@@ -3,11 +3,13 @@
 //
 //   sim    simulation from ground-truth labels (sim_segmenter.hpp); needs the dataset's tables
 //   graph  Felzenszwalb-Huttenlocher graph segmentation of colour (+ depth) (graph_segmenter.hpp)
+//   efficientsam  EfficientSAM "segment everything" through libtorch (efficientsam_segmenter.hpp)
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "fa/dataset/ground_truth.hpp"
+#include "fa/segments/everything.hpp"
 #include "fa/segments/graph_segmenter.hpp"
 #include "fa/segments/segmenter.hpp"
 #include "fa/segments/sim_segmenter.hpp"
@@ -22,7 +24,8 @@ const std::vector<std::string>& segmenterNames();
 /// what it needs. Throws std::invalid_argument for an unknown name (listing the valid
 /// ones), for "sim" without ground truth, and for a config out of range.
 std::unique_ptr<Segmenter> makeSegmenter(const std::string& name, const SimSegmenterConfig& sim,
-                                         const GraphSegmenterConfig& graph, const dataset::GroundTruthTables* gt);
+                                         const GraphSegmenterConfig& graph, const dataset::GroundTruthTables* gt,
+                                         const EfficientSamConfig& efficientsam = {});
 
 /// Intersection over union of two masks of the same image (0 when their boxes are disjoint).
 double maskIoU(const Mask& a, const Mask& b);
