@@ -12,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "fa/core/error.hpp"
+#include "fa/core/torch_util.hpp"
 #include "fa/features/clip_tokenizer.hpp"
 
 namespace fa::features {
@@ -19,29 +20,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-/// The gist of a libtorch error: its last non-empty line (the interpreter's traceback comes
-/// first).
-std::string firstLine(const std::string& what) {
-  std::string last;
-  std::size_t start = 0;
-  while (start < what.size()) {
-    const std::size_t end = std::min(what.find('\n', start), what.size());
-    if (end > start) last = what.substr(start, end - start);
-    start = end + 1;
-  }
-  return last;
-}
-
-torch::jit::Module loadModule(const fs::path& file) {
-  if (!fs::exists(file)) throw InputError(file, "model file not found (fa models tiny DIR writes test models)");
-  try {
-    auto m = torch::jit::load(file.string());
-    m.eval();
-    return m;
-  } catch (const c10::Error& e) {
-    throw InputError(file, std::string("not a loadable TorchScript model: ") + e.what_without_backtrace());
-  }
-}
+using torch_util::lastLine;
+using torch_util::loadModule;
+using torch_util::shapeOf;
 
 void setThreads(int threads) {
   static std::once_flag once;
@@ -110,11 +91,6 @@ class ClipImageEncoder final : public ImageEncoder {
   }
 
  private:
-  static std::string shapeOf(const torch::Tensor& t) {
-    std::string s = "(";
-    for (int64_t i = 0; i < t.dim(); ++i) s += (i ? "," : "") + std::to_string(t.size(i));
-    return s + ")";
-  }
   torch::Tensor run(const torch::Tensor& x) {
     torch::NoGradGuard no_grad;
     try {
@@ -126,7 +102,7 @@ class ClipImageEncoder final : public ImageEncoder {
     } catch (const InputError&) {
       throw;
     } catch (const std::exception& e) {  // c10::Error, or torch::jit::JITException from the interpreter
-      throw InputError(file_, std::string("image encoder failed on a (1,3,H,W) float input: ") + firstLine(e.what()));
+      throw InputError(file_, std::string("image encoder failed on a (1,3,H,W) float input: ") + lastLine(e.what()));
     }
   }
   ClipConfig cfg_;
@@ -174,7 +150,7 @@ class ClipTextEncoder final : public TextEncoder {
     } catch (const InputError&) {
       throw;
     } catch (const std::exception& e) {
-      throw InputError(file_, std::string("text encoder failed on a (1,77) int64 input: ") + firstLine(e.what()));
+      throw InputError(file_, std::string("text encoder failed on a (1,77) int64 input: ") + lastLine(e.what()));
     }
   }
   fs::path file_;

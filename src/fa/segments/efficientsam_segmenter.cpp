@@ -10,28 +10,15 @@
 #include <opencv2/imgproc.hpp>
 
 #include "fa/core/error.hpp"
+#include "fa/core/torch_util.hpp"
 
 namespace fa::segments {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string lastLine(const std::string& what) {
-  std::string last;
-  std::size_t start = 0;
-  while (start < what.size()) {
-    const std::size_t end = std::min(what.find('\n', start), what.size());
-    if (end > start) last = what.substr(start, end - start);
-    start = end + 1;
-  }
-  return last;
-}
-
-std::string shapeOf(const torch::Tensor& t) {
-  std::string s = "(";
-  for (int64_t i = 0; i < t.dim(); ++i) s += (i ? "," : "") + std::to_string(t.size(i));
-  return s + ")";
-}
+using torch_util::lastLine;
+using torch_util::shapeOf;
 
 class EfficientSamSegmenter final : public Segmenter {
  public:
@@ -40,13 +27,7 @@ class EfficientSamSegmenter final : public Segmenter {
     cfg_.validate();
     static std::once_flag once;
     std::call_once(once, [&] { at::set_num_threads(std::max(1, cfg_.threads)); });
-    if (!fs::exists(file_)) throw InputError(file_, "model file not found (fa models tiny DIR writes a test model)");
-    try {
-      module_ = torch::jit::load(file_.string());
-      module_.eval();
-    } catch (const c10::Error& e) {
-      throw InputError(file_, std::string("not a loadable TorchScript model: ") + e.what_without_backtrace());
-    }
+    module_ = torch_util::loadModule(file_);
     for (const char* method : {"get_image_embeddings", "predict_masks"})
       if (!module_.find_method(method))
         throw InputError(file_, fmt::format("the model has no method {}() (see the EfficientSAM contract in the README)", method));

@@ -38,6 +38,20 @@ float stabilityScore(const float* logits, std::size_t count, float offset) {
   return loose > 0 ? float(strict) / float(loose) : 0.f;
 }
 
+namespace {
+/// Sets the mask to `value` on the components whose flag is set; whether any flag was.
+bool setFlagged(cv::Mat& mask, const cv::Mat& labels, const std::vector<std::uint8_t>& flagged, std::uint8_t value) {
+  if (std::none_of(flagged.begin(), flagged.end(), [](std::uint8_t f) { return f != 0; })) return false;
+  for (int y = 0; y < mask.rows; ++y) {
+    const int* l = labels.ptr<int>(y);
+    std::uint8_t* m = mask.ptr<std::uint8_t>(y);
+    for (int x = 0; x < mask.cols; ++x)
+      if (flagged[std::size_t(l[x])]) m[x] = value;
+  }
+  return true;
+}
+}  // namespace
+
 bool removeSmallRegions(cv::Mat& mask, int min_px) {
   if (min_px <= 0) return false;
   bool changed = false;
@@ -46,15 +60,7 @@ bool removeSmallRegions(cv::Mat& mask, int min_px) {
   const int n_fg = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 4, CV_32S);
   std::vector<std::uint8_t> drop(std::size_t(n_fg), 0);
   for (int k = 1; k < n_fg; ++k) drop[std::size_t(k)] = stats.at<int>(k, cv::CC_STAT_AREA) < min_px;
-  if (std::any_of(drop.begin(), drop.end(), [](std::uint8_t d) { return d != 0; })) {
-    for (int y = 0; y < mask.rows; ++y) {
-      const int* l = labels.ptr<int>(y);
-      std::uint8_t* m = mask.ptr<std::uint8_t>(y);
-      for (int x = 0; x < mask.cols; ++x)
-        if (drop[std::size_t(l[x])]) m[x] = 0;
-    }
-    changed = true;
-  }
+  changed |= setFlagged(mask, labels, drop, 0);
   // Holes: small background components not touching the border are filled.
   cv::Mat inv = mask == 0;
   const int n_bg = cv::connectedComponentsWithStats(inv, labels, stats, centroids, 4, CV_32S);
@@ -65,15 +71,7 @@ bool removeSmallRegions(cv::Mat& mask, int min_px) {
     const bool border = x == 0 || y == 0 || x + w == mask.cols || y + h == mask.rows;
     fill[std::size_t(k)] = !border && stats.at<int>(k, cv::CC_STAT_AREA) < min_px;
   }
-  if (std::any_of(fill.begin(), fill.end(), [](std::uint8_t f) { return f != 0; })) {
-    for (int y = 0; y < mask.rows; ++y) {
-      const int* l = labels.ptr<int>(y);
-      std::uint8_t* m = mask.ptr<std::uint8_t>(y);
-      for (int x = 0; x < mask.cols; ++x)
-        if (fill[std::size_t(l[x])]) m[x] = 255;
-    }
-    changed = true;
-  }
+  changed |= setFlagged(mask, labels, fill, 255);
   return changed;
 }
 

@@ -1,0 +1,45 @@
+#pragma once
+// Helpers shared by the libtorch translation units (clip_encoder.cpp, efficientsam_segmenter.cpp).
+// Includes libtorch: include it from those files only (each costs ~15 s and ~0.8 GB to compile).
+#include <filesystem>
+#include <string>
+
+#include <torch/script.h>
+
+#include "fa/core/error.hpp"
+
+namespace fa::torch_util {
+
+/// The gist of a libtorch error: its last non-empty line (the interpreter's traceback comes first).
+inline std::string lastLine(const std::string& what) {
+  std::string last;
+  std::size_t start = 0;
+  while (start < what.size()) {
+    const std::size_t end = std::min(what.find('\n', start), what.size());
+    if (end > start) last = what.substr(start, end - start);
+    start = end + 1;
+  }
+  return last;
+}
+
+/// "(1,3,224,224)".
+inline std::string shapeOf(const torch::Tensor& t) {
+  std::string s = "(";
+  for (int64_t i = 0; i < t.dim(); ++i) s += (i ? "," : "") + std::to_string(t.size(i));
+  return s + ")";
+}
+
+/// Loads a TorchScript module in eval mode; fa::InputError naming the file when it is missing
+/// or not a TorchScript archive.
+inline torch::jit::Module loadModule(const std::filesystem::path& file) {
+  if (!std::filesystem::exists(file)) throw InputError(file, "model file not found (fa models tiny DIR writes test models)");
+  try {
+    auto m = torch::jit::load(file.string());
+    m.eval();
+    return m;
+  } catch (const c10::Error& e) {
+    throw InputError(file, std::string("not a loadable TorchScript model: ") + e.what_without_backtrace());
+  }
+}
+
+}  // namespace fa::torch_util
