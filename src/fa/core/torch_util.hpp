@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <string>
 
+#include <opencv2/core.hpp>
 #include <torch/script.h>
 
 #include "fa/core/error.hpp"
@@ -27,6 +28,21 @@ inline std::string shapeOf(const torch::Tensor& t) {
   std::string s = "(";
   for (int64_t i = 0; i < t.dim(); ++i) s += (i ? "," : "") + std::to_string(t.size(i));
   return s + ")";
+}
+
+/// Writes an 8-bit 3-channel image (H x W, channel order as given) into x as a (1,3,H,W) float
+/// tensor with value(p, c) per pixel and channel. x is kept by the caller and reallocated only
+/// when the size changes (a frame-sized buffer: no allocation per frame).
+template <class F>
+void toChw(const cv::Mat& image, torch::Tensor& x, F&& value) {
+  const int h = image.rows, w = image.cols;
+  if (!x.defined() || x.size(2) != h || x.size(3) != w) x = torch::empty({1, 3, h, w});
+  float* dst = x.data_ptr<float>();
+  for (int v = 0; v < h; ++v) {
+    const auto* row = image.ptr<cv::Vec3b>(v);
+    for (int u = 0; u < w; ++u)
+      for (int c = 0; c < 3; ++c) dst[(std::size_t(c) * h + v) * w + u] = value(row[u][c], c);
+  }
 }
 
 /// Loads a TorchScript module in eval mode; fa::InputError naming the file when it is missing

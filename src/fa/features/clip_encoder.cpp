@@ -61,17 +61,10 @@ class ClipImageEncoder final : public ImageEncoder {
     const auto [w, h] = inputSize(in.colour->cols, in.colour->rows, cfg_);
     cv::resize(*in.colour, resized_, cv::Size(w, h), 0, 0, cv::INTER_AREA);
     cv::cvtColor(resized_, rgb_, cv::COLOR_BGR2RGB);
-    rgb_.convertTo(rgbf_, CV_32FC3, 1.0 / 255.0);
     // HWC -> CHW with CLIP's normalisation.
     static const float kMean[3] = {0.48145466f, 0.4578275f, 0.40821073f}, kStd[3] = {0.26862954f, 0.26130258f, 0.27577711f};
-    auto x = torch::empty({1, 3, h, w});
-    float* dst = x.data_ptr<float>();
-    for (int v = 0; v < h; ++v) {
-      const auto* row = rgbf_.ptr<cv::Vec3f>(v);
-      for (int u = 0; u < w; ++u)
-        for (int c = 0; c < 3; ++c) dst[(std::size_t(c) * h + v) * w + u] = (row[u][c] - kMean[c]) / kStd[c];
-    }
-    const auto f = run(x).contiguous();
+    torch_util::toChw(rgb_, input_, [](std::uint8_t p, int c) { return (p * (1.f / 255.f) - kMean[c]) / kStd[c]; });
+    const auto f = run(input_).contiguous();
     const int rows = int(f.size(2)), cols = int(f.size(3));
     out.rows = rows, out.cols = cols, out.dim = dim_;
     out.image_width = in.colour->cols, out.image_height = in.colour->rows;
@@ -109,7 +102,8 @@ class ClipImageEncoder final : public ImageEncoder {
   fs::path file_;
   torch::jit::Module module_;
   int dim_ = 0;
-  cv::Mat resized_, rgb_, rgbf_;
+  cv::Mat resized_, rgb_;
+  torch::Tensor input_;  // kept between frames
 };
 
 class ClipTextEncoder final : public TextEncoder {

@@ -62,6 +62,14 @@ void integrateSequence(OccupancyMap& map, cv::Mat& depth, cv::Mat& colour, cv::M
   }
 }
 
+/// A map with the whole sequence integrated, and the last frame's images and pose.
+struct IntegratedSequence {
+  OccupancyMap map;
+  cv::Mat depth, colour, ids;
+  Transform T_WC;
+  explicit IntegratedSequence(const MapConfig& cfg = {}) : map(cfg) { integrateSequence(map, depth, colour, ids, T_WC); }
+};
+
 // ---- slow reference: dense per-voxel integration of the same sensor model -----------------
 
 struct DenseReference {
@@ -162,10 +170,8 @@ TEST(OccupancyMap, AgreesWithDenseReferenceOnOccupancySign) {
 
 TEST(OccupancyMap, SurfaceMatchesGroundTruthAndFreeSpaceIsSafe) {
   const auto& s = seq();
-  OccupancyMap map;
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
   sim::Renderer& r = *s.renderer;
   const double v = map.voxelSize();
   // Precision: every surface voxel (occupied, with an observed non-occupied face neighbour,
@@ -231,10 +237,9 @@ TEST(OccupancyMap, SurfaceMatchesGroundTruthAndFreeSpaceIsSafe) {
 
 TEST(OccupancyMap, SegmentLookupReadsTheIntegratedIds) {
   const auto& s = seq();
-  OccupancyMap map;
-  cv::Mat depth, colour, ids, looked;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
+  cv::Mat looked;
   // Look up the last frame's ids before integrating the next one: most pixels read their own instance.
   s.frame(5.0, depth, colour, ids, T_WC);
   map.lookupSegments(depth, s.cam, T_WC, looked);
@@ -251,10 +256,8 @@ TEST(OccupancyMap, SegmentLookupReadsTheIntegratedIds) {
 }
 
 TEST(OccupancyMap, CollisionBoxQuery) {
-  OccupancyMap map;
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
   // In front of the camera, half way to the surface, is free; a box through the surface is not.
   const float zc = depth.at<float>(depth.rows / 2, depth.cols / 2);
   const Vec3 mid = T_WC * Vec3(0, 0, zc / 2);
@@ -291,10 +294,8 @@ namespace {
 
 TEST(OccupancyMap, RenderedDepthMatchesTheScene) {
   const auto& s = seq();
-  OccupancyMap map;
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
   RenderOutput out;
   map.render(s.cam, T_WC, out);
   std::vector<double> errors;
@@ -334,10 +335,8 @@ TEST_P(BoundedRender, EqualsReference) {
   const auto& s = seq();
   MapConfig cfg;
   cfg.threads = GetParam();
-  OccupancyMap map(cfg);
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last(cfg);
+  auto& [map, depth, colour, ids, T_WC] = last;
   std::vector<Transform> poses = {T_WC};
   Transform back = T_WC;
   back.translation() -= T_WC.linear().col(2) * 1.0;  // a metre behind the last camera
@@ -369,10 +368,8 @@ INSTANTIATE_TEST_SUITE_P(Threads, BoundedRender, ::testing::Values(1, 2));
 // find the same cell (its id) and a depth within one cell of where the march entered it.
 TEST(OccupancyMap, RenderAgreesWithAFineMarchThroughPointQueries) {
   const auto& s = seq();
-  OccupancyMap map;
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
   RenderOutput out;
   map.render(s.cam, T_WC, out);
   const double v = map.voxelSize(), near = map.config().near_plane, far = map.config().far_plane;
@@ -414,10 +411,8 @@ namespace {
 // The mean pyramid against a direct average of the observed finest cells under each coarse
 // cell (the slow reference).
 TEST(OccupancyMap, MeanPyramidIsTheMeanOfObservedChildren) {
-  OccupancyMap map;
-  cv::Mat depth, colour, ids;
-  Transform T_WC;
-  integrateSequence(map, depth, colour, ids, T_WC);
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
   std::size_t checked = 0;
   map.forEachBlock([&](const BlockView& bv) {
     if (bv.scale != 0 || checked > 20000) return;

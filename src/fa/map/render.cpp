@@ -37,7 +37,7 @@ constexpr std::int32_t kUnknownRegion = -1;  // a block-sized region never obser
 constexpr std::int32_t kFreeRegion = -2;     // observed throughout, nothing occupied
 
 /// The blocks a view can reach, as a dense grid of block-sized regions over the frustum's
-/// bounding box: each region is a block with an occupied cell (its index) or an empty region
+/// bounding box: each region is a block with an occupied cell (an index into `surface`) or an empty region
 /// (free or unknown). Built once per view from the octree (one descent over the nodes that
 /// meet the box), so that a ray steps from region to region with integer increments instead
 /// of a hash lookup and a tree walk per step. Kept between views (no per-frame allocation
@@ -108,7 +108,7 @@ void buildViewGrid(const OccupancyMap::Impl& m, const PinholeCamera& cam, const 
           sf.cells = b.cells.data(), sf.block = &b, sf.scale = b.scale;
           sf.occupied.fill(0);
           for (std::size_t i = 0; i < b.cells.size(); ++i)
-            sf.occupied[i >> 6] |= std::uint64_t(b.cells[i].weight != 0 && b.cells[i].occ_q > 0) << (i & 63);
+            sf.occupied[i >> 6] |= std::uint64_t(fieldOf(b.cells[i]) > 0) << (i & 63);
         } else {
           fill(b.coord, 1, b.observed ? kFreeRegion : kUnknownRegion);
         }
@@ -124,6 +124,9 @@ struct Hit {
   const Block* block = nullptr;
   std::size_t cell = 0;
 };
+
+/// A cell's sample along a ray: its mean log-odds, NaN when unobserved.
+inline float sampleOf(const Cell& c) { return c.weight ? occOf(c) : std::numeric_limits<float>::quiet_NaN(); }
 
 /// Index (0, 1, 2) of the smallest of three values, without branches.
 inline int argMin3(const float* v) {
@@ -144,15 +147,14 @@ inline int argMin3(const float* v) {
 /// inside it, so any start in front of the segment before the surface gives the same answer
 /// (the bounded fast path relies on it).
 struct RayCaster {
-  const OccupancyMap::Impl& m;
   const ViewGrid& g;
   Eigen::Vector3f Q;
   float t_near;
   int stride[3];
 
   RayCaster(const OccupancyMap::Impl& map, const ViewGrid& grid, const Vec3& o_K)
-      : m(map), g(grid), t_near(float(map.cfg.near_plane)), stride{1, grid.dim.x(), grid.dim.x() * grid.dim.y()} {
-    Q = ((o_K * m.inv_v).array() + double(m.half) - (g.lo * kBlockSize).cast<double>().array()).matrix().cast<float>();
+      : g(grid), t_near(float(map.cfg.near_plane)), stride{1, grid.dim.x(), grid.dim.x() * grid.dim.y()} {
+    Q = ((o_K * map.inv_v).array() + double(map.half) - (g.lo * kBlockSize).cast<double>().array()).matrix().cast<float>();
   }
 
   bool cast(const Eigen::Vector3f& D, float t_begin, float t_end, Hit& hit) const {
@@ -198,7 +200,6 @@ struct RayCaster {
   bool traverseBlock(const ViewGrid::Surface& blk, const int* b, const Eigen::Vector3f& D, const int* step, const float* inv_d,
                      float t, float t_end, float& prev, float& prev_t, Hit& hit) const {
     constexpr float kInf = std::numeric_limits<float>::infinity();
-    constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
     const int s = blk.scale, nc = cellsPerEdge(s);
     static constexpr float kInvCellSize[4] = {1.f, 0.5f, 0.25f, 0.125f};
     const float cs = float(1 << s), inv_cs = kInvCellSize[s];
@@ -237,7 +238,7 @@ struct RayCaster {
       const float t_leave = std::max(std::min(tx, std::min(ty, tz)), t_enter);
       const float t_mid = 0.5f * (t_enter + std::min(t_leave, t_end));
       if ((bits[ci >> 6] >> (ci & 63)) & 1) {  // the first occupied cell along the ray is the surface
-        if (prev_ci >= 0) prev = cells[prev_ci].weight ? occOf(cells[prev_ci]) : kUnknown;
+        if (prev_ci >= 0) prev = sampleOf(cells[prev_ci]);
         const float occ = occOf(cells[ci]);
         hit.depth = prev <= 0 ? prev_t + (t_mid - prev_t) * (prev / (prev - occ)) : t_enter;
         hit.block = blk.block;
@@ -247,7 +248,7 @@ struct RayCaster {
       prev_ci = ci, prev_t = t_mid;
       lx -= mx, ly -= my, lz -= mz;
       if ((lx | ly | lz) < 0) {  // left the block: its last cell is the previous sample
-        prev = cells[prev_ci].weight ? occOf(cells[prev_ci]) : kUnknown;
+        prev = sampleOf(cells[prev_ci]);
         return false;
       }
       ci += (mx ? sx : 0) + (my ? sy : 0) + (mz ? sz : 0);

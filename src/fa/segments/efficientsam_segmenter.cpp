@@ -54,18 +54,19 @@ class EfficientSamSegmenter final : public Segmenter {
     }
     const int w = img->cols, h = img->rows;
     cv::cvtColor(*img, rgb_, cv::COLOR_BGR2RGB);
-    auto x = torch::empty({1, 3, h, w});
-    float* dst = x.data_ptr<float>();
-    for (int v = 0; v < h; ++v) {
-      const auto* row = rgb_.ptr<cv::Vec3b>(v);
-      for (int u = 0; u < w; ++u)
-        for (int c = 0; c < 3; ++c) dst[(std::size_t(c) * h + v) * w + u] = row[u][c] * (1.f / 255.f);
+    torch_util::toChw(rgb_, input_, [](std::uint8_t p, int) { return p * (1.f / 255.f); });
+    const torch::Tensor& x = input_;
+    // The prompts depend on the image size only: built once per size.
+    const int q = cfg_.grid * cfg_.grid;
+    if (!points_.defined() || prompt_w_ != w || prompt_h_ != h) {
+      const auto grid = promptGrid(cfg_.grid, w, h);
+      points_ = torch::empty({1, q, 1, 2});
+      float* p = points_.data_ptr<float>();
+      for (int i = 0; i < q; ++i) p[2 * i] = grid[std::size_t(i)].x, p[2 * i + 1] = grid[std::size_t(i)].y;
+      labels_ = torch::ones({1, q, 1}, torch::kLong);
+      prompt_w_ = w, prompt_h_ = h;
     }
-    const auto grid = promptGrid(cfg_.grid, w, h);
-    const int q = int(grid.size());
-    auto points = torch::empty({1, q, 1, 2});
-    auto labels = torch::ones({1, q, 1}, torch::kLong);
-    for (int i = 0; i < q; ++i) points[0][i][0][0] = grid[std::size_t(i)].x, points[0][i][0][1] = grid[std::size_t(i)].y;
+    const torch::Tensor &points = points_, &labels = labels_;
     torch::Tensor logits, iou;
     {
       torch::NoGradGuard no_grad;
@@ -104,6 +105,8 @@ class EfficientSamSegmenter final : public Segmenter {
   fs::path file_;
   torch::jit::Module module_;
   cv::Mat half_, rgb_;
+  torch::Tensor input_, points_, labels_;  // kept between frames
+  int prompt_w_ = 0, prompt_h_ = 0;
 };
 
 }  // namespace

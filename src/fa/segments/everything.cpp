@@ -55,14 +55,16 @@ bool setFlagged(cv::Mat& mask, const cv::Mat& labels, const std::vector<std::uin
 bool removeSmallRegions(cv::Mat& mask, int min_px) {
   if (min_px <= 0) return false;
   bool changed = false;
-  cv::Mat labels, stats, centroids;
+  // Image-sized scratch kept between calls (one set per thread): called for every surviving
+  // mask of every frame.
+  thread_local cv::Mat labels, stats, centroids, inv;
   // Islands: small foreground components go.
   const int n_fg = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 4, CV_32S);
   std::vector<std::uint8_t> drop(std::size_t(n_fg), 0);
   for (int k = 1; k < n_fg; ++k) drop[std::size_t(k)] = stats.at<int>(k, cv::CC_STAT_AREA) < min_px;
   changed |= setFlagged(mask, labels, drop, 0);
   // Holes: small background components not touching the border are filled.
-  cv::Mat inv = mask == 0;
+  cv::compare(mask, 0, inv, cv::CMP_EQ);
   const int n_bg = cv::connectedComponentsWithStats(inv, labels, stats, centroids, 4, CV_32S);
   std::vector<std::uint8_t> fill(std::size_t(n_bg), 0);
   for (int k = 1; k < n_bg; ++k) {
@@ -93,7 +95,7 @@ void selectEverythingMasks(const float* logits, const float* iou, int queries, i
     // Upsample the survivor's logits only, threshold at 0, clean.
     const cv::Mat low(size, size, CV_32FC1, const_cast<float*>(lg));
     cv::resize(low, up, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
-    binary = up > 0.f;
+    cv::compare(up, 0.f, binary, cv::CMP_GT);  // into the kept buffer
     removeSmallRegions(binary, cfg.min_region_px);
     const int area = cv::countNonZero(binary);
     if (area == 0) continue;
