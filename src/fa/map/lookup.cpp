@@ -16,8 +16,47 @@
 
 namespace fa::map {
 namespace {
-// What a block without surface attributes reads: no id.
+// Block coordinates packed in 30 bits (10 per axis, map_size <= 8192, checked at
+// construction); all ones marks a pixel without a valid point.
+constexpr std::uint32_t kInvalidKey = ~std::uint32_t(0);
+inline std::uint32_t packedBlockKey(std::uint32_t x, std::uint32_t y, std::uint32_t z) {
+  return ((x >> 3) << 20) | ((y >> 3) << 10) | (z >> 3);
+}
+// The voxel's place in its block at scale 0, x fastest (0..511).
+inline std::uint32_t localIndex(std::uint32_t x, std::uint32_t y, std::uint32_t z) {
+  return (x & 7) | ((y & 7) << 3) | ((z & 7) << 6);
+}
+
+// What a pixel reads without a block (outside the map, no valid depth, free or unknown
+// space): kNotMapped; a block without surface attributes: no id.
+const std::array<std::uint32_t, 512> kNotMappedIds = [] {
+  std::array<std::uint32_t, 512> a{};
+  a.fill(kNotMapped);
+  return a;
+}();
 const std::array<std::uint32_t, 512> kZeroIds{};
+// Cell index at scale s of the voxel with local index l: kCellOf[s][l].
+const std::array<std::array<std::uint16_t, 512>, kBlockMaxScale + 1> kCellOf = [] {
+  std::array<std::array<std::uint16_t, 512>, kBlockMaxScale + 1> t{};
+  for (int s = 0; s <= kBlockMaxScale; ++s) {
+    const int n = kBlockSize >> s;
+    for (int l = 0; l < 512; ++l)
+      t[std::size_t(s)][std::size_t(l)] =
+          std::uint16_t(((l & 7) >> s) + n * (((l >> 3) & 7) >> s) + n * n * (((l >> 6) & 7) >> s));
+  }
+  return t;
+}();
+const Cell kNoCells[512] = {};
+
+// A block as the lookup reads it; blocks of earlier rows stay in a small direct-mapped cache
+// in front of the hash map.
+struct BlockRef {
+  std::uint32_t key = kInvalidKey;
+  const std::uint32_t* ids = kNotMappedIds.data();
+  const Cell* cells = kNoCells;
+  const std::uint16_t* cell_of = kCellOf[0].data();
+};
+constexpr std::uint32_t kCacheSize = 256;
 }  // namespace
 
 void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC,
@@ -32,86 +71,93 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
   const Eigen::Matrix3f R = T_KC.linear().cast<float>() * inv_v;
   const Eigen::Vector3f t = T_KC.translation().cast<float>() * inv_v + Eigen::Vector3f::Constant(half);
   const float near = float(m.cfg.near_plane), far = float(m.cfg.far_plane);
-  const int n = 2 * m.half;
+  const std::uint32_t n = std::uint32_t(2 * m.half);
   const Eigen::Vector3f du = R.col(0) / float(cam.fx);
-  // Two passes per row: the voxel coordinates of every pixel, four pixels at a time with
-  // SSE2 (x = -1 marks no valid depth or outside the map), then the lookups, reusing the last
-  // answer while consecutive pixels stay in one voxel and the last block while they stay in it.
+  auto resolve = [&](BlockRef& e, std::uint32_t key) {
+    e = BlockRef{};
+    e.key = key;
+    if (key == kInvalidKey) return;
+    const auto it = m.block_of.find(blockKey(Eigen::Vector3i(int(key >> 20), int((key >> 10) & 1023), int(key & 1023))));
+    if (it == m.block_of.end()) return;  // free or unknown space: no surface here yet
+    const Block& b = m.blocks[std::size_t(it->second)];
+    e.cells = b.cells.data();
+    e.ids = b.ids.empty() ? kZeroIds.data() : b.ids.data();
+    e.cell_of = kCellOf[std::size_t(b.scale)].data();
+  };
+  // Two passes per row: the packed block key and local index of every pixel, four pixels at
+  // a time with SSE2, then the reads. Every pixel takes the same path through the second
+  // pass: an invalid pixel or a missing block reads kNotMapped from a constant table.
   auto rows = [&](int v0, int v1) {
-    std::vector<std::int32_t> X(std::size_t(depth.cols) + 4), Y(X.size()), Z(X.size());  // small, per call
+    std::vector<std::uint32_t> K(std::size_t(depth.cols) + 4), L(K.size());  // small, per call
+    std::array<BlockRef, kCacheSize> cache;
+    BlockRef current;
     for (int v = v0; v < v1; ++v) {
       const float* d_row = depth.ptr<float>(v);
       auto* out = reinterpret_cast<std::uint32_t*>(ids.ptr<std::int32_t>(v));
       const Eigen::Vector3f row_dir = R * Eigen::Vector3f(float(-cam.cx / cam.fx), float((v - cam.cy) / cam.fy), 1.f);
       int u = 0;
 #if defined(__SSE2__)
-      const __m128 near4 = _mm_set1_ps(near), far4 = _mm_set1_ps(far), zero = _mm_setzero_ps(),
-                   lim = _mm_set1_ps(float(n));
-      const __m128 rx = _mm_set1_ps(row_dir.x()), ry = _mm_set1_ps(row_dir.y()), rz = _mm_set1_ps(row_dir.z());
-      const __m128 ux = _mm_set1_ps(du.x()), uy = _mm_set1_ps(du.y()), uz = _mm_set1_ps(du.z());
-      const __m128 tx = _mm_set1_ps(t.x()), ty = _mm_set1_ps(t.y()), tz = _mm_set1_ps(t.z());
-      const __m128i minus1 = _mm_set1_epi32(-1);
-      for (; u + 4 <= depth.cols; u += 4) {
-        const __m128 d = _mm_loadu_ps(d_row + u);
-        const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u));
-        const __m128 qx = _mm_add_ps(tx, _mm_mul_ps(_mm_add_ps(rx, _mm_mul_ps(ux, fu)), d));
-        const __m128 qy = _mm_add_ps(ty, _mm_mul_ps(_mm_add_ps(ry, _mm_mul_ps(uy, fu)), d));
-        const __m128 qz = _mm_add_ps(tz, _mm_mul_ps(_mm_add_ps(rz, _mm_mul_ps(uz, fu)), d));
-        __m128 ok = _mm_and_ps(_mm_cmpge_ps(d, near4), _mm_cmple_ps(d, far4));
-        ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(qx, zero), _mm_cmplt_ps(qx, lim)));
-        ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(qy, zero), _mm_cmplt_ps(qy, lim)));
-        ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(qz, zero), _mm_cmplt_ps(qz, lim)));
-        const __m128i okm = _mm_castps_si128(ok);
-        const __m128i ix = _mm_or_si128(_mm_and_si128(okm, _mm_cvttps_epi32(qx)), _mm_andnot_si128(okm, minus1));
-        _mm_storeu_si128(reinterpret_cast<__m128i*>(&X[std::size_t(u)]), ix);
-        _mm_storeu_si128(reinterpret_cast<__m128i*>(&Y[std::size_t(u)]), _mm_cvttps_epi32(qy));
-        _mm_storeu_si128(reinterpret_cast<__m128i*>(&Z[std::size_t(u)]), _mm_cvttps_epi32(qz));
+      {
+        const __m128 near4 = _mm_set1_ps(near), far4 = _mm_set1_ps(far), zero = _mm_setzero_ps();
+        const __m128 tx = _mm_set1_ps(t.x()), ty = _mm_set1_ps(t.y()), tz = _mm_set1_ps(t.z());
+        const __m128 lanes = _mm_set_ps(3.f, 2.f, 1.f, 0.f);
+        __m128 dx = _mm_add_ps(_mm_set1_ps(row_dir.x()), _mm_mul_ps(_mm_set1_ps(du.x()), lanes));
+        __m128 dy = _mm_add_ps(_mm_set1_ps(row_dir.y()), _mm_mul_ps(_mm_set1_ps(du.y()), lanes));
+        __m128 dz = _mm_add_ps(_mm_set1_ps(row_dir.z()), _mm_mul_ps(_mm_set1_ps(du.z()), lanes));
+        const __m128 sx = _mm_set1_ps(4.f * du.x()), sy = _mm_set1_ps(4.f * du.y()), sz = _mm_set1_ps(4.f * du.z());
+        const __m128i outside = _mm_set1_epi32(int(~(n - 1))), seven = _mm_set1_epi32(7);
+        for (; u + 4 <= depth.cols; u += 4) {
+          // Accumulating the ray directions drifts by a few ulps over a row, far below the
+          // float rounding of q itself (the reference test bounds the disagreement).
+          const __m128 d = _mm_loadu_ps(d_row + u);
+          const __m128 qx = _mm_add_ps(tx, _mm_mul_ps(dx, d));
+          const __m128 qy = _mm_add_ps(ty, _mm_mul_ps(dy, d));
+          const __m128 qz = _mm_add_ps(tz, _mm_mul_ps(dz, d));
+          dx = _mm_add_ps(dx, sx), dy = _mm_add_ps(dy, sy), dz = _mm_add_ps(dz, sz);
+          const __m128i ix = _mm_cvttps_epi32(qx), iy = _mm_cvttps_epi32(qy), iz = _mm_cvttps_epi32(qz);
+          // Valid: depth in range, q >= 0 (truncation would map (-1, 0) to 0) and every
+          // index below n (a power of two: no bit above it set).
+          const __m128 in_range = _mm_and_ps(_mm_cmpge_ps(d, near4), _mm_cmple_ps(d, far4));
+          const __m128 nonneg = _mm_cmpge_ps(_mm_min_ps(qx, _mm_min_ps(qy, qz)), zero);
+          const __m128i below_n =
+              _mm_cmpeq_epi32(_mm_and_si128(_mm_or_si128(ix, _mm_or_si128(iy, iz)), outside), _mm_setzero_si128());
+          const __m128i ok = _mm_and_si128(_mm_castps_si128(_mm_and_ps(in_range, nonneg)), below_n);
+          const __m128i key = _mm_or_si128(
+              _mm_or_si128(_mm_slli_epi32(_mm_srli_epi32(ix, 3), 20), _mm_slli_epi32(_mm_srli_epi32(iy, 3), 10)),
+              _mm_srli_epi32(iz, 3));
+          const __m128i local = _mm_or_si128(
+              _mm_or_si128(_mm_and_si128(ix, seven), _mm_slli_epi32(_mm_and_si128(iy, seven), 3)),
+              _mm_slli_epi32(_mm_and_si128(iz, seven), 6));
+          // Invalid pixels: the invalid key, and local index 0 (any index of the table).
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(&K[std::size_t(u)]), _mm_or_si128(key, _mm_cmpeq_epi32(ok, _mm_setzero_si128())));
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(&L[std::size_t(u)]), _mm_and_si128(local, ok));
+        }
       }
 #endif
       for (; u < depth.cols; ++u) {  // the tail (and everything without SSE2)
         const float d = d_row[u];
         const Eigen::Vector3f q = t + (row_dir + du * float(u)) * d;
         const bool ok = d >= near && d <= far && (q.array() >= 0.f).all() && (q.array() < float(n)).all();
-        X[std::size_t(u)] = ok ? int(q.x()) : -1;
-        Y[std::size_t(u)] = int(q.y());
-        Z[std::size_t(u)] = int(q.z());
+        const auto x = std::uint32_t(q.x()), y = std::uint32_t(q.y()), z = std::uint32_t(q.z());
+        K[std::size_t(u)] = ok ? packedBlockKey(x, y, z) : kInvalidKey;
+        L[std::size_t(u)] = ok ? localIndex(x, y, z) : 0;
       }
       // The block changes rarely along a row (a predictable branch); the cell read is
-      // branch-free (comparing voxels to reuse the last answer mispredicted often).
-      std::uint64_t cached_key = ~std::uint64_t(0);
-      const Cell* cells = nullptr;
-      const std::uint32_t* cell_ids = kZeroIds.data();
-      int s = 0, ny = 8, nz = 64;
+      // branch-free apart from reading the weight only for cells without an id. A cell with
+      // an id was observed (ids are written by surface updates, which add a sample, and
+      // weights never drop to zero; checkInvariants tests it), and the integrator keeps
+      // votes > 0 exactly where ids != kNoId, so neither is read for it.
       const int cols = depth.cols;  // a local: the stores through `out` could alias depth.cols
       for (u = 0; u < cols; ++u) {
-        const int x = X[std::size_t(u)], y = Y[std::size_t(u)], z = Z[std::size_t(u)];
-        if (x < 0) {
-          out[u] = kNotMapped;
-          continue;
+        const std::uint32_t key = K[std::size_t(u)];
+        if (key != current.key) {
+          BlockRef& e = cache[(key ^ (key >> 10) * 7 ^ (key >> 20) * 13) & (kCacheSize - 1)];
+          if (e.key != key) resolve(e, key);
+          current = e;
         }
-        const std::uint64_t key = blockKey(Eigen::Vector3i(x >> 3, y >> 3, z >> 3));
-        if (key != cached_key) {
-          cached_key = key;
-          auto it = m.block_of.find(key);
-          cells = nullptr;
-          if (it != m.block_of.end()) {
-            const Block& b = m.blocks[std::size_t(it->second)];
-            cells = b.cells.data();
-            s = b.scale, ny = cellsPerEdge(s), nz = ny * ny;
-            cell_ids = b.ids.empty() ? kZeroIds.data() : b.ids.data();
-          }
-        }
-        if (!cells) {  // not in a block: free or unknown space, no surface here yet
-          out[u] = kNotMapped;
-          continue;
-        }
-        const std::size_t i = std::size_t(((x & 7) >> s) + ny * ((y & 7) >> s) + nz * ((z & 7) >> s));
-        // A cell with an id was observed (ids are written by surface updates, which add a
-        // sample, and weights never drop to zero; checkInvariants tests it), so the cell's
-        // weight is read only for cells without one. No vote check either: the integrator
-        // keeps votes > 0 exactly where ids != kNoId.
-        const std::uint32_t id = cell_ids[i];
-        out[u] = id != kNoId ? id : (cells[i].weight != 0 ? kNoId : kNotMapped);
+        const std::uint32_t i = current.cell_of[L[std::size_t(u)]];
+        const std::uint32_t id = current.ids[i];
+        out[u] = id != kNoId ? id : (current.cells[i].weight != 0 ? kNoId : kNotMapped);
       }
     }
   };

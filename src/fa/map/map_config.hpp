@@ -8,8 +8,8 @@ namespace fa::map {
 
 struct MapConfig {
   double voxel_size = 0.05;   ///< m, edge of a finest voxel
-  int map_size = 1024;        ///< voxels per edge of the root octant (power of two); the map spans
-                              ///< [-map_size/2, map_size/2) voxels around the submap origin
+  int map_size = 1024;        ///< voxels per edge of the root octant (power of two, 16..8192); the
+                              ///< map spans [-map_size/2, map_size/2) voxels around the submap origin
   double near_plane = 0.4;    ///< m, nearer measurements and voxels are ignored
   double far_plane = 4.0;     ///< m, farther measurements are ignored (maximum range)
   float log_odd_min = -5.015f;  ///< log-odds of a free sample
@@ -38,7 +38,7 @@ struct MapConfig {
   template <class V>
   void visit(V&& v) {
     v("voxel_size", voxel_size, "m", "edge of a finest voxel");
-    v("map_size", map_size, "voxels", "edge of the root octant (power of two)");
+    v("map_size", map_size, "voxels", "edge of the root octant (power of two, 16..8192)");
     v("near_plane", near_plane, "m", "nearest used measurement");
     v("far_plane", far_plane, "m", "farthest used measurement (max range)");
     v("log_odd_min", log_odd_min, "", "log-odds of a free sample");

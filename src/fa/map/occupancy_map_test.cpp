@@ -3,6 +3,9 @@
 
 #include <random>
 
+#include <set>
+#include <tuple>
+
 #include <gtest/gtest.h>
 
 #include "fa/dataset/dataset.hpp"
@@ -255,6 +258,57 @@ TEST(OccupancyMap, SegmentLookupReadsTheIntegratedIds) {
   EXPECT_GT(double(same) / double(valid), 0.8);
 }
 
+// The fast lookup (SSE2 coordinates, packed keys, block cache, scale tables) against the
+// obvious per-pixel version through the public queries: back-project in double, find the
+// block, read the voxel's data.
+TEST(OccupancyMap, SegmentLookupEqualsPerPixelPointQueries) {
+  const auto& s = seq();
+  for (const int threads : {1, 2}) {
+    MapConfig cfg;
+    cfg.threads = threads;
+    IntegratedSequence last(cfg);
+    auto& [map, depth, colour, ids, T_WC] = last;
+    std::set<std::tuple<int, int, int>> blocks;
+    map.forEachBlock([&](const BlockView& b) { blocks.emplace(b.coord.x(), b.coord.y(), b.coord.z()); });
+    const int half = cfg.map_size / 2;
+    s.frame(5.0, depth, colour, ids, T_WC);
+    cv::Mat looked;
+    map.lookupSegments(depth, s.cam, T_WC, looked);
+    std::size_t differ = 0, with_id = 0, no_id = 0, not_mapped = 0, on_face = 0;
+    for (int v = 0; v < depth.rows; ++v)
+      for (int u = 0; u < depth.cols; ++u) {
+        const double d = depth.at<float>(v, u);
+        std::uint32_t expect = kNotMapped;
+        if (d >= cfg.near_plane && d <= cfg.far_plane) {
+          const Vec3 p = T_WC * (s.cam.ray(u, v) * d);
+          // Points within rounding of a voxel face (the synthetic floor lies exactly on
+          // z = 0) may fall either side in float: not compared.
+          const Vec3 q = p / cfg.voxel_size;
+          if (((q.array() - q.array().round()).abs() < 1e-3).any()) {
+            ++on_face;
+            continue;
+          }
+          const Eigen::Vector3i voxel(int(std::floor(p.x() / cfg.voxel_size)) + half, int(std::floor(p.y() / cfg.voxel_size)) + half,
+                                      int(std::floor(p.z() / cfg.voxel_size)) + half);
+          const bool in_block = blocks.count({voxel.x() >> 3, voxel.y() >> 3, voxel.z() >> 3}) > 0;
+          const auto data = map.data(p);
+          if (in_block && data) expect = data->segment != kNoId ? data->segment : (data->weight ? kNoId : kNotMapped);
+        }
+        const auto got = std::uint32_t(looked.at<std::int32_t>(v, u));
+        differ += got != expect;
+        with_id += expect != kNoId && expect != kNotMapped;
+        no_id += expect == kNoId;
+        not_mapped += expect == kNotMapped;
+      }
+    std::printf("threads %d: %zu with id, %zu without, %zu not mapped, %zu on a voxel face, %zu differ\n", threads, with_id,
+                no_id, not_mapped, on_face, differ);
+    EXPECT_GT(with_id, depth.total() / 4);
+    EXPECT_GT(not_mapped, 0u);
+    EXPECT_LT(on_face, depth.total() / 4);
+    EXPECT_EQ(differ, 0u);
+  }
+}
+
 TEST(OccupancyMap, CollisionBoxQuery) {
   IntegratedSequence last;
   auto& [map, depth, colour, ids, T_WC] = last;
@@ -363,6 +417,34 @@ TEST_P(BoundedRender, EqualsReference) {
 
 INSTANTIATE_TEST_SUITE_P(Threads, BoundedRender, ::testing::Values(1, 2));
 
+// The SSE2 normals against the obvious per-pixel cross product of back-projected neighbours.
+TEST(OccupancyMap, RenderedNormalsAreCrossProductsOfNeighbouringPoints) {
+  const auto& s = seq();
+  IntegratedSequence last;
+  auto& [map, depth, colour, ids, T_WC] = last;
+  RenderOutput out;
+  map.render(s.cam, T_WC, out);
+  auto P = [&](int u, int v) { return Eigen::Vector3f(s.cam.ray(u, v).cast<float>() * out.depth.at<float>(v, u)); };
+  std::size_t with_normal = 0, differ = 0, facing_camera = 0;
+  for (int v = 0; v < out.depth.rows; ++v)
+    for (int u = 0; u < out.depth.cols; ++u) {
+      Eigen::Vector3f expect = Eigen::Vector3f::Zero();
+      if (u + 1 < out.depth.cols && v + 1 < out.depth.rows && out.depth.at<float>(v, u) > 0 &&
+          out.depth.at<float>(v, u + 1) > 0 && out.depth.at<float>(v + 1, u) > 0) {
+        const Eigen::Vector3f n = (P(u, v + 1) - P(u, v)).cross(P(u + 1, v) - P(u, v));
+        if (n.norm() > 1e-12f) expect = n.dot(P(u, v)) > 0 ? -n.normalized() : n.normalized();
+      }
+      const cv::Vec3f got = out.normals.at<cv::Vec3f>(v, u);
+      differ += (Eigen::Vector3f(got[0], got[1], got[2]) - expect).norm() > 1e-3f;
+      with_normal += expect.norm() > 0.5f;
+      facing_camera += expect.norm() > 0.5f && expect.dot(P(u, v)) < 0;
+    }
+  std::printf("normals: %zu pixels with one, %zu differ\n", with_normal, differ);
+  EXPECT_GT(with_normal, out.depth.total() / 2);
+  EXPECT_EQ(facing_camera, with_normal);
+  EXPECT_LE(differ, with_normal / 1000);
+}
+
 // An independent reference for both: march each ray in steps of 1/16 voxel through the public
 // point query and stop at the first observed cell with positive log-odds. The ray cast must
 // find the same cell (its id) and a depth within one cell of where the march entered it.
@@ -451,5 +533,19 @@ TEST(OccupancyMap, MeanPyramidIsTheMeanOfObservedChildren) {
 }
 
 }  // namespace
+TEST(OccupancyMap, RejectsBadConfig) {
+  const auto rejects = [](auto edit) {
+    MapConfig cfg;
+    edit(cfg);
+    EXPECT_THROW(OccupancyMap{cfg}, std::invalid_argument);
+  };
+  rejects([](MapConfig& c) { c.voxel_size = 0; });
+  rejects([](MapConfig& c) { c.map_size = 1000; });      // not a power of two
+  rejects([](MapConfig& c) { c.map_size = 16384; });     // above what the id lookup packs
+  rejects([](MapConfig& c) { c.far_plane = c.near_plane; });
+  rejects([](MapConfig& c) { c.uncertainty_model = "cubic"; });
+  EXPECT_NO_THROW(OccupancyMap([] { MapConfig c; c.map_size = 8192; return c; }()));
+}
+
 }  // namespace fa::map
 

@@ -59,6 +59,26 @@ struct ViewGrid {
   std::vector<Surface> surface;
 };
 
+/// Bit i: cell i is occupied (fieldOf > 0: observed and positive log-odds), four cells at a
+/// time with SSE2 (a Cell is 4 bytes: occ_q in the low 16 bits, weight in the next 8).
+void occupiedMask(const std::vector<Cell>& cells, std::array<std::uint64_t, 8>& bits) {
+  static_assert(sizeof(Cell) == 4);
+  bits.fill(0);
+  std::size_t i = 0;
+#if defined(__SSE2__)
+  const __m128i occ_mask = _mm_set1_epi32(0xFFFF), weight_mask = _mm_set1_epi32(0xFF0000), zero = _mm_setzero_si128();
+  for (; i + 4 <= cells.size(); i += 4) {
+    const __m128i c = _mm_loadu_si128(reinterpret_cast<const __m128i*>(cells.data() + i));
+    // occ_q > 0 as a signed 16-bit value: shift it to the top and compare the 32-bit value.
+    const __m128i positive = _mm_cmpgt_epi32(_mm_slli_epi32(_mm_and_si128(c, occ_mask), 16), zero);
+    const __m128i weighted = _mm_xor_si128(_mm_cmpeq_epi32(_mm_and_si128(c, weight_mask), zero), _mm_set1_epi32(-1));
+    const auto m = std::uint64_t(_mm_movemask_ps(_mm_castsi128_ps(_mm_and_si128(positive, weighted))));
+    bits[i >> 6] |= m << (i & 63);
+  }
+#endif
+  for (; i < cells.size(); ++i) bits[i >> 6] |= std::uint64_t(fieldOf(cells[i]) > 0) << (i & 63);
+}
+
 void buildViewGrid(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, ViewGrid& g) {
   // Bounding box of the frustum between the near and the far plane (pixel corners with a
   // pixel of margin), in block coordinates, one block of margin, clipped to the map.
@@ -106,9 +126,7 @@ void buildViewGrid(const OccupancyMap::Impl& m, const PinholeCamera& cam, const 
           fill(b.coord, 1, std::int32_t(g.surface.size()));
           ViewGrid::Surface& sf = g.surface.emplace_back();
           sf.cells = b.cells.data(), sf.block = &b, sf.scale = b.scale;
-          sf.occupied.fill(0);
-          for (std::size_t i = 0; i < b.cells.size(); ++i)
-            sf.occupied[i >> 6] |= std::uint64_t(fieldOf(b.cells[i]) > 0) << (i & 63);
+          occupiedMask(b.cells, sf.occupied);
         } else {
           fill(b.coord, 1, b.observed ? kFreeRegion : kUnknownRegion);
         }
@@ -456,30 +474,62 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
     }
   };
   parallelRows(4, rows);
-  // Normals from the rendered depth (cross product of neighbouring back-projected points).
+  // Normals from the rendered depth: n = (P(u, v+1) - P(u, v)) x (P(u+1, v) - P(u, v)) of the
+  // back-projected points P, normalised, turned towards the camera; 0 where a neighbour has no
+  // depth (and on the last row and column). Four pixels at a time with SSE2.
   const float ifx = float(1.0 / cam.fx), ify = float(1.0 / cam.fy), cx = float(cam.cx), cy = float(cam.cy);
-  auto backProject = [&](int u, int v, float z) {
-    return Eigen::Vector3f((float(u) - cx) * ifx * z, (float(v) - cy) * ify * z, z);
-  };
   parallelRows(16, [&](int r0, int r1) {
-  for (int row = r0; row < r1; ++row) {
-    auto* n_row = out.normals.ptr<cv::Vec3f>(row);
-    const float* z_row = out.depth.ptr<float>(row);
-    const float* z_next = out.depth.ptr<float>(std::min(row + 1, cam.height - 1));
-    for (int u = 0; u < cam.width; ++u) {
-      n_row[u] = cv::Vec3f(0, 0, 0);
-      if (u + 1 >= cam.width || row + 1 >= cam.height) continue;
-      const float zc = z_row[u], zr = z_row[u + 1], zd = z_next[u];
-      if (zc <= 0 || zr <= 0 || zd <= 0) continue;
-      const Eigen::Vector3f pc = backProject(u, row, zc);
-      Eigen::Vector3f n = (backProject(u, row + 1, zd) - pc).cross(backProject(u + 1, row, zr) - pc);
-      const float len = n.norm();
-      if (len < 1e-12f) continue;
-      n /= len;
-      if (n.dot(pc) > 0) n = -n;
-      n_row[u] = cv::Vec3f(n.x(), n.y(), n.z());
+    for (int row = r0; row < r1; ++row) {
+      float* n_row = out.normals.ptr<float>(row);
+      std::fill_n(n_row, 3 * cam.width, 0.f);
+      if (row + 1 >= cam.height) continue;
+      const float* z_row = out.depth.ptr<float>(row);
+      const float* z_next = out.depth.ptr<float>(row + 1);
+      const float y0 = (float(row) - cy) * ify, y1 = (float(row + 1) - cy) * ify;
+      auto normal = [&](float xc, float xr, float zc, float zr, float zd, float* n) {
+        // P = (x z, y z, z) with x = (u - cx) / fx, y = (v - cy) / fy.
+        const float ax = xc * (zd - zc), ay = y1 * zd - y0 * zc, az = zd - zc;   // P(u, v+1) - P(u, v)
+        const float bx = xr * zr - xc * zc, by = y0 * (zr - zc), bz = zr - zc;  // P(u+1, v) - P(u, v)
+        float nx = ay * bz - az * by, ny = az * bx - ax * bz, nz = ax * by - ay * bx;
+        const float len2 = nx * nx + ny * ny + nz * nz;
+        if (!(zc > 0 && zr > 0 && zd > 0) || !(len2 > 1e-24f)) return;
+        float inv = 1.f / std::sqrt(len2);
+        if (nx * xc + ny * y0 + nz > 0) inv = -inv;  // n . P(u, v) > 0: facing away
+        n[0] = nx * inv, n[1] = ny * inv, n[2] = nz * inv;
+      };
+      const int last = cam.width - 1;  // the last column has no right neighbour
+      int u = 0;
+#if defined(__SSE2__)
+      const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f), tiny = _mm_set1_ps(1e-24f);
+      const __m128 y0v = _mm_set1_ps(y0), y1v = _mm_set1_ps(y1), ifxv = _mm_set1_ps(ifx);
+      const __m128 sign = _mm_set1_ps(-0.f);
+      __m128 xcv = _mm_mul_ps(_mm_sub_ps(_mm_set_ps(3.f, 2.f, 1.f, 0.f), _mm_set1_ps(cx)), ifxv);
+      const __m128 x_step = _mm_set1_ps(4.f * ifx);
+      for (; u + 4 <= last; u += 4, xcv = _mm_add_ps(xcv, x_step)) {
+        const __m128 zc = _mm_loadu_ps(z_row + u), zr = _mm_loadu_ps(z_row + u + 1), zd = _mm_loadu_ps(z_next + u);
+        const __m128 xr = _mm_add_ps(xcv, ifxv);
+        const __m128 az = _mm_sub_ps(zd, zc), bz = _mm_sub_ps(zr, zc);
+        const __m128 ax = _mm_mul_ps(xcv, az), ay = _mm_sub_ps(_mm_mul_ps(y1v, zd), _mm_mul_ps(y0v, zc));
+        const __m128 bx = _mm_sub_ps(_mm_mul_ps(xr, zr), _mm_mul_ps(xcv, zc)), by = _mm_mul_ps(y0v, bz);
+        const __m128 nx = _mm_sub_ps(_mm_mul_ps(ay, bz), _mm_mul_ps(az, by));
+        const __m128 ny = _mm_sub_ps(_mm_mul_ps(az, bx), _mm_mul_ps(ax, bz));
+        const __m128 nz = _mm_sub_ps(_mm_mul_ps(ax, by), _mm_mul_ps(ay, bx));
+        const __m128 len2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(nx, nx), _mm_mul_ps(ny, ny)), _mm_mul_ps(nz, nz));
+        const __m128 valid = _mm_and_ps(_mm_and_ps(_mm_cmpgt_ps(zc, zero), _mm_cmpgt_ps(zr, zero)),
+                                        _mm_and_ps(_mm_cmpgt_ps(zd, zero), _mm_cmpgt_ps(len2, tiny)));
+        if (_mm_movemask_ps(valid) == 0) continue;
+        __m128 inv = _mm_div_ps(one, _mm_sqrt_ps(_mm_max_ps(len2, tiny)));
+        const __m128 facing = _mm_add_ps(_mm_add_ps(_mm_mul_ps(nx, xcv), _mm_mul_ps(ny, y0v)), nz);
+        inv = _mm_and_ps(valid, _mm_xor_ps(inv, _mm_and_ps(_mm_cmpgt_ps(facing, zero), sign)));
+        alignas(16) float n[3][4];
+        _mm_store_ps(n[0], _mm_mul_ps(nx, inv)), _mm_store_ps(n[1], _mm_mul_ps(ny, inv)), _mm_store_ps(n[2], _mm_mul_ps(nz, inv));
+        for (int k = 0; k < 4; ++k)
+          for (int a = 0; a < 3; ++a) n_row[3 * (u + k) + a] = n[a][k];
+      }
+#endif
+      for (; u < last; ++u)
+        normal((float(u) - cx) * ifx, (float(u + 1) - cx) * ifx, z_row[u], z_row[u + 1], z_next[u], &n_row[3 * u]);
     }
-  }
   });
 }
 
