@@ -5,6 +5,7 @@
 #include <string>
 
 #include <opencv2/core.hpp>
+#include <torch/cuda.h>
 #include <torch/script.h>
 
 #include "fa/core/error.hpp"
@@ -45,12 +46,32 @@ void toChw(const cv::Mat& image, torch::Tensor& x, F&& value) {
   }
 }
 
-/// Loads a TorchScript module in eval mode; fa::InputError naming the file when it is missing
-/// or not a TorchScript archive.
-inline torch::jit::Module loadModule(const std::filesystem::path& file) {
+/// The device of a `device` setting: "cpu", "cuda" or "cuda:N". `setting` names the config key
+/// in the error: an unknown name, or CUDA from a libtorch without it (Debian's is CPU-only).
+inline torch::Device deviceOf(const std::string& name, const std::string& setting) {
+  torch::Device d(torch::kCPU);
+  try {
+    d = torch::Device(name);
+  } catch (const c10::Error&) {
+    throw std::invalid_argument(setting + " = '" + name + "': not a device (cpu, cuda or cuda:N)");
+  }
+  if (!d.is_cpu() && !d.is_cuda()) throw std::invalid_argument(setting + " = '" + name + "': only cpu and cuda are supported");
+  if (d.is_cuda() && !torch::cuda::is_available())
+    throw std::invalid_argument(setting + " = '" + name +
+                                "': this libtorch has no CUDA or sees no GPU (Debian's libtorch is CPU-only; link a CUDA "
+                                "build of libtorch 1.13, or use cpu)");
+  if (d.is_cuda() && d.has_index() && d.index() >= int(torch::cuda::device_count()))
+    throw std::invalid_argument(setting + " = '" + name + "': there are only " + std::to_string(torch::cuda::device_count()) +
+                                " CUDA devices");
+  return d;
+}
+
+/// Loads a TorchScript module onto a device in eval mode; fa::InputError naming the file when
+/// it is missing or not a TorchScript archive.
+inline torch::jit::Module loadModule(const std::filesystem::path& file, const torch::Device& device = torch::kCPU) {
   if (!std::filesystem::exists(file)) throw InputError(file, "model file not found (fa models tiny DIR writes test models)");
   try {
-    auto m = torch::jit::load(file.string());
+    auto m = torch::jit::load(file.string(), device);
     m.eval();
     return m;
   } catch (const c10::Error& e) {

@@ -40,9 +40,10 @@ std::pair<int, int> inputSize(int width, int height, const ClipConfig& cfg) {
 
 class ClipImageEncoder final : public ImageEncoder {
  public:
-  explicit ClipImageEncoder(const ClipConfig& cfg) : cfg_(cfg), file_(fs::path(cfg.models) / cfg.image_model) {
+  explicit ClipImageEncoder(const ClipConfig& cfg)
+      : cfg_(cfg), file_(fs::path(cfg.models) / cfg.image_model), device_(torch_util::deviceOf(cfg.device, "clip.device")) {
     setThreads(cfg.threads);
-    module_ = loadModule(file_);
+    module_ = loadModule(file_, device_);
     // Contract check and warm-up (the first calls of a TorchScript module are slow).
     const auto [w, h] = inputSize(640, 480, cfg);
     for (int k = 0; k < 2; ++k) {
@@ -64,7 +65,7 @@ class ClipImageEncoder final : public ImageEncoder {
     // HWC -> CHW with CLIP's normalisation.
     static const float kMean[3] = {0.48145466f, 0.4578275f, 0.40821073f}, kStd[3] = {0.26862954f, 0.26130258f, 0.27577711f};
     torch_util::toChw(rgb_, input_, [](std::uint8_t p, int c) { return (p * (1.f / 255.f) - kMean[c]) / kStd[c]; });
-    const auto f = run(input_).contiguous();
+    const auto f = run(input_);
     const int rows = int(f.size(2)), cols = int(f.size(3));
     out.rows = rows, out.cols = cols, out.dim = dim_;
     out.image_width = in.colour->cols, out.image_height = in.colour->rows;
@@ -87,11 +88,12 @@ class ClipImageEncoder final : public ImageEncoder {
   torch::Tensor run(const torch::Tensor& x) {
     torch::NoGradGuard no_grad;
     try {
-      auto out = module_.forward({x});
+      // The same code path on every device: the input moved to it, the output back to the CPU.
+      auto out = module_.forward({x.to(device_)});
       if (!out.isTensor()) throw InputError(file_, "image encoder does not return a tensor");
       auto t = out.toTensor();
       if (t.scalar_type() != torch::kFloat) throw InputError(file_, "image encoder does not return float32");
-      return t;
+      return t.to(torch::kCPU).contiguous();
     } catch (const InputError&) {
       throw;
     } catch (const std::exception& e) {  // c10::Error, or torch::jit::JITException from the interpreter
@@ -100,6 +102,7 @@ class ClipImageEncoder final : public ImageEncoder {
   }
   ClipConfig cfg_;
   fs::path file_;
+  torch::Device device_;
   torch::jit::Module module_;
   int dim_ = 0;
   cv::Mat resized_, rgb_;
@@ -109,9 +112,10 @@ class ClipImageEncoder final : public ImageEncoder {
 class ClipTextEncoder final : public TextEncoder {
  public:
   explicit ClipTextEncoder(const ClipConfig& cfg)
-      : file_(fs::path(cfg.models) / cfg.text_model), tokenizer_(fs::path(cfg.models) / cfg.vocab) {
+      : file_(fs::path(cfg.models) / cfg.text_model), tokenizer_(fs::path(cfg.models) / cfg.vocab),
+        device_(torch_util::deviceOf(cfg.device, "clip.device")) {
     setThreads(cfg.threads);
-    module_ = loadModule(file_);
+    module_ = loadModule(file_, device_);
     for (int k = 0; k < 2; ++k) {
       const auto out = run(torch::zeros({1, ClipTokenizer::kContextLength}, torch::kLong));
       if (out.dim() != 2 || out.size(0) != 1) throw InputError(file_, "text encoder must map (N,77) int64 to (N,D)");
@@ -124,7 +128,7 @@ class ClipTextEncoder final : public TextEncoder {
     const auto ids = tokenizer_.tokenize(text);
     auto x = torch::zeros({1, ClipTokenizer::kContextLength}, torch::kLong);
     for (std::size_t i = 0; i < ids.size(); ++i) x[0][int64_t(i)] = ids[i];
-    const auto f = run(x).contiguous();
+    const auto f = run(x);
     std::vector<float> e(f.data_ptr<float>(), f.data_ptr<float>() + dim_);
     double n2 = 0;
     for (float v : e) n2 += double(v) * v;
@@ -138,9 +142,9 @@ class ClipTextEncoder final : public TextEncoder {
   torch::Tensor run(const torch::Tensor& x) {
     torch::NoGradGuard no_grad;
     try {
-      auto t = module_.forward({x}).toTensor();
+      auto t = module_.forward({x.to(device_)}).toTensor();
       if (t.scalar_type() != torch::kFloat) throw InputError(file_, "text encoder does not return float32");
-      return t;
+      return t.to(torch::kCPU).contiguous();
     } catch (const InputError&) {
       throw;
     } catch (const std::exception& e) {
@@ -149,12 +153,15 @@ class ClipTextEncoder final : public TextEncoder {
   }
   fs::path file_;
   ClipTokenizer tokenizer_;
+  torch::Device device_;
   torch::jit::Module module_;
   int dim_ = 0;
   std::map<std::string, std::vector<float>> cache_;
 };
 
 }  // namespace
+
+bool hasCuda() { return torch::cuda::is_available(); }
 
 std::unique_ptr<ImageEncoder> makeClipImageEncoder(const ClipConfig& cfg) { return std::make_unique<ClipImageEncoder>(cfg); }
 std::unique_ptr<TextEncoder> makeClipTextEncoder(const ClipConfig& cfg) { return std::make_unique<ClipTextEncoder>(cfg); }

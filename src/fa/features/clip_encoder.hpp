@@ -25,6 +25,7 @@ struct ClipConfig {
   int input_height = 336;  ///< px, the shorter image side after the aspect-preserving resize
   int patch_px = 14;       ///< px per patch of the resized input
   int threads = 1;         ///< libtorch intra-op threads
+  std::string device = "cpu";  ///< cpu, cuda or cuda:N (CUDA needs a CUDA build of libtorch)
 
   template <class V>
   void visit(V&& v) {
@@ -35,6 +36,7 @@ struct ClipConfig {
     v("input_height", input_height, "px", "shorter image side fed to the image encoder");
     v("patch_px", patch_px, "px", "patch size of the image encoder");
     v("threads", threads, "threads", "libtorch intra-op threads");
+    v("device", device, "", "cpu, cuda or cuda:N (cuda needs a CUDA build of libtorch)");
   }
 };
 
@@ -43,6 +45,9 @@ struct ClipConfig {
 std::unique_ptr<ImageEncoder> makeClipImageEncoder(const ClipConfig& cfg);
 /// Loads the text encoder and the tokenizer; embeddings are cached per text.
 std::unique_ptr<TextEncoder> makeClipTextEncoder(const ClipConfig& cfg);
+
+/// Whether this libtorch can run models on a CUDA GPU here.
+bool hasCuda();
 
 /// Writes tiny random models that meet both contracts (dim-dimensional features) into dir,
 /// as clip_image.pt and clip_text.pt, built with torch::jit::Module::define (no Python), and

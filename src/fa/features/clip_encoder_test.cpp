@@ -89,6 +89,26 @@ TEST(ClipEncoder, MissingOrWrongModelsAreRejectedByName) {
   }
 }
 
+// The device setting: cpu runs; a device this libtorch cannot use is refused by setting name
+// (Debian's libtorch has no CUDA; with a CUDA build the same code path runs on the GPU).
+TEST(ClipEncoder, DeviceSetting) {
+  TempDir dir("clipdevice");
+  writeTinyClipModels(dir.path(), 8);
+  ClipConfig cfg;
+  cfg.models = dir.path().string();
+  cfg.device = "cpu";
+  EXPECT_EQ(makeClipImageEncoder(cfg)->dim(), 8);
+  for (const char* bad : {"tpu", "cuda:x", hasCuda() ? "cuda:99" : "cuda"}) {
+    cfg.device = bad;
+    try {
+      makeClipImageEncoder(cfg);
+      FAIL() << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("clip.device"), std::string::npos) << e.what();
+    }
+  }
+}
+
 // fa map with the clip encoder and the tiny models, then fa query on the saved map.
 TEST(ClipEncoder, MapAndQueryWithTinyModels) {
   if (!std::filesystem::exists(kVocab)) GTEST_SKIP() << "../shared/data/clip is absent";

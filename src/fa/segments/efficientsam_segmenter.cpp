@@ -23,11 +23,11 @@ using torch_util::shapeOf;
 class EfficientSamSegmenter final : public Segmenter {
  public:
   EfficientSamSegmenter(const EfficientSamConfig& cfg, int probe_w, int probe_h)
-      : cfg_(cfg), file_(fs::path(cfg.models) / cfg.model) {
+      : cfg_(cfg), file_(fs::path(cfg.models) / cfg.model), device_(torch_util::deviceOf(cfg.device, "efficientsam.device")) {
     cfg_.validate();
     static std::once_flag once;
     std::call_once(once, [&] { at::set_num_threads(std::max(1, cfg_.threads)); });
-    module_ = torch_util::loadModule(file_);
+    module_ = torch_util::loadModule(file_, device_);
     for (const char* method : {"get_image_embeddings", "predict_masks"})
       if (!module_.find_method(method))
         throw InputError(file_, fmt::format("the model has no method {}() (see the EfficientSAM contract in the README)", method));
@@ -55,7 +55,8 @@ class EfficientSamSegmenter final : public Segmenter {
     const int w = img->cols, h = img->rows;
     cv::cvtColor(*img, rgb_, cv::COLOR_BGR2RGB);
     torch_util::toChw(rgb_, input_, [](std::uint8_t p, int) { return p * (1.f / 255.f); });
-    const torch::Tensor& x = input_;
+    // The same code path on every device: inputs moved to it, outputs back to the CPU.
+    const torch::Tensor x = input_.to(device_);
     // The prompts depend on the image size only: built once per size.
     const int q = cfg_.grid * cfg_.grid;
     if (!points_.defined() || prompt_w_ != w || prompt_h_ != h) {
@@ -64,6 +65,7 @@ class EfficientSamSegmenter final : public Segmenter {
       float* p = points_.data_ptr<float>();
       for (int i = 0; i < q; ++i) p[2 * i] = grid[std::size_t(i)].x, p[2 * i + 1] = grid[std::size_t(i)].y;
       labels_ = torch::ones({1, q, 1}, torch::kLong);
+      points_ = points_.to(device_), labels_ = labels_.to(device_);
       prompt_w_ = w, prompt_h_ = h;
     }
     const torch::Tensor &points = points_, &labels = labels_;
@@ -87,8 +89,8 @@ class EfficientSamSegmenter final : public Segmenter {
       }
       if (!res.isTuple() || res.toTuple()->elements().size() < 2)
         throw InputError(file_, "predict_masks must return (mask logits, predicted IoU)");
-      logits = res.toTuple()->elements()[0].toTensor().contiguous();
-      iou = res.toTuple()->elements()[1].toTensor().contiguous();
+      logits = res.toTuple()->elements()[0].toTensor().to(torch::kCPU).contiguous();
+      iou = res.toTuple()->elements()[1].toTensor().to(torch::kCPU).contiguous();
     }
     const int d = cfg_.decode_size;
     if (logits.dim() != 5 || logits.size(0) != 1 || logits.size(1) != q || logits.size(2) != 3 || logits.size(3) != d ||
@@ -103,6 +105,7 @@ class EfficientSamSegmenter final : public Segmenter {
 
   EfficientSamConfig cfg_;
   fs::path file_;
+  torch::Device device_;
   torch::jit::Module module_;
   cv::Mat half_, rgb_;
   torch::Tensor input_, points_, labels_;  // kept between frames

@@ -26,6 +26,7 @@ struct EfficientSamConfig {
   float nms_iou = 0.7f;         ///< suppress a mask overlapping a better one by more than this IoU
   bool half_resolution = false; ///< feed the network the image at half size (the paper's robot setting)
   int threads = 1;              ///< libtorch intra-op threads
+  std::string device = "cpu";   ///< cpu, cuda or cuda:N (CUDA needs a CUDA build of libtorch)
 
   template <class V>
   void visit(V&& v) {
@@ -40,6 +41,7 @@ struct EfficientSamConfig {
     v("nms_iou", nms_iou, "", "IoU above which the lower-scored of two masks is dropped");
     v("half_resolution", half_resolution, "", "run the network on the half-size image");
     v("threads", threads, "threads", "libtorch intra-op threads");
+    v("device", device, "", "cpu, cuda or cuda:N (cuda needs a CUDA build of libtorch)");
   }
   /// Throws std::invalid_argument naming the field that is out of range.
   void validate() const;

@@ -11,6 +11,7 @@
 #include <torch/script.h>
 
 #include "fa/core/error.hpp"
+#include "fa/features/clip_encoder.hpp"  // hasCuda()
 #include "fa/dataset/test_util.hpp"
 #include "fa/segments/efficientsam_segmenter.hpp"
 #include "fa/segments/everything.hpp"
@@ -221,6 +222,21 @@ def predict_masks(self, emb, points, labels, multimask: bool, input_h: int, inpu
   std::filesystem::path garbage = dir / "efficientsam.pt";
   test::writeText(garbage, "not a model");
   expectError("not a loadable TorchScript model");
+}
+
+TEST(EfficientSam, DeviceSetting) {
+  TempDir dir("esamdevice");
+  writeTinyEfficientSamModel(dir.path());
+  EfficientSamConfig cfg;
+  cfg.models = dir.path().string();
+  EXPECT_NO_THROW(makeEfficientSamSegmenter(cfg, 64, 48));  // cpu
+  cfg.device = features::hasCuda() ? "cuda:99" : "cuda";
+  try {
+    makeEfficientSamSegmenter(cfg, 64, 48);
+    FAIL() << "accepted " << cfg.device;
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("efficientsam.device"), std::string::npos) << e.what();
+  }
 }
 
 // fa map with both real backends and the tiny models, then fa query on the saved map.
