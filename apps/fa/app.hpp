@@ -33,6 +33,7 @@ struct Settings {
     schema.section("fusion", semantic.fusion);
     schema.section("clip", semantic.clip);
     schema.section("efficientsam", semantic.efficientsam);
+    schema.section("pipeline", semantic.pipeline);
   }
   Settings(const Settings&) = delete;
 };

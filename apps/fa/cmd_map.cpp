@@ -59,6 +59,13 @@ void runMap(Settings& s, const MapOptions& o) {
                                 s.map.far_plane, s.map.threads, o2.integrate_ms_median, r.map.blockCount(),
                                 r.map.memoryBytes() / 1048576.0, o2.mesh_vertices, o2.mesh_triangles, o2.render_ms, r.segments.size(), o.out)
                         .c_str());
+  if (s.semantic.pipeline.mode == "online")
+    std::printf("%s", fmt::format("  online: {} frames with segments (median latency {:.0f} ms), {} depth only, {} not integrated\n",
+                                  r.frames_semantic,
+                                  pipeline::median(r.timing_ms.count("inference_latency") ? r.timing_ms.at("inference_latency")
+                                                                                          : std::vector<double>{}),
+                                  r.frames_depth_only, r.frames_not_integrated)
+                          .c_str());
   if (r.dense)
     std::printf("%s", fmt::format("  dense per-voxel baseline: {} voxels with features, {:.1f} MiB (segment features: {:.2f} MiB)\n",
                                   r.dense->size(), r.dense->memoryBytes() / 1048576.0, r.segments.featureBytes() / 1048576.0)

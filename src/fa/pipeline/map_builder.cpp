@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <fstream>
+#include <thread>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -14,6 +15,7 @@
 #include "fa/dataset/ground_truth.hpp"
 #include "fa/features/encoders.hpp"
 #include "fa/map/mesher.hpp"
+#include "fa/pipeline/inference_worker.hpp"
 #include "fa/segments/segmenters.hpp"
 #include "fa/viz/mesh_render.hpp"
 
@@ -43,6 +45,13 @@ class Stopwatch {
 };
 
 }  // namespace
+
+void PipelineConfig::validate() const {
+  if (mode != "sequential" && mode != "online")
+    throw std::invalid_argument(fmt::format("pipeline.mode must be sequential or online, not '{}'", mode));
+  if (!(speed > 0)) throw std::invalid_argument("pipeline.speed must be positive");
+  if (!(depth_rate_hz > 0)) throw std::invalid_argument("pipeline.depth_rate_hz must be positive");
+}
 
 MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts,
                         const SemanticConfig& sem) {
@@ -85,56 +94,143 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
                                             ds.root().string()));
   auto& T = r.timing_ms;
   const int geometry_every = std::max(1, sem.fusion.geometry_every);
+  const PipelineConfig& pipe = sem.pipeline;
+  pipe.validate();
+  const bool online = pipe.mode == "online";
+  if (online && !tracked)
+    throw std::invalid_argument("pipeline.mode=online runs the networks in their own thread: it needs a segmenter other than gt or none");
+
+  // Steps 3-5 for a frame whose masks (and features) are ready: track against the ids looked
+  // up before, fuse, integrate depth, colour and ids.
+  auto integrateSemantic = [&](const cv::Mat& depth, const cv::Mat& colour, const Transform& T_KC, const cv::Mat& looked_up,
+                               const segments::MaskSet& frame_masks, const features::PatchFeatures& frame_patches,
+                               std::size_t i) {
+    Stopwatch sw;
+    const auto ts = tracker.track(frame_masks, depth, looked_up, r.segments.nextId(), ids);
+    T["track"].push_back(sw.lap());
+    r.masks += std::size_t(ts.masks_kept);
+    r.new_ids += std::size_t(ts.new_ids);
+    r.segments.fuse(ids, frame_patches, int(i));  // with dim 0: pixel counts only
+    T["fuse"].push_back(sw.lap());
+    r.stats.push_back(r.map.integrate(
+        map::IntegrationInput::registered(depth, opts.colour ? &colour : nullptr, &ids, ds.camera(), T_KC)));
+    T["integrate"].push_back(sw.lap());
+    if ((r.frames + 1) % std::size_t(geometry_every) == 0) {
+      r.segments.updateGeometry(r.map);
+      T["geometry"].push_back(sw.lap());
+    }
+    if (r.dense) {
+      r.dense->fuse(depth, ds.camera(), T_KC, frame_patches, r.map);
+      T["dense_fuse"].push_back(sw.lap());
+    }
+    r.last_T_KC = T_KC;
+    ++r.frames, ++r.frames_semantic;
+  };
+
+  std::unique_ptr<InferenceWorker> worker;
+  using Clock = std::chrono::steady_clock;
+  const auto t_start = Clock::now();
+  auto seconds = [&] { return std::chrono::duration<double>(Clock::now() - t_start).count(); };
+  double last_depth_only_s = -1e300, first_timestamp = 0;
+  if (online) worker = std::make_unique<InferenceWorker>(*segmenter, *encoder);
+  // Online: the networks' result, when ready, goes through steps 3-5 in this thread.
+  auto collect = [&](bool wait) {
+    if (!worker || worker->idle() || (!wait && !worker->finished())) return;
+    InferenceWorker::Job& job = worker->take();
+    T["segment"].push_back(job.segment_ms);
+    if (encoder->dim() > 0) T["encode"].push_back(job.encode_ms);
+    T["inference_latency"].push_back((seconds() - job.submitted_s) * 1e3);
+    integrateSemantic(job.depth, job.colour, job.T_KC, job.map_ids, job.masks, job.patches, job.index);
+    worker->release();
+  };
+
   for (std::size_t k = 0; k < total; ++k) {
     const std::size_t i = k * every;
     ds.load(i, frame);
+    if (online) {
+      // Replay: frame k arrives (timestamp - first timestamp) / speed after the start.
+      const double ts = ds.timestamp(i);
+      if (k == 0) first_timestamp = ts;
+      const double arrival = (ts - first_timestamp) / pipe.speed;
+      while (seconds() < arrival) {
+        collect(false);
+        std::this_thread::sleep_for(std::chrono::microseconds(500));
+      }
+    }
     if (!frame.T_WC) {
       ++r.skipped_no_pose;
       continue;
     }
     const Transform& T_KC = *frame.T_WC;
+    r.poses_T_KC.push_back(T_KC);
+    down_sum += T_KC.linear().col(1);  // camera y points down in OpenCV axes
+    if (online) {
+      collect(false);
+      if (worker->idle()) {
+        // Hand the newest frame to the networks, with the map's ids as they are now.
+        InferenceWorker::Job& job = worker->slot();
+        Stopwatch sw;
+        r.map.lookupSegments(frame.depth, ds.camera(), T_KC, job.map_ids);
+        T["render_ids"].push_back(sw.lap());
+        frame.colour.copyTo(job.colour);
+        frame.depth.copyTo(job.depth);
+        job.has_labels = need_labels;
+        if (need_labels) {
+          gt->load(i, labels);
+          labels.instance.copyTo(job.labels.instance);
+          labels.part.copyTo(job.labels.part);
+        }
+        job.index = i;
+        job.T_KC = T_KC;
+        job.submitted_s = seconds();
+        worker->submit();
+      } else if (seconds() - last_depth_only_s >= 1.0 / pipe.depth_rate_hz) {
+        // The networks are busy: geometry (and colour) goes in without segments.
+        Stopwatch sw;
+        r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
+            frame.depth, opts.colour ? &frame.colour : nullptr, nullptr, ds.camera(), T_KC)));
+        T["integrate_depth_only"].push_back(sw.lap());
+        last_depth_only_s = seconds();
+        r.last_T_KC = T_KC;
+        ++r.frames, ++r.frames_depth_only;
+      } else {
+        ++r.frames_not_integrated;
+      }
+      if (opts.progress) bar.update(k + 1);
+      continue;
+    }
     if (need_labels) gt->load(i, labels);
-    Stopwatch sw;
-    const cv::Mat* segment_image = nullptr;
-    if (gt_ids) {
-      ids = ds.loadInstances(i);
-      segment_image = &ids;
-    } else if (tracked) {
+    if (tracked) {
+      Stopwatch sw;
       r.map.lookupSegments(frame.depth, ds.camera(), T_KC, map_ids);
       T["render_ids"].push_back(sw.lap());
       segments::SegmenterInput sin{&frame.colour, &frame.depth, need_labels ? &labels : nullptr, i};
       segmenter->segment(sin, masks);
       T["segment"].push_back(sw.lap());
-      const auto ts = tracker.track(masks, frame.depth, map_ids, r.segments.nextId(), ids);
-      T["track"].push_back(sw.lap());
-      r.masks += std::size_t(ts.masks_kept);
-      r.new_ids += std::size_t(ts.new_ids);
-      segment_image = &ids;
       if (encoder->dim() > 0) {
         features::EncoderInput ein{&frame.colour, &frame.depth, need_labels ? &labels : nullptr, i};
         encoder->encode(ein, patches);
         T["encode"].push_back(sw.lap());
       }
-      r.segments.fuse(ids, patches, int(i));  // with dim 0: pixel counts only
-      T["fuse"].push_back(sw.lap());
+      integrateSemantic(frame.depth, frame.colour, T_KC, map_ids, masks, patches, i);
+    } else {
+      Stopwatch sw;
+      if (gt_ids) ids = ds.loadInstances(i);
+      r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
+          frame.depth, opts.colour ? &frame.colour : nullptr, gt_ids ? &ids : nullptr, ds.camera(), T_KC)));
+      T["integrate"].push_back(sw.lap());
+      if (r.dense) {
+        r.dense->fuse(frame.depth, ds.camera(), T_KC, patches, r.map);
+        T["dense_fuse"].push_back(sw.lap());
+      }
+      r.last_T_KC = T_KC;
+      ++r.frames;
+      if (gt_ids) ++r.frames_semantic;
     }
-    r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
-        frame.depth, opts.colour ? &frame.colour : nullptr, segment_image, ds.camera(), T_KC)));
-    T["integrate"].push_back(sw.lap());
-    if (tracked && (r.frames + 1) % std::size_t(geometry_every) == 0) {
-      r.segments.updateGeometry(r.map);
-      T["geometry"].push_back(sw.lap());
-    }
-    if (r.dense) {
-      r.dense->fuse(frame.depth, ds.camera(), T_KC, patches, r.map);
-      T["dense_fuse"].push_back(sw.lap());
-    }
-    r.last_T_KC = T_KC;
-    r.poses_T_KC.push_back(T_KC);
-    down_sum += T_KC.linear().col(1);  // camera y points down in OpenCV axes
-    ++r.frames;
     if (opts.progress) bar.update(k + 1);
   }
+  collect(true);  // the last frame the networks took
+  worker.reset();
   if (opts.progress) bar.finish();
   if (gt_ids) {
     // The dataset's instance ids are the segments: a table of ids (no features).
@@ -196,6 +292,9 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   j["encoder"] = r.encoder;
   j["frames_integrated"] = r.frames;
   j["frames_without_pose"] = r.skipped_no_pose;
+  j["frames_semantic"] = r.frames_semantic;
+  j["frames_depth_only"] = r.frames_depth_only;
+  j["frames_not_integrated"] = r.frames_not_integrated;
   j["width"] = ds.camera().width;
   j["height"] = ds.camera().height;
   j["voxel_size_m"] = cfg.voxel_size;

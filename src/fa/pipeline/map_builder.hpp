@@ -29,7 +29,28 @@
 
 namespace fa::pipeline {
 
-/// The configuration sections of the semantic stages.
+/// How frames flow through the stages.
+struct PipelineConfig {
+  /// sequential: every frame through every stage in order (deterministic; offline
+  /// evaluation). online: frames are replayed at their timestamps, the networks (segmenter,
+  /// image encoder) run in their own thread on the newest frame whenever they are free, and
+  /// the frames that arrive meanwhile are integrated as depth and colour alone at up to
+  /// depth_rate_hz (the paper's robot: 3 Hz); every frame's pose is kept either way. Online
+  /// results depend on timing, hence on the machine.
+  std::string mode = "sequential";
+  double speed = 1.0;          ///< online: replay speed (2 = twice the recorded rate)
+  double depth_rate_hz = 3.0;  ///< online: most depth-only integrations per second
+
+  template <class V>
+  void visit(V&& v) {
+    v("mode", mode, "", "sequential (every frame, every stage) or online (networks in their own thread)");
+    v("speed", speed, "x", "online: replay speed relative to the timestamps");
+    v("depth_rate_hz", depth_rate_hz, "Hz", "online: most depth-only integrations per second while the networks run");
+  }
+  void validate() const;
+};
+
+/// The configuration sections of the semantic stages (and of the pipeline that runs them).
 struct SemanticConfig {
   segments::SimSegmenterConfig sim_segmenter;
   segments::GraphSegmenterConfig graph_segmenter;
@@ -38,6 +59,7 @@ struct SemanticConfig {
   features::FusionConfig fusion;
   features::ClipConfig clip;
   segments::EfficientSamConfig efficientsam;
+  PipelineConfig pipeline;
 };
 
 struct MapBuildOptions {
@@ -56,15 +78,21 @@ struct MapBuildResult {
   features::SegmentTable segments;
   std::unique_ptr<features::DenseFeatureMap> dense;  ///< with MapBuildOptions::dense_baseline
   std::string segmenter, encoder;
-  std::size_t frames = 0, skipped_no_pose = 0;
+  std::size_t frames = 0, skipped_no_pose = 0;  ///< frames integrated; frames without a pose
+  /// Of the integrated frames: with segments and features (all of them in sequential mode),
+  /// and depth and colour alone (online mode, while the networks ran). frames_not_integrated:
+  /// online, frames that came while the networks ran and the depth rate was used up (their
+  /// poses are kept).
+  std::size_t frames_semantic = 0, frames_depth_only = 0, frames_not_integrated = 0;
   std::vector<map::IntegrationStats> stats;  ///< per integrated frame
   /// Per-frame milliseconds of each stage: render_ids, segment, track, encode, fuse,
-  /// integrate, geometry (segment statistics refresh), dense_fuse.
+  /// integrate, geometry (segment statistics refresh), dense_fuse; online also
+  /// inference_latency (submission to result) and integrate_depth_only.
   std::map<std::string, std::vector<double>> timing_ms;
   std::size_t masks = 0, new_ids = 0;        ///< totals over the sequence
   Vec3 up_K = Vec3::UnitZ();                 ///< world up in K, estimated from the camera poses
   Transform last_T_KC = Transform::Identity();  ///< pose of the last integrated frame
-  std::vector<Transform> poses_T_KC;         ///< every integrated frame's pose
+  std::vector<Transform> poses_T_KC;         ///< the pose of every frame that has one, in order
 };
 
 /// Throws fa::InputError (naming the file) on unreadable frames, std::invalid_argument for

@@ -2,6 +2,8 @@
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/test_scene.hpp"
 
+#include <chrono>
+#include <cstdio>
 #include <fstream>
 
 #include <gtest/gtest.h>
@@ -34,6 +36,51 @@ TEST(FaMap, MapsASyntheticSceneAndReexportsTheMesh) {
   const auto m = runFa("mesh " + quoted(dir / "map" / "map.famap") + " --out " + quoted(dir / "again.ply"));
   ASSERT_EQ(m.exit_code, 0) << m.err;
   EXPECT_EQ(std::filesystem::file_size(dir / "again.ply"), std::filesystem::file_size(dir / "map" / "mesh.ply"));
+}
+
+// Online mode against a segmenter slower than the frames (the sim backend's simulated
+// latency): the networks take the newest frame whenever they are free, depth goes in at the
+// configured rate meanwhile, and every frame's pose is kept.
+TEST(Pipeline, OnlineModeIntegratesDepthWhileTheNetworksRun) {
+  TempDir dir("online");
+  auto cfg = sim::test::smallScene(128, 96, 45, 5);  // 10 Hz
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  MapBuildOptions opts;
+  opts.segmenter = "sim", opts.encoder = "sim", opts.progress = false;
+  SemanticConfig sem;
+  sem.pipeline.mode = "online";
+  sem.pipeline.speed = 3;  // 30 frames per second
+  sem.pipeline.depth_rate_hz = 3;
+  sem.sim_segmenter.latency_ms = 150;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto r = buildMap(*ds, map::MapConfig{}, opts, sem);
+  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const std::size_t n = ds->size();
+  std::printf("online: %zu frames in %.2f s: %zu with segments, %zu depth only, %zu not integrated\n", n, wall_s,
+              r.frames_semantic, r.frames_depth_only, r.frames_not_integrated);
+  EXPECT_EQ(r.poses_T_KC.size(), n);
+  EXPECT_EQ(r.frames_semantic + r.frames_depth_only + r.frames_not_integrated, n);
+  EXPECT_EQ(r.frames, r.frames_semantic + r.frames_depth_only);
+  EXPECT_GE(r.frames_semantic, 2u);
+  EXPECT_LE(r.frames_semantic, std::size_t(wall_s * 1000 / 150) + 1);  // at most one per latency
+  EXPECT_GE(r.frames_depth_only, 1u);
+  EXPECT_LE(double(r.frames_depth_only), wall_s * 3 + 1);
+  EXPECT_GT(r.segments.size(), 0u);
+  EXPECT_EQ(r.timing_ms.at("inference_latency").size(), r.frames_semantic);
+  EXPECT_GE(median(r.timing_ms.at("inference_latency")), 150.0);
+  // Sequential mode: every frame through every stage.
+  sem.pipeline.mode = "sequential";
+  sem.sim_segmenter.latency_ms = 0;
+  const auto all = buildMap(*ds, map::MapConfig{}, opts, sem);
+  EXPECT_EQ(all.frames_semantic, n);
+  EXPECT_EQ(all.frames_depth_only, 0u);
+  // Online needs networks to run.
+  sem.pipeline.mode = "online";
+  opts.segmenter = "gt";
+  EXPECT_THROW(buildMap(*ds, map::MapConfig{}, opts, sem), std::invalid_argument);
+  sem.pipeline.mode = "fast";
+  EXPECT_THROW(buildMap(*ds, map::MapConfig{}, opts, sem), std::invalid_argument);
 }
 
 TEST(FaMap, BadInputNamesTheFileAndExitsNonZero) {

@@ -1,5 +1,8 @@
 #include "fa/segments/sim_segmenter.hpp"
 
+#include <chrono>
+#include <thread>
+
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -469,6 +472,7 @@ void SimSegmenter::produce(const Candidate& c, const cv::Mat& instance, const cv
 }
 
 void SimSegmenter::segment(const SegmenterInput& in, MaskSet& out) {
+  if (cfg_.latency_ms > 0) std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(cfg_.latency_ms));
   if (!in.labels)
     throw std::invalid_argument(
         "sim segmenter: no ground-truth labels for this frame (the sim backend needs a dataset with instance "

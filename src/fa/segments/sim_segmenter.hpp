@@ -34,6 +34,8 @@
 //  8. Score. The predicted IoU is the mask's true IoU with its own ground-truth segment
 //     (exact: erosion and dilation give nested masks) plus N(0, score_noise), clamped to
 //     [score_min, score_max].
+//  9. Latency. With latency_ms > 0 the call sleeps that long before returning: the time a
+//     network on the robot takes (the online pipeline's tests run against it).
 // What it leaves out: holes and islands inside a mask are not removed; a merged or pieced
 // mask is as confident as any other; masks never bleed across void (id 0) except by dilation.
 //
@@ -73,6 +75,8 @@ struct SimSegmenterConfig {
   double score_noise = 0.03;             ///< standard deviation of predicted minus true IoU
   double score_min = 0.7;                ///< lowest predicted IoU reported (eSAM keeps > 0.7)
   double score_max = 1.0;                ///< highest predicted IoU reported
+  double latency_ms = 0;                 ///< ms of simulated inference time per frame (the call
+                                         ///< sleeps): imitates a network slower than the frame rate
 
   template <class V>
   void visit(V&& v) {
@@ -81,6 +85,7 @@ struct SimSegmenterConfig {
     v("part_probability", part_probability, "", "P(an instance with >= 2 visible parts comes as its parts)");
     v("part_redraw_probability", part_redraw_probability, "", "per frame, P(granularity redrawn, not persistent)");
     v("prompt_flip_probability", prompt_flip_probability, "", "per prompt, P(the other granularity: nested masks)");
+    v("latency_ms", latency_ms, "ms", "simulated inference time per frame (sleeps; imitates a slow network)");
     v("structure_classes", structure_classes, "", "comma-separated structure class names (split into pieces)");
     v("structure_split_min_area", structure_split_min_area, "fraction", "image fraction from which structure splits");
     v("structure_split_probability", structure_split_probability, "", "P(a large structure instance comes in pieces)");
