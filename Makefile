@@ -5,7 +5,7 @@ BUILD_DIR ?= build
 JOBS ?= $(shell nproc)
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test deps build clean
+.PHONY: demo test deps build clean check-export
 
 demo: build
 	./$(BUILD_DIR)/fa demo --out $(DEMO_OUT)
@@ -20,6 +20,10 @@ build: deps
 	@if [ ! -f $(BUILD_DIR)/build.ninja ]; then \
 	  cmake -S . -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null; fi
 	cmake --build $(BUILD_DIR) -j$(JOBS)
+
+# The model export script against the C++ loaders (needs python3-torch; not part of CI).
+check-export: build
+	scripts/check-export.sh $(BUILD_DIR)
 
 clean:
 	rm -rf $(BUILD_DIR)
