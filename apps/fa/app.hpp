@@ -62,6 +62,7 @@ void registerBench(CLI::App& app, Settings& s);
 void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
 void registerQuery(CLI::App& app, Settings& s);  // fa query
 void registerEval(CLI::App& app, Settings& s);   // fa eval
+void registerEvalTraj(CLI::App& app);             // fa eval-traj
 void registerTokenize(CLI::App& app);            // fa tokenize
 void registerModels(CLI::App& app);              // fa models tiny
 

@@ -42,6 +42,7 @@ int main(int argc, char** argv) {
   fa::app::registerMap(app, settings);
   fa::app::registerQuery(app, settings);
   fa::app::registerEval(app, settings);
+  fa::app::registerEvalTraj(app);
   fa::app::registerTokenize(app);
   fa::app::registerModels(app);
   try {

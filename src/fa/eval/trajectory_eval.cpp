@@ -1,0 +1,149 @@
+#include "fa/eval/trajectory_eval.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include <Eigen/Geometry>
+#include <fmt/format.h>
+
+#include "fa/core/error.hpp"
+#include "fa/dataset/dataset.hpp"
+#include "fa/dataset/trajectory_io.hpp"
+
+namespace fa::eval {
+namespace {
+
+/// Index pairs (estimate, ground truth) of matched poses, in estimate order.
+std::vector<std::pair<std::size_t, std::size_t>> match(const Trajectory& est, const Trajectory& gt, double max_dt) {
+  std::vector<std::pair<std::size_t, std::size_t>> pairs;
+  if (est.timestamps.empty() || gt.timestamps.empty()) {
+    for (std::size_t i = 0; i < std::min(est.T_WC.size(), gt.T_WC.size()); ++i) pairs.emplace_back(i, i);
+    return pairs;
+  }
+  // Ground-truth indices sorted by time; nearest neighbour by binary search.
+  std::vector<std::size_t> order(gt.timestamps.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return gt.timestamps[a] < gt.timestamps[b]; });
+  std::vector<bool> used(order.size(), false);
+  for (std::size_t i = 0; i < est.T_WC.size(); ++i) {
+    const double t = est.timestamps[i];
+    const auto it = std::lower_bound(order.begin(), order.end(), t, [&](std::size_t k, double v) { return gt.timestamps[k] < v; });
+    std::size_t best = order.size();
+    double best_dt = max_dt;
+    for (auto c : {it, it == order.begin() ? it : it - 1}) {
+      if (c == order.end()) continue;
+      const std::size_t pos = std::size_t(c - order.begin());
+      const double dt = std::abs(gt.timestamps[*c] - t);
+      if (!used[pos] && dt <= best_dt) best = pos, best_dt = dt;
+    }
+    if (best == order.size()) continue;
+    used[best] = true;
+    pairs.emplace_back(i, order[best]);
+  }
+  return pairs;
+}
+
+double rmse(const std::vector<double>& e) {
+  double s = 0;
+  for (double v : e) s += v * v;
+  return e.empty() ? 0 : std::sqrt(s / double(e.size()));
+}
+
+}  // namespace
+
+TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& gt, const TrajectoryEvalConfig& cfg) {
+  for (const Trajectory* t : {&est, &gt})
+    if (!t->timestamps.empty() && t->timestamps.size() != t->T_WC.size())
+      throw std::invalid_argument("evaluateTrajectory: timestamps and poses differ in number");
+  if (cfg.rpe_delta < 1) throw std::invalid_argument("evaluateTrajectory: rpe_delta must be >= 1");
+  const auto pairs = match(est, gt, cfg.max_dt);
+  TrajectoryErrors r;
+  r.estimated = est.T_WC.size(), r.ground_truth = gt.T_WC.size(), r.matched = pairs.size();
+  if (pairs.size() < 3)
+    throw std::invalid_argument(fmt::format("evaluateTrajectory: only {} of {} estimated poses match the ground truth "
+                                            "(need 3; timestamps within {} s, or equal counts for untimed files)",
+                                            pairs.size(), est.T_WC.size(), cfg.max_dt));
+  Eigen::Matrix3Xd P(3, pairs.size()), Q(3, pairs.size());  // estimate, ground truth positions
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    P.col(Eigen::Index(k)) = est.T_WC[pairs[k].first].translation();
+    Q.col(Eigen::Index(k)) = gt.T_WC[pairs[k].second].translation();
+  }
+  // Least-squares alignments (Umeyama 1991; Horn's closed form without scale).
+  const Mat4 A_se3 = Eigen::umeyama(P, Q, false), A_sim3 = Eigen::umeyama(P, Q, true);
+  r.T_gt_est = fromMatrix(A_se3);
+  std::vector<double> e_se3(pairs.size()), e_sim3(pairs.size());
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    const Eigen::Vector4d p(P(0, Eigen::Index(k)), P(1, Eigen::Index(k)), P(2, Eigen::Index(k)), 1.0);
+    e_se3[k] = ((A_se3 * p).head<3>() - Q.col(Eigen::Index(k))).norm();
+    e_sim3[k] = ((A_sim3 * p).head<3>() - Q.col(Eigen::Index(k))).norm();
+  }
+  r.sim3_scale = A_sim3.block<3, 3>(0, 0).determinant() > 0 ? std::cbrt(A_sim3.block<3, 3>(0, 0).determinant()) : 0;
+  r.ate_rmse_m = rmse(e_se3);
+  r.ate_sim3_rmse_m = rmse(e_sim3);
+  std::vector<double> sorted = e_se3;
+  std::sort(sorted.begin(), sorted.end());
+  r.ate_median_m = sorted[sorted.size() / 2];
+  r.ate_max_m = sorted.back();
+  for (double v : e_se3) r.ate_mean_m += v / double(e_se3.size());
+  // Relative pose error over matched pairs delta apart.
+  std::vector<double> rpe_t;
+  double rot_sum = 0;
+  const std::size_t d = std::size_t(cfg.rpe_delta);
+  for (std::size_t k = 0; k + d < pairs.size(); ++k) {
+    const Transform dQ = gt.T_WC[pairs[k].second].inverse() * gt.T_WC[pairs[k + d].second];
+    const Transform dP = est.T_WC[pairs[k].first].inverse() * est.T_WC[pairs[k + d].first];
+    const Transform E = dQ.inverse() * dP;
+    rpe_t.push_back(E.translation().norm());
+    rot_sum += Eigen::AngleAxisd(E.linear()).angle() * 180.0 / M_PI;
+  }
+  r.rpe_trans_m = rmse(rpe_t);
+  r.rpe_rot_deg = rpe_t.empty() ? 0 : rot_sum / double(rpe_t.size());
+  for (std::size_t k = 1; k < pairs.size(); ++k)
+    r.path_length_m += (gt.T_WC[pairs[k].second].translation() - gt.T_WC[pairs[k - 1].second].translation()).norm();
+  return r;
+}
+
+Trajectory readTrajectory(const std::filesystem::path& path) {
+  namespace fs = std::filesystem;
+  Trajectory t;
+  if (fs::is_directory(path)) {
+    const auto ds = dataset::openDataset(path);
+    for (std::size_t i = 0; i < ds->size(); ++i)
+      if (const auto T = ds->pose(i)) {
+        t.T_WC.push_back(*T);
+        t.timestamps.push_back(ds->timestamp(i));
+      }
+    if (t.T_WC.empty()) throw InputError(path, "the dataset has no poses");
+    return t;
+  }
+  std::ifstream in(path);
+  if (!in) throw InputError(path, "cannot open the trajectory file");
+  // The first pose line tells the format: 8 numbers (TUM) or 16 (Replica).
+  std::string line;
+  std::size_t numbers = 0;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    std::string tok;
+    while (ls >> tok) ++numbers;
+    if (numbers) break;
+  }
+  if (numbers == 8) {
+    for (const auto& p : dataset::readTumTrajectory(path)) {
+      t.T_WC.push_back(p.T_WC);
+      t.timestamps.push_back(p.timestamp);
+    }
+  } else if (numbers == 16) {
+    t.T_WC = dataset::readReplicaTrajectory(path);
+  } else {
+    throw InputError(path, numbers == 0 ? "no poses in the trajectory file"
+                                        : fmt::format("the first pose line has {} numbers: neither TUM (8) nor Replica (16)", numbers));
+  }
+  if (t.T_WC.empty()) throw InputError(path, "no poses in the trajectory file");
+  return t;
+}
+
+}  // namespace fa::eval
