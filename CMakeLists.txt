@@ -33,7 +33,7 @@ set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared R
 # The library: one folder per pipeline stage under src/fa/.
 file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
   src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp
-  src/fa/submap/*.cpp src/fa/segments/*.cpp src/fa/features/*.cpp src/fa/query/*.cpp src/fa/pipeline/*.cpp
+  src/fa/slam/*.cpp src/fa/submap/*.cpp src/fa/segments/*.cpp src/fa/features/*.cpp src/fa/query/*.cpp src/fa/pipeline/*.cpp
   src/fa/viz/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 add_library(findanything ${FA_LIB_SOURCES})

@@ -11,6 +11,7 @@
 #include "fa/map/map_config.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/sim_config.hpp"
+#include "fa/slam/rgbd_odometry.hpp"
 
 namespace fa::app {
 
@@ -20,6 +21,7 @@ struct Settings {
   sim::SimConfig sim;
   map::MapConfig map;
   pipeline::SemanticConfig semantic;
+  slam::OdometryConfig slam;
   ConfigSchema schema;
 
   Settings() {
@@ -34,6 +36,7 @@ struct Settings {
     schema.section("clip", semantic.clip);
     schema.section("efficientsam", semantic.efficientsam);
     schema.section("pipeline", semantic.pipeline);
+    schema.section("slam", slam);
   }
   Settings(const Settings&) = delete;
 };
@@ -63,6 +66,7 @@ void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
 void registerQuery(CLI::App& app, Settings& s);  // fa query
 void registerEval(CLI::App& app, Settings& s);   // fa eval
 void registerEvalTraj(CLI::App& app);             // fa eval-traj
+void registerSlam(CLI::App& app, Settings& s);   // fa slam
 void registerTokenize(CLI::App& app);            // fa tokenize
 void registerModels(CLI::App& app);              // fa models tiny
 

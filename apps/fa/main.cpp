@@ -43,6 +43,7 @@ int main(int argc, char** argv) {
   fa::app::registerQuery(app, settings);
   fa::app::registerEval(app, settings);
   fa::app::registerEvalTraj(app);
+  fa::app::registerSlam(app, settings);
   fa::app::registerTokenize(app);
   fa::app::registerModels(app);
   try {

@@ -1,0 +1,116 @@
+#include "fa/slam/rgbd_odometry.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace fa::slam {
+
+void OdometryConfig::validate() const {
+  if (features < 50) throw std::invalid_argument("slam.features must be at least 50");
+  if (!(ratio > 0 && ratio <= 1)) throw std::invalid_argument("slam.ratio must be in (0, 1]");
+  if (!(ransac_px > 0)) throw std::invalid_argument("slam.ransac_px must be positive");
+  if (ransac_iterations < 1) throw std::invalid_argument("slam.ransac_iterations must be positive");
+  if (min_inliers < 6) throw std::invalid_argument("slam.min_inliers must be at least 6 (PnP)");
+  if (!(keyframe_overlap > 0 && keyframe_overlap < 1)) throw std::invalid_argument("slam.keyframe_overlap must be in (0, 1)");
+  if (!(min_depth > 0 && max_depth > min_depth)) throw std::invalid_argument("slam.min_depth / max_depth must satisfy 0 < min < max");
+}
+
+RgbdOdometry::RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam) : cfg_(cfg), cam_(cam) {
+  cfg_.validate();
+  if (!cam.valid()) throw std::invalid_argument("RgbdOdometry: invalid camera");
+  K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
+  orb_ = cv::ORB::create(cfg_.features);
+}
+
+void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC) {
+  kf_points_K_.clear();
+  std::vector<int> keep;
+  for (std::size_t i = 0; i < keypoints_.size(); ++i) {
+    const cv::Point2f& p = keypoints_[i].pt;
+    const int u = int(std::lround(p.x)), v = int(std::lround(p.y));
+    if (u < 0 || v < 0 || u >= depth.cols || v >= depth.rows) continue;
+    const float z = depth.at<float>(v, u);
+    if (!(z >= cfg_.min_depth && z <= cfg_.max_depth)) continue;
+    kf_points_K_.emplace_back(float((p.x - cam_.cx) / cam_.fx * z), float((p.y - cam_.cy) / cam_.fy * z), z);
+    keep.push_back(int(i));
+  }
+  kf_descriptors_.create(int(keep.size()), descriptors_.cols, descriptors_.type());
+  for (std::size_t k = 0; k < keep.size(); ++k) descriptors_.row(keep[k]).copyTo(kf_descriptors_.row(int(k)));
+  T_WK_ = T_WC;
+  keyframe_id_ = next_keyframe_id_++;
+}
+
+OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (colour.type() != CV_8UC3 || depth.type() != CV_32FC1 || colour.size() != depth.size())
+    throw std::invalid_argument("RgbdOdometry::track: colour must be CV_8UC3 and depth CV_32FC1 of the same size");
+  cv::cvtColor(colour, gray_, cv::COLOR_BGR2GRAY);
+  orb_->detectAndCompute(gray_, cv::noArray(), keypoints_, descriptors_);
+  OdometryResult r;
+  auto finish = [&] {
+    T_prev_curr_ = T_WC_prev_.inverse() * r.T_WC;
+    if (!r.tracked) T_prev_curr_ = Transform::Identity();  // no velocity through a loss
+    T_WC_prev_ = r.T_WC;
+    r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    return r;
+  };
+  if (!initialised_) {
+    initialised_ = true;
+    startKeyframe(depth, Transform::Identity());
+    r.keyframe = true, r.keyframe_id = keyframe_id_;
+    return finish();
+  }
+  const Transform T_WC_pred = T_WC_prev_ * T_prev_curr_;  // constant velocity
+  object_.clear(), image_.clear();
+  if (!kf_descriptors_.empty() && !descriptors_.empty()) {
+    knn_.clear();  // knnMatch appends
+    matcher_.knnMatch(descriptors_, kf_descriptors_, knn_, 2);
+    for (const auto& m : knn_) {
+      if (m.size() < 2 || m[0].distance >= cfg_.ratio * m[1].distance) continue;
+      object_.push_back(kf_points_K_[std::size_t(m[0].trainIdx)]);
+      image_.push_back(keypoints_[std::size_t(m[0].queryIdx)].pt);
+    }
+  }
+  r.matches = int(object_.size());
+  r.keyframe_id = keyframe_id_;
+  bool ok = r.matches >= cfg_.min_inliers;
+  Transform T_CK = T_WC_pred.inverse() * T_WK_;
+  if (ok) {
+    // Hypotheses from EPnP on minimal sets (fast), then Levenberg-Marquardt on the inliers;
+    // rvec / tvec map keyframe-camera points into this camera.
+    cv::Mat R, rvec, tvec;
+    ok = cv::solvePnPRansac(object_, image_, K_, cv::noArray(), rvec, tvec, false, cfg_.ransac_iterations, float(cfg_.ransac_px),
+                            0.999, inliers_, cv::SOLVEPNP_EPNP);
+    r.inliers = ok ? int(inliers_.size()) : 0;
+    ok = ok && r.inliers >= cfg_.min_inliers;
+    if (ok) {
+      inlier_object_.clear(), inlier_image_.clear();
+      for (int k : inliers_) inlier_object_.push_back(object_[std::size_t(k)]), inlier_image_.push_back(image_[std::size_t(k)]);
+      cv::solvePnPRefineLM(inlier_object_, inlier_image_, K_, cv::noArray(), rvec, tvec);
+    }
+    if (ok) {
+      cv::Rodrigues(rvec, R);
+      Eigen::Matrix3d R_CK;
+      Eigen::Vector3d t_CK;
+      cv::cv2eigen(R, R_CK);
+      cv::cv2eigen(tvec, t_CK);
+      T_CK.linear() = R_CK;
+      T_CK.translation() = t_CK;
+    }
+  }
+  r.tracked = ok;
+  r.T_WC = ok ? Transform(T_WK_ * T_CK.inverse()) : T_WC_pred;
+  // A new keyframe when the overlap with the keyframe drops, or to resume after a loss.
+  if (!ok || double(r.inliers) < cfg_.keyframe_overlap * double(kf_points_K_.size())) {
+    startKeyframe(depth, r.T_WC);
+    r.keyframe = true, r.keyframe_id = keyframe_id_;
+  }
+  return finish();
+}
+
+}  // namespace fa::slam

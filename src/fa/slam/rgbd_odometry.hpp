@@ -1,0 +1,92 @@
+#pragma once
+// The SLAM frontend, RGB-D version (system.md step 1; issue 6): frame-to-keyframe visual
+// odometry with OpenCV's ORB features.
+//
+// Per frame: ORB keypoints and descriptors; matches to the current keyframe's keypoints that
+// have a depth (brute-force Hamming, two nearest neighbours, Lowe's ratio test); the pose from
+// 3-D (keyframe) to 2-D (this frame) correspondences by PnP RANSAC (cv::solvePnPRansac with
+// EPnP hypotheses, then Levenberg-Marquardt refinement on the inliers). A frame
+// becomes the new keyframe when the inliers fall below keyframe_overlap of the keyframe's
+// points (the reference's keypoint-overlap rule, reference-notes.md "Submaps and SLAM").
+// Tracking is lost when fewer than min_inliers survive: the frame is reported as lost, its
+// pose is a constant-velocity prediction (not to be integrated into a map), and it starts
+// a new keyframe so that tracking can resume.
+//
+// Not here yet: the backend (bundle adjustment over a window of keyframes with Ceres, IMU
+// factors), the pose graph and loop closure. Without them the trajectory drifts.
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
+
+#include "fa/core/camera.hpp"
+#include "fa/core/transform.hpp"
+
+namespace fa::slam {
+
+struct OdometryConfig {
+  int features = 1000;            ///< ORB keypoints per frame
+  double ratio = 0.8;             ///< Lowe's ratio of the best to the second-best match distance
+  double ransac_px = 3.0;         ///< px, PnP RANSAC inlier reprojection error
+  int ransac_iterations = 300;    ///< PnP RANSAC iterations
+  int min_inliers = 25;           ///< fewer inliers: tracking lost
+  double keyframe_overlap = 0.55; ///< new keyframe when inliers / keyframe points drop below this
+  double min_depth = 0.3;         ///< m, nearest keypoint depth used
+  double max_depth = 6.0;         ///< m, farthest keypoint depth used
+
+  template <class V>
+  void visit(V&& v) {
+    v("features", features, "", "ORB keypoints per frame");
+    v("ratio", ratio, "", "Lowe's ratio test of the two nearest matches");
+    v("ransac_px", ransac_px, "px", "PnP RANSAC inlier reprojection error");
+    v("ransac_iterations", ransac_iterations, "", "PnP RANSAC iterations");
+    v("min_inliers", min_inliers, "", "fewer PnP inliers: tracking lost");
+    v("keyframe_overlap", keyframe_overlap, "", "inlier fraction of the keyframe's points below which a new keyframe starts");
+    v("min_depth", min_depth, "m", "nearest keypoint depth used");
+    v("max_depth", max_depth, "m", "farthest keypoint depth used");
+  }
+  void validate() const;
+};
+
+struct OdometryResult {
+  Transform T_WC = Transform::Identity();  ///< W = the first frame's camera
+  bool tracked = true;                     ///< false: lost (pose predicted only)
+  bool keyframe = false;                   ///< this frame started a keyframe
+  std::uint64_t keyframe_id = 0;           ///< the keyframe this frame is tracked against (or starts)
+  int matches = 0, inliers = 0;
+  double ms = 0;                           ///< frontend time
+};
+
+class RgbdOdometry {
+ public:
+  RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam);
+  /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
+  OdometryResult track(const cv::Mat& colour, const cv::Mat& depth);
+  std::uint64_t keyframes() const { return next_keyframe_id_; }
+
+ private:
+  void startKeyframe(const cv::Mat& depth, const Transform& T_WC);
+
+  OdometryConfig cfg_;
+  PinholeCamera cam_;
+  cv::Mat K_;
+  cv::Ptr<cv::ORB> orb_;
+  cv::BFMatcher matcher_{cv::NORM_HAMMING};
+  // The keyframe: its keypoints with depth, as points in its camera frame, and descriptors.
+  std::vector<cv::Point3f> kf_points_K_;
+  cv::Mat kf_descriptors_;
+  Transform T_WK_ = Transform::Identity();
+  std::uint64_t keyframe_id_ = 0, next_keyframe_id_ = 0;
+  bool initialised_ = false;
+  Transform T_WC_prev_ = Transform::Identity(), T_prev_curr_ = Transform::Identity();  // constant velocity
+  // Scratch, kept between frames.
+  cv::Mat gray_, descriptors_;
+  std::vector<cv::KeyPoint> keypoints_;
+  std::vector<std::vector<cv::DMatch>> knn_;
+  std::vector<cv::Point3f> object_, inlier_object_;
+  std::vector<cv::Point2f> image_, inlier_image_;
+  std::vector<int> inliers_;
+};
+
+}  // namespace fa::slam

@@ -1,0 +1,86 @@
+// The RGB-D odometry frontend on synthetic and real frames, and its loss detection.
+#include "fa/slam/rgbd_odometry.hpp"
+
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "fa/dataset/dataset.hpp"
+#include "fa/dataset/test_util.hpp"
+#include "fa/eval/trajectory_eval.hpp"
+#include "fa/sim/test_scene.hpp"
+#include "fa/sim/writer.hpp"
+
+namespace fa::slam {
+namespace {
+
+using dataset::test::TempDir;
+
+// Tracks frames [0, n) of a dataset; the estimate against its poses.
+eval::TrajectoryErrors trackAndEvaluate(const dataset::Dataset& ds, std::size_t n, std::size_t& lost) {
+  RgbdOdometry odo(OdometryConfig{}, ds.camera());
+  eval::Trajectory est, gt;
+  RgbdFrame f;
+  lost = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    ds.load(i, f);
+    const auto r = odo.track(f.colour, f.depth);
+    lost += !r.tracked;
+    est.T_WC.push_back(r.T_WC);
+    gt.T_WC.push_back(*ds.pose(i));
+  }
+  return eval::evaluateTrajectory(est, gt);
+}
+
+TEST(RgbdOdometry, TracksASyntheticSequenceWithBoundedError) {
+  TempDir dir("odo");
+  auto cfg = sim::test::smallScene(640, 480, 60, 5);
+  cfg.fps = 30;  // a handheld camera's rate (the default 10 Hz moves too far per frame for this frontend)
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  std::size_t lost = 0;
+  const auto e = trackAndEvaluate(*ds, ds->size(), lost);
+  std::printf("synthetic: %zu frames, path %.2f m, ATE %.4f m, RPE %.4f m, %zu lost\n", ds->size(), e.path_length_m, e.ate_rmse_m,
+              e.rpe_trans_m, lost);
+  EXPECT_EQ(lost, 0u);
+  EXPECT_GT(e.path_length_m, 0.5);
+  // Odometry alone drifts; measured 2.6 % of the path here (README). The bound leaves room.
+  EXPECT_LT(e.ate_rmse_m, 0.05 * e.path_length_m);
+}
+
+TEST(RgbdOdometry, TracksRealKinectFrames) {
+  const std::filesystem::path dir = std::filesystem::path(FA_SHARED_DATA_DIR) / "7scenes-redkitchen";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " is absent";
+  const auto ds = dataset::openDataset(dir);
+  std::size_t lost = 0;
+  const auto e = trackAndEvaluate(*ds, 200, lost);
+  std::printf("7-Scenes redkitchen: 200 frames, path %.2f m, ATE %.4f m, %zu lost\n", e.path_length_m, e.ate_rmse_m, lost);
+  EXPECT_EQ(lost, 0u);
+  EXPECT_LT(e.ate_rmse_m, 0.05);
+}
+
+TEST(RgbdOdometry, ReportsLossOnATexturelessFrameAndResumes) {
+  TempDir dir("odolost");
+  auto cfg = sim::test::smallScene(320, 240, 4, 5);
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  RgbdOdometry odo(OdometryConfig{}, ds->camera());
+  const RgbdFrame a = ds->load(0), b = ds->load(1), c = ds->load(2);
+  EXPECT_TRUE(odo.track(a.colour, a.depth).keyframe);
+  EXPECT_TRUE(odo.track(b.colour, b.depth).tracked);
+  const cv::Mat wall(a.colour.size(), CV_8UC3, cv::Scalar(128, 128, 128));  // a textureless wall
+  const auto lost = odo.track(wall, a.depth);
+  EXPECT_FALSE(lost.tracked);
+  EXPECT_TRUE(lost.keyframe);
+  EXPECT_LT(lost.inliers, OdometryConfig{}.min_inliers);
+  // The next textured frame has nothing to match in the blank keyframe: lost again, then it
+  // becomes the keyframe and the one after tracks.
+  odo.track(c.colour, c.depth);
+  EXPECT_TRUE(odo.track(c.colour, c.depth).tracked);
+  OdometryConfig bad;
+  bad.min_inliers = 3;
+  EXPECT_THROW(RgbdOdometry(bad, ds->camera()), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace fa::slam

@@ -1,0 +1,306 @@
+// The submap manager: the new-submap rule, integration into the active submap, keyframe pose
+// updates and the queries over all submaps (reference-notes.md, "Submaps and SLAM (OKVIS2-X)").
+#include "fa/submap/submap_manager.hpp"
+
+#include <algorithm>
+#include <array>
+#include <climits>
+#include <cmath>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+namespace fa::submap {
+
+void SubmapConfig::validate() const {
+  if (!(overlap_ratio >= 0 && overlap_ratio <= 1))
+    throw std::invalid_argument(fmt::format("submap.overlap_ratio must be in [0, 1], not {}", overlap_ratio));
+  if (max_keyframes < 0)
+    throw std::invalid_argument(fmt::format("submap.max_keyframes must be >= 0, not {}", max_keyframes));
+  if (min_frames < 0) throw std::invalid_argument(fmt::format("submap.min_frames must be >= 0, not {}", min_frames));
+  if (overlap_stride < 1)
+    throw std::invalid_argument(fmt::format("submap.overlap_stride must be >= 1 px, not {}", overlap_stride));
+}
+
+const char* toString(StartReason r) {
+  switch (r) {
+    case StartReason::First: return "first";
+    case StartReason::Overlap: return "overlap";
+    case StartReason::Keyframes: return "keyframes";
+  }
+  return "?";
+}
+
+namespace {
+
+void checkDepth(const cv::Mat* depth, const PinholeCamera& cam, const char* what) {
+  if (!depth || depth->type() != CV_32FC1)
+    throw std::invalid_argument(fmt::format("{}: depth must be a CV_32FC1 image in metres", what));
+  if (!cam.valid() || depth->cols != cam.width || depth->rows != cam.height)
+    throw std::invalid_argument(fmt::format("{}: depth image size {}x{} differs from its camera ({}x{})", what,
+                                            depth->cols, depth->rows, cam.width, cam.height));
+}
+
+// The checks OccupancyMap::integrate makes, made first.
+void checkInput(const SubmapInput& in) {
+  checkDepth(in.depth, in.depth_camera, "SubmapManager::integrate");
+  if (in.colour && (in.colour->type() != CV_8UC3 || in.colour->cols != in.colour_camera.width ||
+                    in.colour->rows != in.colour_camera.height))
+    throw std::invalid_argument("SubmapManager::integrate: colour must be CV_8UC3 of its camera's size");
+  if (in.segments && (in.segments->type() != CV_32SC1 || in.segments->cols != in.segment_camera.width ||
+                      in.segments->rows != in.segment_camera.height))
+    throw std::invalid_argument("SubmapManager::integrate: segment ids must be CV_32SC1 of their camera's size");
+}
+
+/// Conservative frustum test: false only when the box provably misses the part of the view
+/// the ray cast covers (depth in [near, far] along the optical axis, pixel rays within the
+/// image's outer pixel edges). The box (in K) is tested in C: it is culled when all its
+/// corners lie outside one of the six planes.
+bool mayBeVisible(const Eigen::AlignedBox3d& box_K, const Transform& T_CK, const PinholeCamera& cam, double near,
+                  double far) {
+  if (box_K.isEmpty()) return false;
+  const double x_lo = (-0.5 - cam.cx) / cam.fx, x_hi = (cam.width - 0.5 - cam.cx) / cam.fx;
+  const double y_lo = (-0.5 - cam.cy) / cam.fy, y_hi = (cam.height - 0.5 - cam.cy) / cam.fy;
+  // Per plane: does some corner lie inside it?
+  std::array<bool, 6> inside{};
+  for (int i = 0; i < 8; ++i) {
+    const Vec3 p = T_CK * box_K.corner(Eigen::AlignedBox3d::CornerType(i));
+    inside[0] = inside[0] || p.z() >= near;
+    inside[1] = inside[1] || p.z() <= far;
+    inside[2] = inside[2] || p.x() >= x_lo * p.z();
+    inside[3] = inside[3] || p.x() <= x_hi * p.z();
+    inside[4] = inside[4] || p.y() >= y_lo * p.z();
+    inside[5] = inside[5] || p.y() <= y_hi * p.z();
+  }
+  return std::all_of(inside.begin(), inside.end(), [](bool b) { return b; });
+}
+
+}  // namespace
+
+SubmapManager::SubmapManager(const SubmapConfig& cfg, const map::MapConfig& map_cfg) : cfg_(cfg), map_cfg_(map_cfg) {
+  cfg_.validate();
+  map::OccupancyMap probe(map_cfg_);  // validates the map configuration now, not on the first frame
+}
+
+SubmapManager::~SubmapManager() = default;
+SubmapManager::SubmapManager(SubmapManager&&) noexcept = default;
+SubmapManager& SubmapManager::operator=(SubmapManager&&) noexcept = default;
+
+const Submap* SubmapManager::findByKeyframe(std::uint64_t keyframe_id) const {
+  const auto it = by_keyframe_.find(keyframe_id);
+  return it == by_keyframe_.end() ? nullptr : submaps_[it->second].get();
+}
+
+Submap& SubmapManager::startSubmap(const SubmapInput& in, StartReason reason, double overlap) {
+  auto s = std::make_unique<Submap>(map_cfg_);
+  s->id = submaps_.size();
+  s->keyframe_id = in.keyframe_id;
+  s->T_WK = in.T_WK;
+  s->T_KW = in.T_WK.inverse();
+  s->reason = reason;
+  s->start_overlap = overlap;
+  by_keyframe_.emplace(in.keyframe_id, submaps_.size());
+  submaps_.push_back(std::move(s));
+  bounds_.emplace_back();
+  last_keyframe_id_ = in.keyframe_id;
+  return *submaps_.back();
+}
+
+double SubmapManager::overlap(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const {
+  checkDepth(&depth, cam, "SubmapManager::overlap");
+  return submaps_.empty() ? 0.0 : overlapWith(*submaps_.back(), depth, cam, T_WC);
+}
+
+// The reference's depth overlap (OKVIS2-X SubmappingInterface::evaluateDepthOverlap): every 8th
+// pixel along both axes, the fraction of samples already observed in the submap, 1 when
+// nothing is sampled. The reference also samples every 4 voxels along each ray from the near
+// plane to the measured depth; here only the measured point itself is tested (the brief's
+// definition: does the surface this frame sees already lie in the submap's observed space).
+// "Observed" = the voxel holds data (observed with weight > 0: free, occupied or on the ramp
+// in between); OccupancyMap::state() != Unknown would miss the ramp voxels just in front of
+// a surface, which are observed.
+double SubmapManager::overlapWith(const Submap& s, const cv::Mat& depth, const PinholeCamera& cam,
+                                  const Transform& T_WC) const {
+  const Transform T_KC = s.T_KW * T_WC;
+  const float near = float(map_cfg_.near_plane), far = float(map_cfg_.far_plane);
+  const int stride = cfg_.overlap_stride;
+  std::size_t samples = 0, observed = 0;
+  for (int v = 0; v < depth.rows; v += stride) {
+    const float* row = depth.ptr<float>(v);
+    for (int u = 0; u < depth.cols; u += stride) {
+      const float d = row[u];
+      if (!(d >= near && d <= far)) continue;
+      ++samples;
+      const auto data = s.map.data(T_KC * cam.backProject(u, v, d));
+      if (data && data->observed && data->weight > 0) ++observed;
+    }
+  }
+  return samples == 0 ? 1.0 : double(observed) / double(samples);
+}
+
+// The new-submap rule (reference-notes.md "Submaps and SLAM"; OKVIS2-X
+// SubmappingInterface::decideNewSubmap):
+//   new submap iff (overlap < overlap_ratio OR keyframes since the submap started > max_keyframes)
+//              AND frames integrated into the active submap > min_frames,
+// evaluated, as in the reference, only for a frame whose keyframe differs from the active
+// submap's anchor: a submap is keyed by its anchor keyframe, so without a new keyframe there
+// is nothing to anchor a new submap to. The keyframe count goes up by one per keyframe id
+// seen after the anchor (the reference's keyframeCounter_). A keyframe that already anchors an
+// older submap (ids out of order) cannot anchor another one: such a frame goes into the active
+// submap. Differences from the reference, on purpose: the overlap is taken with the active
+// submap (the reference uses the submap before it, and none while there is only one), and
+// only at the measured points (see overlapWith).
+FrameResult SubmapManager::integrate(const SubmapInput& in) {
+  checkInput(in);  // before any submap is started: a rejected frame changes nothing
+  FrameResult r;
+  if (submaps_.empty()) {
+    startSubmap(in, StartReason::First, std::numeric_limits<double>::quiet_NaN());
+    r.started = true;
+    r.reason = StartReason::First;
+  } else {
+    Submap& act = *submaps_.back();
+    if (in.keyframe_id != act.keyframe_id && in.keyframe_id != last_keyframe_id_) {
+      ++act.keyframes;
+      last_keyframe_id_ = in.keyframe_id;
+    }
+    r.keyframes = act.keyframes;
+    r.frames = act.frames;
+    if (cfg_.enabled && in.keyframe_id != act.keyframe_id && !by_keyframe_.contains(in.keyframe_id)) {
+      r.overlap = overlapWith(act, *in.depth, in.depth_camera, in.T_WC);
+      const bool low_overlap = r.overlap < cfg_.overlap_ratio;
+      const bool many_keyframes = act.keyframes > std::size_t(cfg_.max_keyframes);
+      if ((low_overlap || many_keyframes) && act.frames > std::size_t(cfg_.min_frames)) {
+        r.started = true;
+        r.reason = low_overlap ? StartReason::Overlap : StartReason::Keyframes;
+        startSubmap(in, r.reason, r.overlap);
+      }
+    }
+  }
+  Submap& act = *submaps_.back();
+  map::IntegrationInput mi;
+  mi.depth = in.depth;
+  mi.depth_camera = in.depth_camera;
+  mi.colour = in.colour;
+  mi.colour_camera = in.colour_camera;
+  mi.segments = in.segments;
+  mi.segment_camera = in.segment_camera;
+  mi.T_KC = act.T_KW * in.T_WC;  // T_KC = T_WK^-1 T_WC
+  r.stats = act.map.integrate(mi);
+  ++act.frames;
+  if (r.stats.blocks_allocated > 0) bounds_.back().dirty = true;
+  r.submap_id = act.id;
+  r.anchor_id = act.keyframe_id;
+  return r;
+}
+
+// Every published state that anchors a submap sets that submap's T_WK; submaps are rigid and
+// never re-integrated (reference-notes.md "Submaps and SLAM").
+std::size_t SubmapManager::updateKeyframePoses(const std::map<std::uint64_t, Transform>& T_WK) {
+  std::size_t moved = 0;
+  auto apply = [&](Submap& s, const Transform& pose) {
+    s.T_WK = pose;
+    s.T_KW = pose.inverse();
+    ++moved;
+  };
+  if (T_WK.size() <= submaps_.size()) {
+    for (const auto& [id, pose] : T_WK)
+      if (const auto it = by_keyframe_.find(id); it != by_keyframe_.end()) apply(*submaps_[it->second], pose);
+  } else {
+    for (const auto& s : submaps_)
+      if (const auto it = T_WK.find(s->keyframe_id); it != T_WK.end()) apply(*s, it->second);
+  }
+  return moved;
+}
+
+map::Occupancy SubmapManager::state(const Vec3& point_W, int scale) const {
+  bool free = false;
+  for (const auto& s : submaps_) {
+    const map::Occupancy o = s->map.state(s->T_KW * point_W, scale);
+    if (o == map::Occupancy::Occupied) return o;
+    free = free || o == map::Occupancy::Free;
+  }
+  return free ? map::Occupancy::Free : map::Occupancy::Unknown;
+}
+
+void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map::RenderOutput& out) const {
+  const double near = map_cfg_.near_plane, far = map_cfg_.far_plane;
+  // Culling box: the submap's allocated blocks (the ray cast hits occupied cells only, and
+  // they live in blocks), padded by one block edge for the zero crossing interpolated just in
+  // front of the hit cell.
+  const double block_edge = map::kBlockSize * map_cfg_.voxel_size, pad = block_edge;
+  bool first = true;
+  for (std::size_t i = 0; i < submaps_.size(); ++i) {
+    const Submap& s = *submaps_[i];
+    const Transform T_KC = s.T_KW * T_WC;
+    if (submaps_.size() > 1) {
+      Bounds& b = bounds_[i];
+      if (b.dirty) {
+        b.box_K.setEmpty();
+        const int half = map_cfg_.map_size / 2;
+        s.map.forEachBlock([&](const map::BlockView& view) {
+          const Vec3 lo_K = (view.coord * map::kBlockSize - Eigen::Vector3i::Constant(half)).cast<double>() *
+                            map_cfg_.voxel_size;
+          b.box_K.extend(lo_K);
+          b.box_K.extend(lo_K + Vec3::Constant(block_edge));
+        });
+        if (!b.box_K.isEmpty()) {
+          b.box_K.min() -= Vec3::Constant(pad);
+          b.box_K.max() += Vec3::Constant(pad);
+        }
+        b.dirty = false;
+      }
+      if (!mayBeVisible(b.box_K, T_KC.inverse(), cam, near - pad, far + pad)) continue;
+    }
+    if (first) {
+      s.map.render(cam, T_KC, out);
+      first = false;
+      continue;
+    }
+    s.map.render(cam, T_KC, scratch_);
+    for (int v = 0; v < cam.height; ++v) {
+      const float* zs = scratch_.depth.ptr<float>(v);
+      const auto* ns = scratch_.normals.ptr<cv::Vec3f>(v);
+      const auto* cs = scratch_.colour.ptr<cv::Vec3b>(v);
+      const auto* is = scratch_.segments.ptr<std::int32_t>(v);
+      float* zo = out.depth.ptr<float>(v);
+      auto* no = out.normals.ptr<cv::Vec3f>(v);
+      auto* co = out.colour.ptr<cv::Vec3b>(v);
+      auto* io = out.segments.ptr<std::int32_t>(v);
+      for (int u = 0; u < cam.width; ++u) {
+        if (!(zs[u] > 0) || (zo[u] > 0 && zo[u] <= zs[u])) continue;  // the older submap wins a tie
+        zo[u] = zs[u], no[u] = ns[u], co[u] = cs[u], io[u] = is[u];
+      }
+    }
+  }
+  if (first) {  // nothing in view: the empty render
+    out.depth.create(cam.height, cam.width, CV_32FC1);
+    out.normals.create(cam.height, cam.width, CV_32FC3);
+    out.colour.create(cam.height, cam.width, CV_8UC3);
+    out.segments.create(cam.height, cam.width, CV_32SC1);
+    out.depth.setTo(0);
+    out.normals.setTo(cv::Scalar::all(0));
+    out.colour.setTo(cv::Scalar::all(0));
+    out.segments.setTo(cv::Scalar(double(std::int32_t(map::kNotMapped))));
+  }
+}
+
+map::Mesh SubmapManager::mesh() const {
+  map::Mesh merged;
+  for (const auto& s : submaps_) {
+    const map::Mesh m = map::extractMesh(s->map);
+    const std::size_t offset = merged.vertices_K.size();
+    if (offset + m.vertices_K.size() > std::size_t(INT_MAX))
+      throw std::invalid_argument("SubmapManager::mesh: too many vertices for int indices");
+    merged.vertices_K.reserve(offset + m.vertices_K.size());
+    for (const Eigen::Vector3f& p_K : m.vertices_K)
+      merged.vertices_K.push_back((s->T_WK * p_K.cast<double>()).cast<float>());
+    const Eigen::Vector3i shift = Eigen::Vector3i::Constant(int(offset));
+    merged.triangles.reserve(merged.triangles.size() + m.triangles.size());
+    for (const Eigen::Vector3i& t : m.triangles) merged.triangles.push_back(t + shift);
+    merged.colours.insert(merged.colours.end(), m.colours.begin(), m.colours.end());
+    merged.segments.insert(merged.segments.end(), m.segments.begin(), m.segments.end());
+  }
+  return merged;
+}
+
+}  // namespace fa::submap

@@ -1,0 +1,200 @@
+#pragma once
+// Volumetric submaps anchored to SLAM keyframes (system.md step 2; reference-notes.md,
+// "Submaps and SLAM (OKVIS2-X)").
+//
+// Frames (fa/core/transform.hpp): W world, C camera, K a submap's anchor keyframe (the SLAM's
+// body frame of that keyframe). Every submap is an fa::map::OccupancyMap in its own frame K
+// (point_K, poses T_KC) plus the current estimate T_WK of its keyframe. Only the newest
+// (active) submap receives data, with T_KC = T_WK^-1 T_WC. When the SLAM moves a keyframe
+// (updateKeyframePoses), the submap anchored to it moves rigidly with it; nothing is
+// re-integrated.
+//
+// Keyframe poses: the manager keeps no keyframe-pose table. Each frame carries the id of its
+// (latest) keyframe and that keyframe's current pose T_WK; the pose is read only when the
+// frame starts a submap anchored to that keyframe. An anchored keyframe's pose changes only
+// through updateKeyframePoses(), which the caller feeds with every state the SLAM publishes
+// after an optimisation (typically before integrating the next frame).
+//
+// Queries (state, render, mesh) combine every submap at its current pose, in W.
+//
+// Not in scope yet: saving and loading the set of submaps (each OccupancyMap can be saved on
+// its own; the poses and anchors would need a small index file).
+//
+// Thread safety: integrate() and updateKeyframePoses() are exclusive (no other call
+// meanwhile). The other const queries may run concurrently with each other, except render(),
+// which reuses member scratch images and therefore must not run concurrently with itself.
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <map>
+#include <memory>
+#include <unordered_map>
+#include <vector>
+
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+
+#include "fa/core/camera.hpp"
+#include "fa/core/transform.hpp"
+#include "fa/map/map_config.hpp"
+#include "fa/map/mesher.hpp"
+#include "fa/map/occupancy_map.hpp"
+#include "fa/submap/submap_config.hpp"
+
+namespace fa::submap {
+
+/// Why a submap was started.
+enum class StartReason : std::uint8_t {
+  First,      ///< the first frame the manager saw
+  Overlap,    ///< the frame overlapped the active submap less than overlap_ratio
+  Keyframes,  ///< more than max_keyframes keyframes were seen while the active submap was active
+};
+const char* toString(StartReason r);
+
+/// One frame for the manager: fa::map::IntegrationInput with the camera pose in W and the
+/// frame's keyframe. Depth is CV_32FC1 metres (0 = invalid); colour and segment ids are
+/// optional and may have their own cameras (same centre and orientation as the depth camera).
+struct SubmapInput {
+  const cv::Mat* depth = nullptr;
+  PinholeCamera depth_camera;
+  const cv::Mat* colour = nullptr;
+  PinholeCamera colour_camera;
+  const cv::Mat* segments = nullptr;
+  PinholeCamera segment_camera;
+  Transform T_WC = Transform::Identity();  ///< camera pose of this frame
+  std::uint64_t keyframe_id = 0;           ///< the SLAM's latest keyframe when the frame was taken
+  /// The current pose estimate of keyframe keyframe_id. Anchors the submap this frame starts
+  /// (if any); ignored otherwise.
+  Transform T_WK = Transform::Identity();
+
+  /// Depth with colour and segment ids registered to it (one camera for all three); nullptr
+  /// for what a frame does not have.
+  static SubmapInput registered(const cv::Mat& depth, const cv::Mat* colour, const cv::Mat* segments,
+                                const PinholeCamera& cam, const Transform& T_WC, std::uint64_t keyframe_id,
+                                const Transform& T_WK) {
+    SubmapInput in;
+    in.depth = &depth;
+    in.depth_camera = in.colour_camera = in.segment_camera = cam;
+    in.colour = colour;
+    in.segments = segments;
+    in.T_WC = T_WC;
+    in.keyframe_id = keyframe_id;
+    in.T_WK = T_WK;
+    return in;
+  }
+};
+
+/// One submap: an occupancy map in the frame K of its anchor keyframe, and that keyframe's
+/// current pose. Read through SubmapManager (const); the manager alone changes it.
+struct Submap {
+  std::size_t id = 0;              ///< creation order: 0, 1, ...
+  std::uint64_t keyframe_id = 0;   ///< the anchor keyframe K (the key of the submap)
+  Transform T_WK = Transform::Identity();  ///< current pose of the anchor keyframe
+  Transform T_KW = Transform::Identity();  ///< T_WK^-1, kept with it
+  map::OccupancyMap map;           ///< point_K, poses T_KC
+  std::size_t frames = 0;          ///< frames integrated
+  std::size_t keyframes = 0;       ///< keyframes seen after the anchor while this submap was active
+  StartReason reason = StartReason::First;
+  /// Overlap with the previously active submap of the frame that started this one (NaN for the
+  /// first submap).
+  double start_overlap = std::numeric_limits<double>::quiet_NaN();
+
+  explicit Submap(const map::MapConfig& cfg) : map(cfg) {}
+};
+
+/// What integrate() did with a frame.
+struct FrameResult {
+  std::size_t submap_id = 0;      ///< the submap the frame was integrated into
+  std::uint64_t anchor_id = 0;    ///< that submap's keyframe id
+  bool started = false;           ///< this frame started that submap
+  StartReason reason = StartReason::First;  ///< why, when started
+  /// Overlap of the frame with the active submap, when the new-submap rule was evaluated
+  /// (enabled, and the frame's keyframe differs from the active anchor); NaN otherwise.
+  double overlap = std::numeric_limits<double>::quiet_NaN();
+  std::size_t keyframes = 0;      ///< keyframes seen by the previously active submap (rule input)
+  std::size_t frames = 0;         ///< frames the previously active submap had integrated (rule input)
+  map::IntegrationStats stats;    ///< of the integration into the submap
+};
+
+class SubmapManager {
+ public:
+  /// Throws std::invalid_argument for a bad SubmapConfig (submap.*) or MapConfig (map.*).
+  explicit SubmapManager(const SubmapConfig& cfg = {}, const map::MapConfig& map_cfg = {});
+  ~SubmapManager();
+  SubmapManager(SubmapManager&&) noexcept;
+  SubmapManager& operator=(SubmapManager&&) noexcept;
+  SubmapManager(const SubmapManager&) = delete;
+  SubmapManager& operator=(const SubmapManager&) = delete;
+
+  const SubmapConfig& config() const { return cfg_; }
+  const map::MapConfig& mapConfig() const { return map_cfg_; }
+
+  /// Applies the new-submap rule (a new submap anchored at in.keyframe_id with T_WK = in.T_WK,
+  /// see submap_manager.cpp for the rule), then integrates the frame into the active submap
+  /// with T_KC = T_WK^-1 T_WC. The first frame starts the first submap. Throws
+  /// std::invalid_argument, before changing anything, for a missing depth image or an image
+  /// whose type or size does not fit (depth CV_32FC1, colour CV_8UC3, ids CV_32SC1, each the
+  /// size of its camera).
+  FrameResult integrate(const SubmapInput& in);
+  /// The same for depth with colour and ids registered to it.
+  FrameResult integrate(const cv::Mat& depth, const cv::Mat* colour, const cv::Mat* segments, const PinholeCamera& cam,
+                        const Transform& T_WC, std::uint64_t keyframe_id, const Transform& T_WK) {
+    return integrate(SubmapInput::registered(depth, colour, segments, cam, T_WC, keyframe_id, T_WK));
+  }
+
+  /// Sets T_WK of every submap whose anchor keyframe is in `T_WK` (the states the SLAM
+  /// published); other keyframes are ignored. Nothing is re-integrated. Returns the number
+  /// of submaps moved.
+  std::size_t updateKeyframePoses(const std::map<std::uint64_t, Transform>& T_WK);
+
+  /// Fraction of the depth samples (every overlap_stride-th pixel along both axes, depth in
+  /// [near_plane, far_plane] of the map config) whose measured point, in the active submap's
+  /// frame, lies in observed space of the active submap (a voxel with data: free, occupied or
+  /// in between). 1 when no pixel is sampled (nothing says the view left the submap), 0 when
+  /// there is no submap yet.
+  double overlap(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const;
+
+  // ---- queries over all submaps at their current poses, in W ----------------------------
+  /// Occupied if the point is occupied in any submap; else Free if free in at least one;
+  /// else Unknown (OccupancyMap::state of every submap at point_K = T_KW point_W).
+  map::Occupancy state(const Vec3& point_W, int scale = 0) const;
+  /// Ray-casts every submap that could be in view (its allocated blocks, padded, meet the
+  /// camera's frustum) from T_KC = T_WK^-1 T_WC and keeps per pixel the nearest surface
+  /// (the older submap on a tie). Depth is along C's optical axis, so comparable across
+  /// submaps; normals (in C) are those of the submap that won the pixel (computed from its own
+  /// rendered depth; across a seam that avoids a normal made of two submaps' depths).
+  void render(const PinholeCamera& cam, const Transform& T_WC, map::RenderOutput& out) const;
+  /// The meshes of all submaps (fa::map::extractMesh) merged into one, in W: here the field
+  /// vertices_K holds point_W (the mesh's frame is W), triangles index the merged vertices.
+  map::Mesh mesh() const;
+
+  // ---- access ------------------------------------------------------------------------
+  std::size_t size() const { return submaps_.size(); }
+  bool empty() const { return submaps_.empty(); }
+  /// Submap by creation order (0 <= i < size()).
+  const Submap& submap(std::size_t i) const { return *submaps_.at(i); }
+  /// The submap anchored to keyframe_id, nullptr if none.
+  const Submap* findByKeyframe(std::uint64_t keyframe_id) const;
+  /// The submap that receives frames, nullptr before the first frame.
+  const Submap* active() const { return submaps_.empty() ? nullptr : submaps_.back().get(); }
+
+ private:
+  Submap& startSubmap(const SubmapInput& in, StartReason reason, double overlap);
+  double overlapWith(const Submap& s, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const;
+
+  SubmapConfig cfg_;
+  map::MapConfig map_cfg_;
+  std::vector<std::unique_ptr<Submap>> submaps_;               // creation order; the last is active
+  std::unordered_map<std::uint64_t, std::size_t> by_keyframe_;  // anchor keyframe id -> index
+  std::uint64_t last_keyframe_id_ = 0;                         // latest keyframe seen by the active submap
+  // Render culling: per submap the box of its allocated blocks in K, recomputed lazily after
+  // an integration allocated blocks.
+  struct Bounds {
+    Eigen::AlignedBox3d box_K;
+    bool dirty = true;
+  };
+  mutable std::vector<Bounds> bounds_;
+  mutable map::RenderOutput scratch_;  // one submap's render, merged into the output
+};
+
+}  // namespace fa::submap
