@@ -187,7 +187,7 @@ class DenseImageEncoder(nn.Module):
         x = self.visual.ln_pre(x)
         bias = torch.zeros(1)
         if self.mode == 1:
-            bias = _gaussian_bias(rows, cols, self.naclip_sigma).to(x.dtype)
+            bias = _gaussian_bias(rows, cols, self.naclip_sigma).to(device=x.device, dtype=x.dtype)
         last = len(self.visual.transformer.resblocks) - 1
         for i, block in enumerate(self.visual.transformer.resblocks):
             if i < last:

@@ -150,10 +150,14 @@ def main(argv=None):
     if args.only != "clip":
         export_efficientsam(args, info)
     if args.vocab:
-        shutil.copyfile(args.vocab, os.path.join(args.out, os.path.basename(args.vocab)))
+        dst = os.path.join(args.out, os.path.basename(args.vocab))
+        shutil.copyfile(args.vocab, dst + ".tmp")
+        os.replace(dst + ".tmp", dst)
         info["vocab"] = os.path.basename(args.vocab)
-    with open(os.path.join(args.out, "export.json"), "w") as f:
+    tmp = os.path.join(args.out, "export.json.tmp")
+    with open(tmp, "w") as f:
         json.dump(info, f, indent=2)
+    os.replace(tmp, os.path.join(args.out, "export.json"))
     print(f"wrote {args.out}")
 
 

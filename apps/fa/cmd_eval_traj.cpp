@@ -60,8 +60,8 @@ void registerEvalTraj(CLI::App& app) {
   cmd->add_option("estimate", o->estimate, "estimated trajectory: TUM or Replica file")->required();
   cmd->add_option("ground_truth", o->ground_truth, "ground truth: TUM or Replica file, or a dataset folder with poses")->required();
   cmd->add_option("--json", o->json_file, "write ate_rmse_m, ate_sim3_rmse_m, rpe_trans_m, path_length_m, ... to this file");
-  cmd->add_option("--max-dt", o->cfg.max_dt, "s, largest timestamp difference of a match")->capture_default_str();
-  cmd->add_option("--delta", o->cfg.rpe_delta, "matched frames between the poses of an RPE pair")->capture_default_str();
+  cmd->add_option("--max-dt", o->cfg.max_dt, "s, largest timestamp difference of a match")->capture_default_str()->check(CLI::NonNegativeNumber);
+  cmd->add_option("--delta", o->cfg.rpe_delta, "matched frames between the poses of an RPE pair")->capture_default_str()->check(CLI::PositiveNumber);
   cmd->callback([o] { runEvalTraj(*o); });
 }
 

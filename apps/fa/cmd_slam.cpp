@@ -5,8 +5,10 @@
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/core/utility.hpp>
 
 #include "app.hpp"
+#include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/core/progress.hpp"
 #include "fa/dataset/trajectory_io.hpp"
@@ -25,6 +27,7 @@ struct SlamOptions {
 void runSlam(Settings& s, const SlamOptions& o) {
   resolveConfig(s, o.cfg, dataset::detectFormat(o.dataset));
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
+  cv::setNumThreads(1);  // the frontend's stated cost is one core's (OpenCV would use them all)
   slam::RgbdOdometry odometry(s.slam, ds->camera());
   const std::size_t n = o.frames ? std::min(o.frames, ds->size()) : ds->size();
   std::vector<dataset::StampedPose> poses;
@@ -36,7 +39,12 @@ void runSlam(Settings& s, const SlamOptions& o) {
   Progress bar("slam", n);
   for (std::size_t i = 0; i < n; ++i) {
     ds->load(i, frame);
-    const auto r = odometry.track(frame.colour, frame.depth);
+    slam::OdometryResult r;
+    try {
+      r = odometry.track(frame.colour, frame.depth);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(ds->root(), fmt::format("frame {}: {}", i, e.what()));
+    }
     ms.push_back(r.ms);
     matches.push_back(r.matches), inliers.push_back(r.inliers);
     if (!r.tracked) ++lost, lost_frames.push_back(i);

@@ -1,10 +1,14 @@
 #pragma once
 // Helpers shared by the libtorch translation units (clip_encoder.cpp, efficientsam_segmenter.cpp).
 // Includes libtorch: include it from those files only (each costs ~15 s and ~0.8 GB to compile).
+#include <cstdio>
 #include <filesystem>
+#include <mutex>
 #include <string>
 
+#include <fmt/format.h>
 #include <opencv2/core.hpp>
+#include <ATen/Parallel.h>
 #include <torch/cuda.h>
 #include <torch/script.h>
 
@@ -24,10 +28,29 @@ inline std::string lastLine(const std::string& what) {
   return last;
 }
 
+/// libtorch's intra-op thread count is one per process: the first backend sets it; a later
+/// one asking for another count is told so on stderr and runs with the first.
+inline void setThreadsOnce(int threads, const char* setting) {
+  static std::mutex mutex;
+  static int chosen = 0;
+  const int n = std::max(1, threads);
+  std::lock_guard lock(mutex);
+  if (chosen == 0) {
+    at::set_num_threads(n);
+    chosen = n;
+  } else if (n != chosen) {
+    std::fprintf(stderr, "fa: %s = %d ignored: libtorch already runs %d intra-op threads (one count per process)\n", setting, n,
+                 chosen);
+  }
+}
+
 /// "(1,3,224,224)".
 inline std::string shapeOf(const torch::Tensor& t) {
   std::string s = "(";
-  for (int64_t i = 0; i < t.dim(); ++i) s += (i ? "," : "") + std::to_string(t.size(i));
+  for (int64_t i = 0; i < t.dim(); ++i) {
+    if (i) s += ',';
+    s += std::to_string(t.size(i));
+  }
   return s + ")";
 }
 
@@ -49,20 +72,20 @@ void toChw(const cv::Mat& image, torch::Tensor& x, F&& value) {
 /// The device of a `device` setting: "cpu", "cuda" or "cuda:N". `setting` names the config key
 /// in the error: an unknown name, or CUDA from a libtorch without it (Debian's is CPU-only).
 inline torch::Device deviceOf(const std::string& name, const std::string& setting) {
+  // fmt rather than std::string operator+ chains (GCC 12 warns falsely on those, -Wrestrict).
   torch::Device d(torch::kCPU);
   try {
     d = torch::Device(name);
   } catch (const c10::Error&) {
-    throw std::invalid_argument(setting + " = '" + name + "': not a device (cpu, cuda or cuda:N)");
+    throw std::invalid_argument(fmt::format("{} = '{}': not a device (cpu, cuda or cuda:N)", setting, name));
   }
-  if (!d.is_cpu() && !d.is_cuda()) throw std::invalid_argument(setting + " = '" + name + "': only cpu and cuda are supported");
+  if (!d.is_cpu() && !d.is_cuda()) throw std::invalid_argument(fmt::format("{} = '{}': only cpu and cuda are supported", setting, name));
   if (d.is_cuda() && !torch::cuda::is_available())
-    throw std::invalid_argument(setting + " = '" + name +
-                                "': this libtorch has no CUDA or sees no GPU (Debian's libtorch is CPU-only; link a CUDA "
-                                "build of libtorch 1.13, or use cpu)");
+    throw std::invalid_argument(fmt::format("{} = '{}': this libtorch has no CUDA or sees no GPU (Debian's libtorch is CPU-only; "
+                                            "link a CUDA build of libtorch 1.13, or use cpu)",
+                                            setting, name));
   if (d.is_cuda() && d.has_index() && d.index() >= int(torch::cuda::device_count()))
-    throw std::invalid_argument(setting + " = '" + name + "': there are only " + std::to_string(torch::cuda::device_count()) +
-                                " CUDA devices");
+    throw std::invalid_argument(fmt::format("{} = '{}': there are only {} CUDA devices", setting, name, torch::cuda::device_count()));
   return d;
 }
 

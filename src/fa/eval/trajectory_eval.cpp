@@ -20,7 +20,12 @@ namespace {
 std::vector<std::pair<std::size_t, std::size_t>> match(const Trajectory& est, const Trajectory& gt, double max_dt) {
   std::vector<std::pair<std::size_t, std::size_t>> pairs;
   if (est.timestamps.empty() || gt.timestamps.empty()) {
-    for (std::size_t i = 0; i < std::min(est.T_WC.size(), gt.T_WC.size()); ++i) pairs.emplace_back(i, i);
+    // By index: only meaningful when both list the same frames.
+    if (est.T_WC.size() != gt.T_WC.size())
+      throw std::invalid_argument(fmt::format("evaluateTrajectory: without timestamps on both sides poses are matched by index, "
+                                              "but the estimate has {} and the ground truth {}",
+                                              est.T_WC.size(), gt.T_WC.size()));
+    for (std::size_t i = 0; i < est.T_WC.size(); ++i) pairs.emplace_back(i, i);
     return pairs;
   }
   // Ground-truth indices sorted by time; nearest neighbour by binary search.
@@ -31,13 +36,24 @@ std::vector<std::pair<std::size_t, std::size_t>> match(const Trajectory& est, co
   for (std::size_t i = 0; i < est.T_WC.size(); ++i) {
     const double t = est.timestamps[i];
     const auto it = std::lower_bound(order.begin(), order.end(), t, [&](std::size_t k, double v) { return gt.timestamps[k] < v; });
+    // The nearest unused pose within max_dt, searching outwards on both sides.
     std::size_t best = order.size();
     double best_dt = max_dt;
-    for (auto c : {it, it == order.begin() ? it : it - 1}) {
-      if (c == order.end()) continue;
-      const std::size_t pos = std::size_t(c - order.begin());
-      const double dt = std::abs(gt.timestamps[*c] - t);
-      if (!used[pos] && dt <= best_dt) best = pos, best_dt = dt;
+    for (std::size_t pos = std::size_t(it - order.begin()); pos < order.size(); ++pos) {
+      const double dt = gt.timestamps[order[pos]] - t;
+      if (dt > best_dt) break;
+      if (!used[pos]) {
+        best = pos, best_dt = dt;
+        break;
+      }
+    }
+    for (std::size_t pos = std::size_t(it - order.begin()); pos-- > 0;) {
+      const double dt = t - gt.timestamps[order[pos]];
+      if (dt > best_dt) break;
+      if (!used[pos]) {
+        if (dt < best_dt || best == order.size()) best = pos, best_dt = dt;
+        break;
+      }
     }
     if (best == order.size()) continue;
     used[best] = true;
@@ -71,6 +87,11 @@ TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& gt,
     P.col(Eigen::Index(k)) = est.T_WC[pairs[k].first].translation();
     Q.col(Eigen::Index(k)) = gt.T_WC[pairs[k].second].translation();
   }
+  if (std::size_t(cfg.rpe_delta) >= pairs.size())
+    throw std::invalid_argument(fmt::format("evaluateTrajectory: the RPE delta ({} frames) is not below the {} matched poses",
+                                            cfg.rpe_delta, pairs.size()));
+  if ((P.colwise() - P.rowwise().mean()).squaredNorm() < 1e-12 * double(pairs.size()))
+    throw std::invalid_argument("evaluateTrajectory: the estimated positions do not move; no alignment is defined");
   // Least-squares alignments (Umeyama 1991; Horn's closed form without scale).
   const Mat4 A_se3 = Eigen::umeyama(P, Q, false), A_sim3 = Eigen::umeyama(P, Q, true);
   r.T_gt_est = fromMatrix(A_se3);

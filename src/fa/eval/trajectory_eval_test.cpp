@@ -94,6 +94,31 @@ TEST(TrajectoryEval, MatchesByTimestampWithinTheTolerance) {
   EXPECT_THROW(evaluateTrajectory(est, gt, strict), std::invalid_argument);  // nothing matches
 }
 
+TEST(TrajectoryEval, RefusesWhatItCannotMeasure) {
+  const Trajectory gt = circle(20);
+  Trajectory untimed = gt;
+  untimed.timestamps.clear();
+  untimed.T_WC.pop_back();  // by index, the counts must agree
+  EXPECT_THROW(evaluateTrajectory(untimed, gt), std::invalid_argument);
+  TrajectoryEvalConfig long_delta;
+  long_delta.rpe_delta = 20;  // no pair that far apart
+  EXPECT_THROW(evaluateTrajectory(gt, gt, long_delta), std::invalid_argument);
+  Trajectory still = gt;
+  for (auto& T : still.T_WC) T = gt.T_WC[0];  // a tracker stuck at one pose
+  EXPECT_THROW(evaluateTrajectory(still, gt), std::invalid_argument);
+}
+
+TEST(TrajectoryEval, TimestampMatchingTakesTheNearestUnusedPose) {
+  Trajectory gt = circle(10), est;
+  // Two estimates near ground-truth pose 3 (0.3 s): the second takes the next nearest one
+  // within the tolerance instead of being dropped.
+  est.T_WC = {gt.T_WC[3], gt.T_WC[3], gt.T_WC[5], gt.T_WC[6], gt.T_WC[7]};
+  est.timestamps = {0.300, 0.301, 0.5, 0.6, 0.7};
+  TrajectoryEvalConfig cfg;
+  cfg.max_dt = 0.15;
+  EXPECT_EQ(evaluateTrajectory(est, gt, cfg).matched, 5u);
+}
+
 TEST(TrajectoryEval, ReadsBothFileFormatsAndRejectsOthers) {
   TempDir dir("traj");
   const Trajectory gt = circle(20);

@@ -24,10 +24,6 @@ using torch_util::lastLine;
 using torch_util::loadModule;
 using torch_util::shapeOf;
 
-void setThreads(int threads) {
-  static std::once_flag once;
-  std::call_once(once, [threads] { at::set_num_threads(std::max(1, threads)); });
-}
 
 /// The grid size for an image: each side resized so that the shorter becomes input_height,
 /// rounded to whole patches.
@@ -42,7 +38,7 @@ class ClipImageEncoder final : public ImageEncoder {
  public:
   explicit ClipImageEncoder(const ClipConfig& cfg)
       : cfg_(cfg), file_(fs::path(cfg.models) / cfg.image_model), device_(torch_util::deviceOf(cfg.device, "clip.device")) {
-    setThreads(cfg.threads);
+    torch_util::setThreadsOnce(cfg.threads, "clip.threads");
     module_ = loadModule(file_, device_);
     // Contract check and warm-up (the first calls of a TorchScript module are slow).
     const auto [w, h] = inputSize(640, 480, cfg);
@@ -114,7 +110,7 @@ class ClipTextEncoder final : public TextEncoder {
   explicit ClipTextEncoder(const ClipConfig& cfg)
       : file_(fs::path(cfg.models) / cfg.text_model), tokenizer_(fs::path(cfg.models) / cfg.vocab),
         device_(torch_util::deviceOf(cfg.device, "clip.device")) {
-    setThreads(cfg.threads);
+    torch_util::setThreadsOnce(cfg.threads, "clip.threads");
     module_ = loadModule(file_, device_);
     for (int k = 0; k < 2; ++k) {
       const auto out = run(torch::zeros({1, ClipTokenizer::kContextLength}, torch::kLong));

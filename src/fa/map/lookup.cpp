@@ -88,7 +88,9 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
   // a time with SSE2, then the reads. Every pixel takes the same path through the second
   // pass: an invalid pixel or a missing block reads kNotMapped from a constant table.
   auto rows = [&](int v0, int v1) {
-    std::vector<std::uint32_t> K(std::size_t(depth.cols) + 4), L(K.size());  // small, per call
+    // Row scratch, kept per thread between calls; the block cache starts empty per call.
+    thread_local std::vector<std::uint32_t> K, L;
+    K.resize(std::size_t(depth.cols) + 4), L.resize(K.size());
     std::array<BlockRef, kCacheSize> cache;
     BlockRef current;
     for (int v = v0; v < v1; ++v) {
@@ -138,9 +140,11 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
         const float d = d_row[u];
         const Eigen::Vector3f q = t + (row_dir + du * float(u)) * d;
         const bool ok = d >= near && d <= far && (q.array() >= 0.f).all() && (q.array() < float(n)).all();
+        K[std::size_t(u)] = kInvalidKey, L[std::size_t(u)] = 0;
+        if (!ok) continue;  // converting an out-of-range float to unsigned is undefined
         const auto x = std::uint32_t(q.x()), y = std::uint32_t(q.y()), z = std::uint32_t(q.z());
-        K[std::size_t(u)] = ok ? packedBlockKey(x, y, z) : kInvalidKey;
-        L[std::size_t(u)] = ok ? localIndex(x, y, z) : 0;
+        K[std::size_t(u)] = packedBlockKey(x, y, z);
+        L[std::size_t(u)] = localIndex(x, y, z);
       }
       // The block changes rarely along a row (a predictable branch); the cell read is
       // branch-free apart from reading the weight only for cells without an id. A cell with
@@ -167,7 +171,7 @@ void OccupancyMap::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam
   }
   tbb::task_arena arena(m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic));
   arena.execute([&] {
-    tbb::parallel_for(tbb::blocked_range<int>(0, depth.rows, 16),
+    tbb::parallel_for(tbb::blocked_range<int>(0, depth.rows, 32),
                       [&](const tbb::blocked_range<int>& r) { rows(r.begin(), r.end()); });
   });
 }

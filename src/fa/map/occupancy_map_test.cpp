@@ -13,6 +13,7 @@
 #include "fa/sim/building.hpp"
 #include "fa/sim/renderer.hpp"
 #include "fa/sim/trajectory.hpp"
+#include "fa/sim/test_scene.hpp"
 #include "fa/sim/writer.hpp"
 
 namespace fa::map {
@@ -20,30 +21,7 @@ namespace {
 
 // ---- a synthetic sequence rendered on the fly (exact depth) --------------------------------
 
-struct SimSequence {
-  sim::SimConfig cfg;
-  sim::Scene scene;
-  std::unique_ptr<sim::Trajectory> traj;
-  std::unique_ptr<sim::Renderer> renderer;
-  PinholeCamera cam;
-  explicit SimSequence(int w = 160, int h = 120) {
-    cfg.width = w;
-    cfg.height = h;
-    scene = sim::generateBuilding(cfg);
-    traj = std::make_unique<sim::Trajectory>(scene.path_xy, cfg);
-    renderer = std::make_unique<sim::Renderer>(scene, 1);
-    cam = sim::simCamera(cfg);
-  }
-  // Frame at time t: exact depth (clipped like a sensor), instance ids as segments.
-  void frame(double t, cv::Mat& depth, cv::Mat& colour, cv::Mat& ids, Transform& T_WC) const {
-    sim::RenderBuffers buf;
-    T_WC = traj->T_WC(t);
-    renderer->render(cam, T_WC, buf);
-    depth = buf.depth.clone();
-    colour = buf.colour.clone();
-    buf.instance.convertTo(ids, CV_32S);
-  }
-};
+using sim::test::SimSequence;
 
 const SimSequence& seq() {
   static SimSequence s;

@@ -5,8 +5,8 @@
 // "online" mode).
 //
 // One job slot, handed back and forth: the mapping thread fills it while the worker is idle
-// and submits it; the worker runs the networks; the mapping thread takes the result, releases
-// the slot, and only then touches the networks' outputs again. The slot's images are copies
+// and submits it; the worker runs the networks; the mapping thread reads the results between
+// take() and release(), and fills the slot again only after release(). The slot's images are copies
 // kept between jobs (no per-frame allocation once they have grown). Only the worker calls the
 // segmenter and the encoder; an exception there is rethrown in the mapping thread by take().
 #include <condition_variable>
@@ -41,7 +41,7 @@ class InferenceWorker {
 
   /// encoder may have dim() 0 (no features).
   InferenceWorker(segments::Segmenter& segmenter, features::ImageEncoder& encoder);
-  ~InferenceWorker();  ///< waits for a running job, then stops the thread
+  ~InferenceWorker();  ///< waits for a running job (a whole network call), then stops the thread
   InferenceWorker(const InferenceWorker&) = delete;
   InferenceWorker& operator=(const InferenceWorker&) = delete;
 

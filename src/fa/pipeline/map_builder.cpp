@@ -57,6 +57,12 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
                         const SemanticConfig& sem) {
   const bool gt_ids = opts.segmenter == "gt", no_ids = opts.segmenter == "none";
   const bool tracked = !gt_ids && !no_ids;
+  // Settings first, before any model loads.
+  const PipelineConfig& pipe = sem.pipeline;
+  pipe.validate();
+  const bool online = pipe.mode == "online";
+  if (online && !tracked)
+    throw std::invalid_argument("pipeline.mode=online runs the networks in their own thread: it needs a segmenter other than gt or none");
   if (gt_ids && !ds.hasInstances())
     throw std::invalid_argument(fmt::format("segmenter 'gt' needs a dataset with instance images ({} has none)", ds.format()));
   const auto gt = dataset::openGroundTruth(ds);
@@ -94,12 +100,6 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
                                             ds.root().string()));
   auto& T = r.timing_ms;
   const int geometry_every = std::max(1, sem.fusion.geometry_every);
-  const PipelineConfig& pipe = sem.pipeline;
-  pipe.validate();
-  const bool online = pipe.mode == "online";
-  if (online && !tracked)
-    throw std::invalid_argument("pipeline.mode=online runs the networks in their own thread: it needs a segmenter other than gt or none");
-
   // Steps 3-5 for a frame whose masks (and features) are ready: track against the ids looked
   // up before, fuse, integrate depth, colour and ids.
   auto integrateSemantic = [&](const cv::Mat& depth, const cv::Mat& colour, const Transform& T_KC, const cv::Mat& looked_up,
@@ -115,7 +115,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     r.stats.push_back(r.map.integrate(
         map::IntegrationInput::registered(depth, opts.colour ? &colour : nullptr, &ids, ds.camera(), T_KC)));
     T["integrate"].push_back(sw.lap());
-    if ((r.frames + 1) % std::size_t(geometry_every) == 0) {
+    if ((r.frames_semantic + 1) % std::size_t(geometry_every) == 0) {
       r.segments.updateGeometry(r.map);
       T["geometry"].push_back(sw.lap());
     }
@@ -144,19 +144,30 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     worker->release();
   };
 
+  if (online && total > 0) first_timestamp = ds.timestamp(0);
+  // Replay: frame k arrives (timestamp - first timestamp) / speed after the start.
+  auto arrival = [&](std::size_t k) { return (ds.timestamp(k * every) - first_timestamp) / pipe.speed; };
   for (std::size_t k = 0; k < total; ++k) {
     const std::size_t i = k * every;
-    ds.load(i, frame);
     if (online) {
-      // Replay: frame k arrives (timestamp - first timestamp) / speed after the start.
-      const double ts = ds.timestamp(i);
-      if (k == 0) first_timestamp = ts;
-      const double arrival = (ts - first_timestamp) / pipe.speed;
-      while (seconds() < arrival) {
+      // Behind the clock (the next frame has arrived already): this one is dropped unread,
+      // as a sensor driver drops a stale frame; its pose is kept.
+      if (k + 1 < total && seconds() >= arrival(k + 1)) {
+        collect(false);
+        if (const auto T = ds.pose(i)) {
+          r.poses_T_KC.push_back(*T);
+          ++r.frames_not_integrated;
+        } else {
+          ++r.skipped_no_pose;
+        }
+        continue;
+      }
+      while (seconds() < arrival(k)) {
         collect(false);
         std::this_thread::sleep_for(std::chrono::microseconds(500));
       }
     }
+    ds.load(i, frame);
     if (!frame.T_WC) {
       ++r.skipped_no_pose;
       continue;
@@ -175,11 +186,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
         frame.colour.copyTo(job.colour);
         frame.depth.copyTo(job.depth);
         job.has_labels = need_labels;
-        if (need_labels) {
-          gt->load(i, labels);
-          labels.instance.copyTo(job.labels.instance);
-          labels.part.copyTo(job.labels.part);
-        }
+        if (need_labels) gt->load(i, job.labels);
         job.index = i;
         job.T_KC = T_KC;
         job.submitted_s = seconds();

@@ -81,8 +81,8 @@ struct MapBuildResult {
   std::size_t frames = 0, skipped_no_pose = 0;  ///< frames integrated; frames without a pose
   /// Of the integrated frames: with segments and features (all of them in sequential mode),
   /// and depth and colour alone (online mode, while the networks ran). frames_not_integrated:
-  /// online, frames that came while the networks ran and the depth rate was used up (their
-  /// poses are kept).
+  /// online, frames that came while the networks ran and the depth rate was used up, or that
+  /// were stale when read (the next frame had arrived); their poses are kept.
   std::size_t frames_semantic = 0, frames_depth_only = 0, frames_not_integrated = 0;
   std::vector<map::IntegrationStats> stats;  ///< per integrated frame
   /// Per-frame milliseconds of each stage: render_ids, segment, track, encode, fuse,
@@ -91,7 +91,8 @@ struct MapBuildResult {
   std::map<std::string, std::vector<double>> timing_ms;
   std::size_t masks = 0, new_ids = 0;        ///< totals over the sequence
   Vec3 up_K = Vec3::UnitZ();                 ///< world up in K, estimated from the camera poses
-  Transform last_T_KC = Transform::Identity();  ///< pose of the last integrated frame
+  Transform last_T_KC = Transform::Identity();  ///< pose of the last integrated frame (online: the last one
+                                                ///< integrated, which may be older than the last depth-only one)
   std::vector<Transform> poses_T_KC;         ///< the pose of every frame that has one, in order
 };
 

@@ -25,8 +25,7 @@ class EfficientSamSegmenter final : public Segmenter {
   EfficientSamSegmenter(const EfficientSamConfig& cfg, int probe_w, int probe_h)
       : cfg_(cfg), file_(fs::path(cfg.models) / cfg.model), device_(torch_util::deviceOf(cfg.device, "efficientsam.device")) {
     cfg_.validate();
-    static std::once_flag once;
-    std::call_once(once, [&] { at::set_num_threads(std::max(1, cfg_.threads)); });
+    torch_util::setThreadsOnce(cfg_.threads, "efficientsam.threads");
     module_ = torch_util::loadModule(file_, device_);
     for (const char* method : {"get_image_embeddings", "predict_masks"})
       if (!module_.find_method(method))
@@ -137,8 +136,8 @@ def predict_masks(self, emb, points, labels, multimask: bool, input_h: int, inpu
     q = points.size(1)
     px = (points[:, :, 0, 0] / input_w).view(b, q, 1, 1, 1)
     py = (points[:, :, 0, 1] / input_h).view(b, q, 1, 1, 1)
-    xs = ((torch.arange(output_w).float() + 0.5) / output_w).view(1, 1, 1, 1, output_w)
-    ys = ((torch.arange(output_h).float() + 0.5) / output_h).view(1, 1, 1, output_h, 1)
+    xs = ((torch.arange(output_w, device=points.device).float() + 0.5) / output_w).view(1, 1, 1, 1, output_w)
+    ys = ((torch.arange(output_h, device=points.device).float() + 0.5) / output_h).view(1, 1, 1, output_h, 1)
     d = torch.sqrt((xs - px) * (xs - px) + (ys - py) * (ys - py))
     logits = (self.radii.view(1, 1, 3, 1, 1) - d) * 400.0
     iou = torch.sigmoid(self.iou_bias.view(1, 1, 3) + 0.0 * emb.mean()).expand(b, q, 3).contiguous()

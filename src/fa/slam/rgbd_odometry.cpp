@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <fmt/format.h>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
@@ -47,8 +48,11 @@ void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC) {
 
 OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) {
   const auto t0 = std::chrono::steady_clock::now();
-  if (colour.type() != CV_8UC3 || depth.type() != CV_32FC1 || colour.size() != depth.size())
-    throw std::invalid_argument("RgbdOdometry::track: colour must be CV_8UC3 and depth CV_32FC1 of the same size");
+  if (colour.type() != CV_8UC3 || depth.type() != CV_32FC1 || colour.size() != depth.size() || depth.cols != cam_.width ||
+      depth.rows != cam_.height)
+    throw std::invalid_argument(fmt::format("RgbdOdometry::track: needs CV_8UC3 colour and CV_32FC1 depth of the camera's size "
+                                            "{}x{} (got {}x{} and {}x{})",
+                                            cam_.width, cam_.height, colour.cols, colour.rows, depth.cols, depth.rows));
   cv::cvtColor(colour, gray_, cv::COLOR_BGR2GRAY);
   orb_->detectAndCompute(gray_, cv::noArray(), keypoints_, descriptors_);
   OdometryResult r;

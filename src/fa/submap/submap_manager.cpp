@@ -291,11 +291,9 @@ map::Mesh SubmapManager::mesh() const {
     const std::size_t offset = merged.vertices_K.size();
     if (offset + m.vertices_K.size() > std::size_t(INT_MAX))
       throw std::invalid_argument("SubmapManager::mesh: too many vertices for int indices");
-    merged.vertices_K.reserve(offset + m.vertices_K.size());
     for (const Eigen::Vector3f& p_K : m.vertices_K)
       merged.vertices_K.push_back((s->T_WK * p_K.cast<double>()).cast<float>());
     const Eigen::Vector3i shift = Eigen::Vector3i::Constant(int(offset));
-    merged.triangles.reserve(merged.triangles.size() + m.triangles.size());
     for (const Eigen::Vector3i& t : m.triangles) merged.triangles.push_back(t + shift);
     merged.colours.insert(merged.colours.end(), m.colours.begin(), m.colours.end());
     merged.segments.insert(merged.segments.end(), m.segments.begin(), m.segments.end());

@@ -12,6 +12,8 @@
 
 #include <gtest/gtest.h>
 
+#include "fa/sim/test_scene.hpp"
+
 #include "fa/core/config.hpp"
 #include "fa/map/map_test_util.hpp"
 #include "fa/sim/building.hpp"
@@ -506,29 +508,7 @@ TEST(SubmapQueries, RenderKeepsTheNearestSurfaceOfAllSubmaps) {
 
 // ---- 4. the monolithic manager is a single OccupancyMap ----------------------------------------
 
-struct DemoSequence {
-  sim::SimConfig cfg;
-  sim::Scene scene;
-  std::unique_ptr<sim::Trajectory> traj;
-  std::unique_ptr<sim::Renderer> renderer;
-  PinholeCamera cam;
-  DemoSequence() {
-    cfg.width = 160;
-    cfg.height = 120;
-    scene = sim::generateBuilding(cfg);
-    traj = std::make_unique<sim::Trajectory>(scene.path_xy, cfg);
-    renderer = std::make_unique<sim::Renderer>(scene, 1);
-    cam = sim::simCamera(cfg);
-  }
-  void frame(double t, cv::Mat& depth, cv::Mat& colour, cv::Mat& ids, Transform& T_WC) const {
-    sim::RenderBuffers buf;
-    T_WC = traj->T_WC(t);
-    renderer->render(cam, T_WC, buf);
-    depth = buf.depth.clone();
-    colour = buf.colour.clone();
-    buf.instance.convertTo(ids, CV_32S);
-  }
-};
+using DemoSequence = sim::test::SimSequence;  // 160x120
 
 // The first keyframe at the world origin (T_WK = identity): integrating through the manager
 // with enabled = false, or with the defaults over fewer frames than min_frames, gives the map
