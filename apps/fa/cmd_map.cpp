@@ -1,5 +1,7 @@
 // fa map DATASET --out DIR: one occupancy map from the dataset's poses, saved with its mesh.
 // fa mesh MAP --out FILE.ply: re-exports the mesh of a saved map.
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 
@@ -9,6 +11,9 @@
 
 #include "app.hpp"
 #include "fa/core/error.hpp"
+#include "fa/core/progress.hpp"
+#include "fa/eval/trajectory_eval.hpp"
+#include "fa/slam/rgbd_odometry.hpp"
 #include "fa/map/mesher.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/viz/mesh_render.hpp"
@@ -29,13 +34,69 @@ struct MeshOptions {
   std::string map, out, png;
 };
 
+/// Poses from the RGB-D odometry frontend, run over the frames first; frames where tracking
+/// was lost get none (they are left out of the map and counted as frames without a pose).
+std::vector<std::optional<Transform>> slamPoses(const dataset::Dataset& ds, Settings& s, std::size_t max_frames,
+                                                std::size_t every, bool quiet) {
+  slam::RgbdOdometry odometry(s.slam, ds.camera());
+  std::vector<std::optional<Transform>> poses(ds.size());
+  std::size_t total = (ds.size() + every - 1) / every, lost = 0;
+  if (max_frames) total = std::min(total, max_frames);
+  Progress bar("slam", total);
+  RgbdFrame frame;
+  for (std::size_t k = 0; k < total; ++k) {
+    const std::size_t i = k * every;
+    ds.load(i, frame);
+    const auto r = odometry.track(frame.colour, frame.depth);
+    if (r.tracked) poses[i] = r.T_WC;
+    else ++lost;
+    if (!quiet) bar.update(k + 1);
+  }
+  if (!quiet) bar.finish();
+  std::fprintf(stderr, "slam: %llu keyframes, %zu of %zu frames lost (left out of the map)\n",
+               static_cast<unsigned long long>(odometry.keyframes()), lost, total);
+  return poses;
+}
+
+/// Poses from a trajectory file (TUM: matched to the frames by timestamp within 0.02 s;
+/// Replica: by index).
+std::vector<std::optional<Transform>> filePoses(const dataset::Dataset& ds, const std::string& file) {
+  const auto t = eval::readTrajectory(file);
+  std::vector<std::optional<Transform>> poses(ds.size());
+  if (t.timestamps.empty()) {
+    if (t.T_WC.size() < ds.size())
+      throw InputError(file, fmt::format("{} poses for {} frames (a file without timestamps lists one pose per frame)",
+                                         t.T_WC.size(), ds.size()));
+    for (std::size_t i = 0; i < ds.size(); ++i) poses[i] = t.T_WC[i];
+    return poses;
+  }
+  std::vector<std::size_t> order(t.T_WC.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return t.timestamps[a] < t.timestamps[b]; });
+  std::size_t matched = 0;
+  for (std::size_t i = 0; i < ds.size(); ++i) {
+    const double ts = ds.timestamp(i);
+    const auto it = std::lower_bound(order.begin(), order.end(), ts, [&](std::size_t k, double v) { return t.timestamps[k] < v; });
+    double best = 0.02;
+    for (auto c : {it, it == order.begin() ? order.end() : it - 1})
+      if (c != order.end() && std::abs(t.timestamps[*c] - ts) <= best) best = std::abs(t.timestamps[*c] - ts), poses[i] = t.T_WC[*c];
+    matched += poses[i].has_value();
+  }
+  if (matched == 0) throw InputError(file, "no pose within 0.02 s of any frame's timestamp");
+  return poses;
+}
+
 void runMap(Settings& s, const MapOptions& o) {
   const std::string format = o.format.empty() ? dataset::detectFormat(o.dataset) : o.format;
   resolveConfig(s, o.cfg, format);
   if (!o.format.empty()) s.dataset.format = o.format;
-  if (o.poses != "gt") throw InputError("--poses " + o.poses, "only ground-truth poses (gt) are supported so far");
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
   pipeline::MapBuildOptions opts;
+  if (o.poses == "slam") {
+    opts.poses = slamPoses(*ds, s, o.frames, o.every, o.cfg.quiet);
+  } else if (o.poses != "gt") {
+    opts.poses = filePoses(*ds, o.poses);
+  }
   opts.max_frames = o.frames;
   opts.every = o.every;
   // Default backends: the simulation ones where the dataset has ground truth, else the
@@ -80,7 +141,8 @@ void registerMap(CLI::App& app, Settings& s) {
   cmd->add_option("dataset", o->dataset, "dataset folder")->required();
   cmd->add_option("--out", o->out, "output folder")->required();
   cmd->add_option("--format", o->format, "force the dataset format");
-  cmd->add_option("--poses", o->poses, "pose source: gt (the dataset's ground truth)")->capture_default_str();
+  cmd->add_option("--poses", o->poses, "pose source: gt (the dataset's), slam (the RGB-D odometry frontend) or a TUM / Replica trajectory file")
+      ->capture_default_str();
   cmd->add_option("--frames", o->frames, "at most this many frames (0 = all)");
   cmd->add_option("--every", o->every, "use every n-th frame")->capture_default_str();
   cmd->add_flag("--no-segments", o->no_segments, "geometry only (the same as --segmenter none)");

@@ -154,7 +154,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       // as a sensor driver drops a stale frame; its pose is kept.
       if (k + 1 < total && seconds() >= arrival(k + 1)) {
         collect(false);
-        if (const auto T = ds.pose(i)) {
+        if (const auto T = opts.poses.empty() ? ds.pose(i) : (i < opts.poses.size() ? opts.poses[i] : std::nullopt)) {
           r.poses_T_KC.push_back(*T);
           ++r.frames_not_integrated;
         } else {
@@ -168,6 +168,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       }
     }
     ds.load(i, frame);
+    if (!opts.poses.empty()) frame.T_WC = i < opts.poses.size() ? opts.poses[i] : std::nullopt;
     if (!frame.T_WC) {
       ++r.skipped_no_pose;
       continue;

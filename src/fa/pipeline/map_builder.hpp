@@ -71,6 +71,9 @@ struct MapBuildOptions {
   bool dense_baseline = false;   ///< also fuse one feature per voxel (the RayFronts-style baseline)
   features::DenseFeatureConfig dense;
   bool progress = true;          ///< frames done, rate and ETA on stderr
+  /// Camera poses T_WC per dataset frame replacing the dataset's (empty: the dataset's);
+  /// nullopt leaves a frame out (no pose, e.g. SLAM tracking lost).
+  std::vector<std::optional<Transform>> poses;
 };
 
 struct MapBuildResult {

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fa/dataset/test_util.hpp"
+#include "fa/dataset/trajectory_io.hpp"
 #include "fa/sim/writer.hpp"
 
 namespace fa::pipeline {
@@ -81,6 +82,33 @@ TEST(Pipeline, OnlineModeIntegratesDepthWhileTheNetworksRun) {
   EXPECT_THROW(buildMap(*ds, map::MapConfig{}, opts, sem), std::invalid_argument);
   sem.pipeline.mode = "fast";
   EXPECT_THROW(buildMap(*ds, map::MapConfig{}, opts, sem), std::invalid_argument);
+}
+
+// --poses: a trajectory file with the dataset's own poses gives the same map; slam poses map
+// too; a missing file is named.
+TEST(FaMap, PosesFromAFileOrTheSlamFrontend) {
+  TempDir dir("famap_poses");
+  auto cfg = sim::test::smallScene(320, 240, 12, 5);
+  cfg.fps = 30;
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  std::vector<Transform> poses;
+  for (std::size_t i = 0; i < ds->size(); ++i) poses.push_back(*ds->pose(i));
+  dataset::writeReplicaTrajectory(dir / "poses.txt", poses);
+  auto blocks = [&](const std::string& args) {
+    const auto r = runFa("map -q " + quoted(dir / "scene") + " --segmenter none --out " + quoted(dir / "m") + " " + args);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    std::ifstream in(dir / "m" / "map.json");
+    const auto j = nlohmann::json::parse(in);
+    return std::pair(j["blocks"].get<int>(), j["frames_integrated"].get<int>());
+  };
+  const auto gt = blocks(""), file = blocks("--poses " + quoted(dir / "poses.txt")), slam = blocks("--poses slam");
+  EXPECT_EQ(file, gt);
+  EXPECT_EQ(slam.second, 12);  // every frame tracked
+  EXPECT_GT(slam.first, gt.first / 2);
+  const auto bad = runFa("map -q " + quoted(dir / "scene") + " --out " + quoted(dir / "m2") + " --poses " + quoted(dir / "nope.txt"));
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("nope.txt"), std::string::npos) << bad.err;
 }
 
 TEST(FaMap, BadInputNamesTheFileAndExitsNonZero) {
