@@ -327,17 +327,18 @@ class Integrator {
 
 }  // namespace
 
+void IntegrationInput::validate(const char* who) const {
+  if (!depth || depth->type() != CV_32FC1) throw std::invalid_argument(std::string(who) + ": depth must be a CV_32FC1 image in metres");
+  if (depth->cols != depth_camera.width || depth->rows != depth_camera.height)
+    throw std::invalid_argument(std::string(who) + ": depth image size differs from its camera");
+  if (colour && (colour->type() != CV_8UC3 || colour->cols != colour_camera.width || colour->rows != colour_camera.height))
+    throw std::invalid_argument(std::string(who) + ": colour must be CV_8UC3 of its camera's size");
+  if (segments && (segments->type() != CV_32SC1 || segments->cols != segment_camera.width || segments->rows != segment_camera.height))
+    throw std::invalid_argument(std::string(who) + ": segment ids must be CV_32SC1 of their camera's size");
+}
+
 IntegrationStats OccupancyMap::integrate(const IntegrationInput& in) {
-  if (!in.depth || in.depth->type() != CV_32FC1)
-    throw std::invalid_argument("integrate: depth must be a CV_32FC1 image in metres");
-  if (in.depth->cols != in.depth_camera.width || in.depth->rows != in.depth_camera.height)
-    throw std::invalid_argument("integrate: depth image size differs from its camera");
-  if (in.colour && (in.colour->type() != CV_8UC3 || in.colour->cols != in.colour_camera.width ||
-                    in.colour->rows != in.colour_camera.height))
-    throw std::invalid_argument("integrate: colour must be CV_8UC3 of its camera's size");
-  if (in.segments && (in.segments->type() != CV_32SC1 || in.segments->cols != in.segment_camera.width ||
-                      in.segments->rows != in.segment_camera.height))
-    throw std::invalid_argument("integrate: segment ids must be CV_32SC1 of their camera's size");
+  in.validate("integrate");
   const auto t0 = Clock::now();
   impl_->stats = IntegrationStats{};
   Integrator(*impl_, in).run();

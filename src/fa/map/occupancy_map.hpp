@@ -64,6 +64,10 @@ struct IntegrationInput {
   PinholeCamera segment_camera;
   Transform T_KC = Transform::Identity();
 
+  /// Throws std::invalid_argument (prefixed with `who`) unless depth is CV_32FC1, colour
+  /// CV_8UC3 and ids CV_32SC1, each of its camera's size.
+  void validate(const char* who) const;
+
   /// Depth with colour and segment ids registered to it (one camera for all three); nullptr
   /// for what a frame does not have.
   static IntegrationInput registered(const cv::Mat& depth, const cv::Mat* colour, const cv::Mat* segments,

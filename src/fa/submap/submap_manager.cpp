@@ -41,16 +41,6 @@ void checkDepth(const cv::Mat* depth, const PinholeCamera& cam, const char* what
                                             depth->cols, depth->rows, cam.width, cam.height));
 }
 
-// The checks OccupancyMap::integrate makes, made first.
-void checkInput(const SubmapInput& in) {
-  checkDepth(in.depth, in.depth_camera, "SubmapManager::integrate");
-  if (in.colour && (in.colour->type() != CV_8UC3 || in.colour->cols != in.colour_camera.width ||
-                    in.colour->rows != in.colour_camera.height))
-    throw std::invalid_argument("SubmapManager::integrate: colour must be CV_8UC3 of its camera's size");
-  if (in.segments && (in.segments->type() != CV_32SC1 || in.segments->cols != in.segment_camera.width ||
-                      in.segments->rows != in.segment_camera.height))
-    throw std::invalid_argument("SubmapManager::integrate: segment ids must be CV_32SC1 of their camera's size");
-}
 
 /// Conservative frustum test: false only when the box provably misses the part of the view
 /// the ray cast covers (depth in [near, far] along the optical axis, pixel rays within the
@@ -151,7 +141,7 @@ double SubmapManager::overlapWith(const Submap& s, const cv::Mat& depth, const P
 // submap (the reference uses the submap before it, and none while there is only one), and
 // only at the measured points (see overlapWith).
 FrameResult SubmapManager::integrate(const SubmapInput& in) {
-  checkInput(in);  // before any submap is started: a rejected frame changes nothing
+  in.frame.validate("SubmapManager::integrate");  // before any submap is started: a rejected frame changes nothing
   FrameResult r;
   if (submaps_.empty()) {
     startSubmap(in, StartReason::First, std::numeric_limits<double>::quiet_NaN());
@@ -166,7 +156,7 @@ FrameResult SubmapManager::integrate(const SubmapInput& in) {
     r.keyframes = act.keyframes;
     r.frames = act.frames;
     if (cfg_.enabled && in.keyframe_id != act.keyframe_id && !by_keyframe_.contains(in.keyframe_id)) {
-      r.overlap = overlapWith(act, *in.depth, in.depth_camera, in.T_WC);
+      r.overlap = overlapWith(act, *in.frame.depth, in.frame.depth_camera, in.T_WC);
       const bool low_overlap = r.overlap < cfg_.overlap_ratio;
       const bool many_keyframes = act.keyframes > std::size_t(cfg_.max_keyframes);
       if ((low_overlap || many_keyframes) && act.frames > std::size_t(cfg_.min_frames)) {
@@ -177,13 +167,7 @@ FrameResult SubmapManager::integrate(const SubmapInput& in) {
     }
   }
   Submap& act = *submaps_.back();
-  map::IntegrationInput mi;
-  mi.depth = in.depth;
-  mi.depth_camera = in.depth_camera;
-  mi.colour = in.colour;
-  mi.colour_camera = in.colour_camera;
-  mi.segments = in.segments;
-  mi.segment_camera = in.segment_camera;
+  map::IntegrationInput mi = in.frame;
   mi.T_KC = act.T_KW * in.T_WC;  // T_KC = T_WK^-1 T_WC
   r.stats = act.map.integrate(mi);
   ++act.frames;

@@ -51,16 +51,10 @@ enum class StartReason : std::uint8_t {
 };
 const char* toString(StartReason r);
 
-/// One frame for the manager: fa::map::IntegrationInput with the camera pose in W and the
-/// frame's keyframe. Depth is CV_32FC1 metres (0 = invalid); colour and segment ids are
-/// optional and may have their own cameras (same centre and orientation as the depth camera).
+/// One frame for the manager: the images of a fa::map::IntegrationInput (its T_KC is set by
+/// the manager), the camera pose in W and the frame's keyframe.
 struct SubmapInput {
-  const cv::Mat* depth = nullptr;
-  PinholeCamera depth_camera;
-  const cv::Mat* colour = nullptr;
-  PinholeCamera colour_camera;
-  const cv::Mat* segments = nullptr;
-  PinholeCamera segment_camera;
+  map::IntegrationInput frame;             ///< depth, colour, segment ids and their cameras
   Transform T_WC = Transform::Identity();  ///< camera pose of this frame
   std::uint64_t keyframe_id = 0;           ///< the SLAM's latest keyframe when the frame was taken
   /// The current pose estimate of keyframe keyframe_id. Anchors the submap this frame starts
@@ -73,10 +67,7 @@ struct SubmapInput {
                                 const PinholeCamera& cam, const Transform& T_WC, std::uint64_t keyframe_id,
                                 const Transform& T_WK) {
     SubmapInput in;
-    in.depth = &depth;
-    in.depth_camera = in.colour_camera = in.segment_camera = cam;
-    in.colour = colour;
-    in.segments = segments;
+    in.frame = map::IntegrationInput::registered(depth, colour, segments, cam, Transform::Identity());
     in.T_WC = T_WC;
     in.keyframe_id = keyframe_id;
     in.T_WK = T_WK;
