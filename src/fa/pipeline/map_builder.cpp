@@ -100,6 +100,17 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
                                             ds.root().string()));
   auto& T = r.timing_ms;
   const int geometry_every = std::max(1, sem.fusion.geometry_every);
+  // Step 5: depth, colour (unless disabled) and ids (or none) into the map, timed under `key`.
+  auto integrateFrame = [&](const cv::Mat& depth, const cv::Mat& colour, const cv::Mat* frame_ids, const Transform& T_KC,
+                            const char* key) {
+    Stopwatch sw;
+    r.stats.push_back(r.map.integrate(
+        map::IntegrationInput::registered(depth, opts.colour ? &colour : nullptr, frame_ids, ds.camera(), T_KC)));
+    T[key].push_back(sw.lap());
+    r.last_T_KC = T_KC;
+    ++r.frames;
+  };
+
   // Steps 3-5 for a frame whose masks (and features) are ready: track against the ids looked
   // up before, fuse, integrate depth, colour and ids.
   auto integrateSemantic = [&](const cv::Mat& depth, const cv::Mat& colour, const Transform& T_KC, const cv::Mat& looked_up,
@@ -112,9 +123,8 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     r.new_ids += std::size_t(ts.new_ids);
     r.segments.fuse(ids, frame_patches, int(i));  // with dim 0: pixel counts only
     T["fuse"].push_back(sw.lap());
-    r.stats.push_back(r.map.integrate(
-        map::IntegrationInput::registered(depth, opts.colour ? &colour : nullptr, &ids, ds.camera(), T_KC)));
-    T["integrate"].push_back(sw.lap());
+    integrateFrame(depth, colour, &ids, T_KC, "integrate");
+    sw.lap();
     if ((r.frames_semantic + 1) % std::size_t(geometry_every) == 0) {
       r.segments.updateGeometry(r.map);
       T["geometry"].push_back(sw.lap());
@@ -123,8 +133,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       r.dense->fuse(depth, ds.camera(), T_KC, frame_patches, r.map);
       T["dense_fuse"].push_back(sw.lap());
     }
-    r.last_T_KC = T_KC;
-    ++r.frames, ++r.frames_semantic;
+    ++r.frames_semantic;
   };
 
   std::unique_ptr<InferenceWorker> worker;
@@ -194,13 +203,9 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
         worker->submit();
       } else if (seconds() - last_depth_only_s >= 1.0 / pipe.depth_rate_hz) {
         // The networks are busy: geometry (and colour) goes in without segments.
-        Stopwatch sw;
-        r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
-            frame.depth, opts.colour ? &frame.colour : nullptr, nullptr, ds.camera(), T_KC)));
-        T["integrate_depth_only"].push_back(sw.lap());
+        integrateFrame(frame.depth, frame.colour, nullptr, T_KC, "integrate_depth_only");
         last_depth_only_s = seconds();
-        r.last_T_KC = T_KC;
-        ++r.frames, ++r.frames_depth_only;
+        ++r.frames_depth_only;
       } else {
         ++r.frames_not_integrated;
       }
@@ -222,17 +227,13 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       }
       integrateSemantic(frame.depth, frame.colour, T_KC, map_ids, masks, patches, i);
     } else {
-      Stopwatch sw;
       if (gt_ids) ids = ds.loadInstances(i);
-      r.stats.push_back(r.map.integrate(map::IntegrationInput::registered(
-          frame.depth, opts.colour ? &frame.colour : nullptr, gt_ids ? &ids : nullptr, ds.camera(), T_KC)));
-      T["integrate"].push_back(sw.lap());
+      integrateFrame(frame.depth, frame.colour, gt_ids ? &ids : nullptr, T_KC, "integrate");
       if (r.dense) {
+        Stopwatch sw;
         r.dense->fuse(frame.depth, ds.camera(), T_KC, patches, r.map);
         T["dense_fuse"].push_back(sw.lap());
       }
-      r.last_T_KC = T_KC;
-      ++r.frames;
       if (gt_ids) ++r.frames_semantic;
     }
     if (opts.progress) bar.update(k + 1);
