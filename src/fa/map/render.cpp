@@ -1,19 +1,20 @@
 // Ray casting of the occupancy map: depth, normals, colour and segment ids from any pose.
 //
-// Per view, three steps:
+// Per view:
 // 1. A view grid: the block-sized regions of the frustum's bounding box, each a block that
 //    holds an occupied cell (with a 512-bit occupancy mask) or an empty region (free or
-//    unknown), filled by one descent of the octree. Rays step through it with integer
-//    increments: no hash lookup or tree walk per step.
-// 2. A per-pixel bound (fast path only): the scale-1 cells (2^3 voxels) that hold an occupied
-//    cell are projected, and each pixel keeps the nearest depth at which its ray enters one of
-//    them (an exact slab test per pixel, SSE2). No occupied cell lies in front of it.
-// 3. Every ray is marched from its bound (less one voxel, so that the cell in front of the
-//    surface is sampled) through the grid and the cells of surface blocks (Amanatides & Woo) to
-//    the first occupied cell; the zero crossing of the occupancy is interpolated between that
-//    cell's sample and the previous one (RayCaster documents the samples).
-// renderReference() marches every ray from the near plane instead; the tests compare the two,
-// and both with an independent fine march through the public point query.
+//    unknown), filled by one descent of the octree.
+// 2. The fast path (render) marches no ray. Cells are disjoint boxes, so the first occupied
+//    cell a ray's march meets is the occupied cell it enters first. The occupied cells that a
+//    ray can meet first (the surface's first layer: collectCellBoxes) are rasterised into a
+//    depth buffer with an exact slab test per pixel (rasterizeCells, SSE2), and each pixel's
+//    winner gives the march's answer in closed form: the zero crossing between its sample and
+//    that of the cell across its entry face (resolveRow / finishHit).
+// 3. The reference (renderReference) marches every ray from the near plane through the grid
+//    and the cells of surface blocks (Amanatides & Woo) to the first occupied cell, with the
+//    same samples (RayCaster documents them). The tests require the two to agree (depth to
+//    1e-4 m and id) on all but 1 in 10,000 pixels, and both to agree with an independent fine
+//    march through the public point query.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -52,6 +53,9 @@ struct ViewGrid {
     const Cell* cells;
     const Block* block;
     int scale;
+    Eigen::Vector3i base;  ///< the block's min corner in grid voxel units (relative to lo)
+    const std::uint32_t* ids;  ///< the block's surface attributes (null when it has none)
+    const std::uint8_t* rgb;
     /// Bit i: cell i is occupied (observed, log-odds > 0). The march reads these 64 bytes
     /// instead of the block's cells (up to 2 KiB, which missed the cache on most steps).
     std::array<std::uint64_t, 8> occupied;
@@ -126,6 +130,8 @@ void buildViewGrid(const OccupancyMap::Impl& m, const PinholeCamera& cam, const 
           fill(b.coord, 1, std::int32_t(g.surface.size()));
           ViewGrid::Surface& sf = g.surface.emplace_back();
           sf.cells = b.cells.data(), sf.block = &b, sf.scale = b.scale;
+          sf.base = (b.coord - lo) * kBlockSize;
+          sf.ids = b.ids.empty() ? nullptr : b.ids.data(), sf.rgb = b.ids.empty() ? nullptr : b.rgb.data();
           occupiedMask(b.cells, sf.occupied);
         } else {
           fill(b.coord, 1, b.observed ? kFreeRegion : kUnknownRegion);
@@ -139,17 +145,25 @@ void buildViewGrid(const OccupancyMap::Impl& m, const PinholeCamera& cam, const 
 
 struct Hit {
   float depth = 0;
-  const Block* block = nullptr;
+  const std::uint32_t* ids = nullptr;  ///< the block's segment ids and colours (null: none)
+  const std::uint8_t* rgb = nullptr;
   std::size_t cell = 0;
 };
 
 /// A cell's sample along a ray: its mean log-odds, NaN when unobserved.
-inline float sampleOf(const Cell& c) { return c.weight ? occOf(c) : std::numeric_limits<float>::quiet_NaN(); }
+inline float sampleOf(const Cell& c) {
+  const float occ = occOf(c), nan = std::numeric_limits<float>::quiet_NaN();
+  return c.weight ? occ : nan;
+}
 
 /// Index (0, 1, 2) of the smallest of three values, without branches.
 inline int argMin3(const float* v) {
   const int a = v[1] < v[0];
   return v[2] < v[a] ? 2 : a;
+}
+inline int argMax3(const float* v) {
+  const int a = v[1] > v[0];
+  return v[2] > v[a] ? 2 : a;
 }
 
 /// Marches rays of one view through its view grid.
@@ -259,7 +273,7 @@ struct RayCaster {
         if (prev_ci >= 0) prev = sampleOf(cells[prev_ci]);
         const float occ = occOf(cells[ci]);
         hit.depth = prev <= 0 ? prev_t + (t_mid - prev_t) * (prev / (prev - occ)) : t_enter;
-        hit.block = blk.block;
+        hit.ids = blk.ids, hit.rgb = blk.rgb;
         hit.cell = std::size_t(ci);
         return true;
       }
@@ -277,86 +291,198 @@ struct RayCaster {
   }
 };
 
-/// Per pixel, the inverse of a lower bound of the depth at which its ray can first meet an
-/// occupied cell (0: it meets none): the maximum, over the scale-1 cells (2^3 voxels) that hold
-/// an occupied cell in the blocks of the view grid, of the inverse depth at which the ray enters
-/// the cell's box. The inverse is stored so that the pixel loop needs no division.
-///
-/// Each box is visited over the bounding rectangle of its projected corners (the whole image
-/// when it crosses the near plane) with an exact slab test per pixel centre: the entry depth is
-/// the largest of the per-axis entry depths, the exit the smallest of the exit depths, and
-/// 1 / t is affine in (u, v) for a face, d_a(u, v) / (face_a - o_a). The test is widened by a
-/// relative 1e-3 so that rounding never drops a pixel whose ray grazes the box (a lower bound
-/// may only be too small, never too large).
-///
-/// Writes rows [row_lo, row_hi) of inv_bound (allocated by the caller): threads take bands of
-/// rows, each visiting every box.
-void surfaceBounds(const OccupancyMap::Impl& m, const ViewGrid& grid, const PinholeCamera& cam, const Transform& T_KC,
-                   cv::Mat& inv_bound, int row_lo, int row_hi) {
-  for (int r = row_lo; r < row_hi; ++r) std::fill_n(inv_bound.ptr<float>(r), cam.width, 0.f);
-  const Eigen::Matrix3d R_CK = T_KC.linear().transpose();
-  const Vec3 t_CK = -R_CK * T_KC.translation();
-  const Eigen::Matrix3d R_KC = T_KC.linear();
-  const Vec3 o_K = T_KC.translation();
-  const double near = m.cfg.near_plane, far = m.cfg.far_plane;
-  const float inv_near = float(1.0 / near);
-  // d_a(u, v) = alpha_a u + beta_a v + gamma_a: the K-frame direction of pixel (u, v)'s ray.
-  Vec3 alpha, beta, gamma;
-  for (int a = 0; a < 3; ++a) {
-    alpha[a] = R_KC(a, 0) / cam.fx;
-    beta[a] = R_KC(a, 1) / cam.fy;
-    gamma[a] = R_KC(a, 2) - R_KC(a, 0) * cam.cx / cam.fx - R_KC(a, 1) * cam.cy / cam.fy;
+/// The view's geometry in grid voxel units (the frame of RayCaster: voxel coordinates relative
+/// to the view grid's first region). Pixel (u, v)'s ray is q(t) = Q + D(u, v) t with
+/// D(u, v) = D_0 + u D_u + v D_v and t its depth along the optical axis (camera z = 1), so a
+/// point p projects through (u t, v t, t) = M^-1 (p - Q) with M = [D_u D_v D_0].
+struct ViewRays {
+  Eigen::Vector3f Q, D_0, D_u, D_v;
+  Eigen::Matrix3f M_inv;
+  float near = 0, far = 0;
+
+  ViewRays(const OccupancyMap::Impl& m, const ViewGrid& g, const PinholeCamera& cam, const Transform& T_KC)
+      : near(float(m.cfg.near_plane)), far(float(m.cfg.far_plane)) {
+    Q = ((T_KC.translation() * m.inv_v).array() + double(m.half) - (g.lo * kBlockSize).cast<double>().array())
+            .matrix()
+            .cast<float>();
+    const Eigen::Matrix3d R = T_KC.linear() * m.inv_v;
+    const Eigen::Vector3d d0 = R * cam.ray(0, 0), du = R.col(0) / cam.fx, dv = R.col(1) / cam.fy;
+    D_0 = d0.cast<float>(), D_u = du.cast<float>(), D_v = dv.cast<float>();
+    Eigen::Matrix3d M;
+    M << du, dv, d0;
+    M_inv = M.inverse().cast<float>();
   }
-  auto fillBox = [&](const Vec3& lo_K, double e) {
-    // Depth range and image rectangle of the part of the box in front of the near plane: its
-    // corners there and the crossings of its edges with the plane, projected.
-    static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
-                                          {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
-    const Vec3 lo_C = R_CK * lo_K + t_CK;
-    std::array<Vec3, 8> c;
-    double z0 = std::numeric_limits<double>::infinity(), z1 = -z0;
+  Eigen::Vector3f ray(int u, int v) const { return D_0 + D_u * float(u) + D_v * float(v); }
+};
+
+/// An occupied cell that some ray may meet first: its box in grid voxel units and where its
+/// data is (surface index in the view grid << 9 | cell index at the block's scale).
+struct CellBox {
+  float lo[3];
+  float size;
+  std::uint32_t ref;
+};
+constexpr int kCellBits = 9;  // a block has at most 8^3 = 512 cells
+
+/// Voxel offset of cell ci's min corner in a block at `scale` (cells x fastest), with shifts
+/// (integer division by a variable cell count cost more than the rest of a pixel's work).
+inline Eigen::Vector3i cellOffset(int ci, int scale) {
+  const int bits = 3 - scale, mask = (1 << bits) - 1;
+  return Eigen::Vector3i((ci & mask) << scale, ((ci >> bits) & mask) << scale, (ci >> (2 * bits)) << scale);
+}
+/// Index at `scale` of the cell holding voxel offset `local` (0..7 per axis) of a block.
+inline int cellIndex(const Eigen::Vector3i& local, int scale) {
+  const int bits = 3 - scale;
+  return (local.x() >> scale) | ((local.y() >> scale) << bits) | ((local.z() >> scale) << (2 * bits));
+}
+inline int fastFloorF(float x) {
+  const int i = int(x);
+  return i - (x < float(i));
+}
+
+/// The region of the view grid holding voxel p (grid voxel units), or kUnknownRegion outside.
+inline std::int32_t regionAt(const ViewGrid& g, const Eigen::Vector3i& p) {
+  Eigen::Vector3i b;
+  for (int a = 0; a < 3; ++a) {
+    if (p[a] < 0) return kUnknownRegion;
+    b[a] = p[a] / kBlockSize;
+    if (b[a] >= g.dim[a]) return kUnknownRegion;
+  }
+  return g.region[std::size_t(b.x() + g.dim.x() * (b.y() + g.dim.y() * b.z()))];
+}
+
+/// The occupied cells of the view's surface blocks that a ray can meet first. A ray enters a
+/// cell through a face that looks at the camera; when the cell across every such face is
+/// occupied (a cell at the same or a coarser scale covers the face), the ray was in that cell
+/// just before, which it met first. So the cell is left out unless it reaches the near plane
+/// (a ray may start inside it). This leaves the surface's first layer of cells.
+void collectCellBoxes(const OccupancyMap::Impl& m, const ViewGrid& g, const ViewRays& view, std::vector<CellBox>& out) {
+  out.clear();
+  const Eigen::Vector3f& Q = view.Q;
+  const Eigen::RowVector3f depth_of = view.M_inv.row(2);  // depth (m) per voxel offset from Q
+  // Is the cell covering the face next to voxel p (p outside this cell) occupied, at scale >= s?
+  auto occludes = [&](const Eigen::Vector3i& p, int s) {
+    const std::int32_t r = regionAt(g, p);
+    if (r < 0) return false;
+    const ViewGrid::Surface& sf = g.surface[std::size_t(r)];
+    if (sf.scale < s) return false;  // finer cells: one of them may be free
+    const int ci = cellIndex(p - sf.base, sf.scale);
+    return ((sf.occupied[std::size_t(ci >> 6)] >> (ci & 63)) & 1) != 0;
+  };
+  for (std::size_t si = 0; si < g.surface.size(); ++si) {
+    const ViewGrid::Surface& sf = g.surface[si];
+    const int s = sf.scale, n = cellsPerEdge(s), cs = 1 << s;
+    const Eigen::Vector3i& base = sf.base;
+    const float half_diag = 0.87f * float(cs) * depth_of.norm();
+    for (int w = 0; w < 8; ++w) {
+      for (std::uint64_t bits = sf.occupied[std::size_t(w)]; bits != 0; bits &= bits - 1) {
+        const int ci = w * 64 + __builtin_ctzll(bits);
+        if (ci >= n * n * n) break;
+        const Eigen::Vector3i lo = base + cellOffset(ci, s);
+        const Eigen::Vector3f lo_f = lo.cast<float>();
+        const float z_centre = depth_of.dot(lo_f + Eigen::Vector3f::Constant(0.5f * float(cs)) - Q);
+        if (z_centre + half_diag < view.near || z_centre - half_diag > view.far) continue;  // out of range
+        bool hidden = z_centre - half_diag > view.near;
+        for (int a = 0; a < 3 && hidden; ++a) {
+          Eigen::Vector3i p = lo;
+          if (Q[a] < lo_f[a]) {
+            p[a] -= 1;
+          } else if (Q[a] > lo_f[a] + float(cs)) {
+            p[a] += cs;
+          } else {
+            continue;  // inside this slab: no face on this axis looks at the camera
+          }
+          hidden = occludes(p, s);
+        }
+        if (hidden) continue;
+        CellBox& box = out.emplace_back();
+        box.lo[0] = lo_f.x(), box.lo[1] = lo_f.y(), box.lo[2] = lo_f.z();
+        box.size = float(cs);
+        box.ref = std::uint32_t(si) << kCellBits | std::uint32_t(ci);
+      }
+    }
+  }
+}
+
+/// Per pixel, the nearest of the boxes its ray meets: the inverse of the depth where the ray
+/// enters it (0: none) and its ref. Cells are disjoint boxes, so the first occupied cell of a
+/// ray's march is the one it enters first: this is the march's answer without marching.
+///
+/// Each box is visited over the bounding rectangle of its projected corners (and of the
+/// crossings of its edges with the near plane) with an exact slab test per pixel, four pixels
+/// at a time with SSE2: the entry depth is the largest of the per-axis entry depths (and the
+/// near plane), the exit the smallest of the exit depths, and 1 / t is affine in (u, v) for a
+/// face, D_a(u, v) / (face_a - Q_a), so the loop needs no division. Writes rows
+/// [row_lo, row_hi) (threads take bands of rows, each visiting every box).
+void rasterizeCells(const std::vector<CellBox>& boxes, const ViewRays& view, int width, cv::Mat& inv_depth, cv::Mat& refs,
+                    int row_lo, int row_hi) {
+  for (int r = row_lo; r < row_hi; ++r) std::fill_n(inv_depth.ptr<float>(r), width, 0.f);
+  const Eigen::Vector3f& Q = view.Q;
+  const float near = view.near, far = view.far, inv_near = 1.f / near, inv_far = 1.f / far;
+  const Eigen::Matrix3f& Mi = view.M_inv;
+  for (const CellBox& box : boxes) {
+    const float e = box.size;
+    const Eigen::Vector3f c0 = Mi * (Eigen::Vector3f(box.lo[0], box.lo[1], box.lo[2]) - Q);
+    const Eigen::Vector3f ex = Mi.col(0) * e, ey = Mi.col(1) * e, ez = Mi.col(2) * e;
+    std::array<Eigen::Vector3f, 8> c;
+    float z0 = std::numeric_limits<float>::infinity(), z1 = -z0;
     for (int k = 0; k < 8; ++k) {
-      c[std::size_t(k)] = lo_C + R_CK.col(0) * (e * (k & 1)) + R_CK.col(1) * (e * ((k >> 1) & 1)) + R_CK.col(2) * (e * (k >> 2));
+      c[std::size_t(k)] = c0 + ((k & 1) ? ex : Eigen::Vector3f::Zero()) + ((k & 2) ? ey : Eigen::Vector3f::Zero()) +
+                          ((k & 4) ? ez : Eigen::Vector3f::Zero());
       z0 = std::min(z0, c[std::size_t(k)].z()), z1 = std::max(z1, c[std::size_t(k)].z());
     }
-    if (z1 < near || z0 > far) return;
-    double u0 = std::numeric_limits<double>::infinity(), u1 = -u0, v0 = u0, v1 = -u0;
-    auto project = [&](const Vec3& p) {
-      const double u = cam.fx * p.x() / p.z() + cam.cx, v = cam.fy * p.y() / p.z() + cam.cy;
+    if (z1 < near || z0 > far) continue;
+    float u0 = std::numeric_limits<float>::infinity(), u1 = -u0, v0 = u0, v1 = -u0;
+    auto project = [&](const Eigen::Vector3f& p) {
+      const float iz = 1.f / p.z(), u = p.x() * iz, v = p.y() * iz;
       u0 = std::min(u0, u), u1 = std::max(u1, u), v0 = std::min(v0, v), v1 = std::max(v1, v);
     };
-    for (const Vec3& p : c)
+    for (const auto& p : c)
       if (p.z() >= near) project(p);
-    if (z0 < near)
+    if (z0 < near) {
+      static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
+                                            {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
       for (const auto& ed : kEdges) {
-        const Vec3 &p = c[std::size_t(ed[0])], &q = c[std::size_t(ed[1])];
+        const Eigen::Vector3f &p = c[std::size_t(ed[0])], &q = c[std::size_t(ed[1])];
         if ((p.z() < near) != (q.z() < near)) project(p + (q - p) * ((near - p.z()) / (q.z() - p.z())));
       }
-    const int c0 = std::max(0, int(std::floor(u0)) - 1), c1 = std::min(cam.width - 1, int(std::ceil(u1)) + 1);
-    const int r0 = std::max(row_lo, int(std::floor(v0)) - 1), r1 = std::min(row_hi - 1, int(std::ceil(v1)) + 1);
-    if (c0 > c1 || r0 > r1) return;
-    // Per axis, the faces' inverse-depth coefficients: entry (camera outside the slab only) and
-    // exit (the far face; inside the slab, whichever face the ray heads for: the larger value).
-    float en[3][3], ex0[3][3], ex1[3][3];  // [axis][alpha, beta, gamma] scaled by 1 / (face - o)
+    }
+    // The pixel centres (integer u, v) inside the projection, with a hundredth of a pixel of
+    // margin for the rounding of the corners' projections (the slab test decides, exactly).
+    const int cu0 = std::max(0, fastFloorF(u0 - 0.01f) + 1), cu1 = std::min(width - 1, fastFloorF(u1 + 0.01f));
+    const int r0 = std::max(row_lo, fastFloorF(v0 - 0.01f) + 1), r1 = std::min(row_hi - 1, fastFloorF(v1 + 0.01f));
+    if (cu0 > cu1 || r0 > r1) continue;
+    // Per axis, the faces' inverse-depth coefficients [u, v, 1] / (face - Q_a): entry (camera
+    // outside the slab only) and exit (the far face; inside the slab, whichever face the ray
+    // heads for: the larger value).
+    float en[3][3], ex0[3][3], ex1[3][3];
     int n_en = 0;
     for (int a = 0; a < 3; ++a) {
-      const double lo = lo_K[a], hi = lo + e;
-      auto coeff = [&](double face, float* out) {
-        const double w = 1.0 / (face - o_K[a]);
-        out[0] = float(alpha[a] * w), out[1] = float(beta[a] * w), out[2] = float(gamma[a] * w);
+      const float lo = box.lo[a], hi = lo + e;
+      auto coeff = [&](float face, float* out) {
+        float d = face - Q[a];
+        // Camera inside the slab, on a face's plane (a pose on a voxel boundary): infinite
+        // coefficients would give NaN sums. The distance is kept off zero with the sign that
+        // keeps the face on its side (lo behind, hi ahead), so rays heading out of the slab
+        // get an infinite inverse exit (they leave at once) and the others a finite one.
+        if (face == lo && !(Q[a] < lo)) d = std::min(d, -1e-20f);
+        if (face == hi && !(Q[a] > hi)) d = std::max(d, 1e-20f);
+        const float w = 1.f / d;
+        out[0] = view.D_u[a] * w, out[1] = view.D_v[a] * w, out[2] = view.D_0[a] * w;
       };
-      if (o_K[a] < lo) {
+      if (Q[a] < lo) {
         coeff(lo, en[n_en++]), coeff(hi, ex0[a]), coeff(hi, ex1[a]);
-      } else if (o_K[a] > hi) {
+      } else if (Q[a] > hi) {
         coeff(hi, en[n_en++]), coeff(lo, ex0[a]), coeff(lo, ex1[a]);
       } else {
         coeff(lo, ex0[a]), coeff(hi, ex1[a]);
       }
     }
     for (int k = n_en; k < 3; ++k) en[k][0] = en[k][1] = 0, en[k][2] = inv_near;  // no constraint
-    constexpr float kWiden = 1.f + 1e-3f;
+    const std::int32_t ref = std::int32_t(box.ref);
     for (int r = r0; r <= r1; ++r) {
-      float* row = inv_bound.ptr<float>(r);
+      float* row = inv_depth.ptr<float>(r);
+      std::int32_t* ref_row = refs.ptr<std::int32_t>(r);
       const float fr = float(r);
       float e_base[3], x0_base[3], x1_base[3];
       for (int k = 0; k < 3; ++k) {
@@ -364,10 +490,11 @@ void surfaceBounds(const OccupancyMap::Impl& m, const ViewGrid& grid, const Pinh
         x0_base[k] = ex0[k][1] * fr + ex0[k][2];
         x1_base[k] = ex1[k][1] * fr + ex1[k][2];
       }
-      int u = c0;
+      int u = cu0;
 #if defined(__SSE2__)
-      const __m128 inv_near4 = _mm_set1_ps(inv_near), widen = _mm_set1_ps(kWiden), zero = _mm_setzero_ps();
-      for (; u + 4 <= c1 + 1; u += 4) {
+      const __m128 inv_near4 = _mm_set1_ps(inv_near), inv_far4 = _mm_set1_ps(inv_far);
+      const __m128i ref4 = _mm_set1_epi32(ref);
+      for (; u + 4 <= cu1 + 1; u += 4) {
         const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u));
         __m128 ie = inv_near4, ix = _mm_set1_ps(-std::numeric_limits<float>::infinity());
         for (int k = 0; k < 3; ++k) {
@@ -376,37 +503,176 @@ void surfaceBounds(const OccupancyMap::Impl& m, const ViewGrid& grid, const Pinh
           const __m128 b = _mm_add_ps(_mm_mul_ps(_mm_set1_ps(ex1[k][0]), fu), _mm_set1_ps(x1_base[k]));
           ix = _mm_max_ps(ix, _mm_max_ps(a, b));
         }
-        // Hit: entry before exit (1 / entry >= 1 / exit), and in front of the camera.
-        const __m128 hit = _mm_and_ps(_mm_cmpge_ps(_mm_mul_ps(ie, widen), ix), _mm_cmpgt_ps(ie, zero));
+        // Hit: entry before exit (1 / entry >= 1 / exit), before the far plane, and nearer
+        // than what the pixel has.
         const __m128 cur = _mm_loadu_ps(row + u);
-        _mm_storeu_ps(row + u, _mm_max_ps(cur, _mm_and_ps(hit, ie)));
+        const __m128 take = _mm_and_ps(_mm_and_ps(_mm_cmpge_ps(ie, ix), _mm_cmpgt_ps(ie, inv_far4)), _mm_cmpgt_ps(ie, cur));
+        if (_mm_movemask_ps(take) == 0) continue;
+        _mm_storeu_ps(row + u, _mm_or_ps(_mm_and_ps(take, ie), _mm_andnot_ps(take, cur)));
+        const __m128i take_i = _mm_castps_si128(take);
+        __m128i* rp = reinterpret_cast<__m128i*>(ref_row + u);
+        _mm_storeu_si128(rp, _mm_or_si128(_mm_and_si128(take_i, ref4), _mm_andnot_si128(take_i, _mm_loadu_si128(rp))));
       }
 #endif
-      for (; u <= c1; ++u) {
+      for (; u <= cu1; ++u) {
         const float fu = float(u);
         float ie = inv_near, ix = -std::numeric_limits<float>::infinity();
         for (int k = 0; k < 3; ++k) {
           ie = std::min(ie, en[k][0] * fu + e_base[k]);
           ix = std::max({ix, ex0[k][0] * fu + x0_base[k], ex1[k][0] * fu + x1_base[k]});
         }
-        if (ie * kWiden >= ix && ie > 0) row[u] = std::max(row[u], ie);
+        if (ie >= ix && ie > inv_far && ie > row[u]) row[u] = ie, ref_row[u] = ref;
       }
     }
-  };
-  // The boxes: the cells of scale 1 (2^3 voxels) of each block in view whose summary holds an
-  // occupied cell (the block's cells at scale 1 and coarser, else its first pyramid level).
-  for (const ViewGrid::Surface& sf : grid.surface) {
-    const Block& b = *sf.block;
-    const Vec3 lo_K = m.voxelCorner(b.coord * kBlockSize);
-    const int s = std::max(1, int(b.scale)), n = cellsPerEdge(s);
-    const Cell* boxes = b.scale >= 1 ? b.cells.data() : b.pyr_max.data();
-    const double e = m.v * (1 << s);
-    for (int k = 0; k < n * n * n; ++k) {
-      const Cell& mx = boxes[k];
-      if (!(mx.weight && fieldOf(mx) > 0)) continue;
-      fillBox(lo_K + Vec3(k % n, (k / n) % n, k / (n * n)) * e, e);
+  }
+}
+
+/// The entry and exit depth of ray q(t) = Q + D t through the box [lo, lo + size]: per axis,
+/// the slab's entry and exit (inv_d = 1 / D, infinite for a zero component), then the box's
+/// entry is the last slab entry (its axis is the entry face's) and its exit the first slab exit.
+/// Branch-free (min / max): this runs for every pixel.
+struct Slab {
+  float t_in[3];
+  float enter, exit;
+  int axis;
+};
+inline Slab slab(const Eigen::Vector3f& Q, const float* inv_d, const Eigen::Vector3f& lo, float size) {
+  Slab s;
+  float t_out[3];
+  for (int a = 0; a < 3; ++a) {
+    const float t0 = (lo[a] - Q[a]) * inv_d[a], t1 = (lo[a] + size - Q[a]) * inv_d[a];
+    s.t_in[a] = std::min(t0, t1), t_out[a] = std::max(t0, t1);
+  }
+  s.axis = argMax3(s.t_in);
+  s.enter = s.t_in[s.axis];
+  s.exit = std::min(t_out[0], std::min(t_out[1], t_out[2]));
+  return s;
+}
+
+/// The march's answer for a ray whose first occupied cell is known (RayCaster::cast documents
+/// the samples): the zero crossing between the cell's sample and the previous segment's, which
+/// is the cell across the entry face (at its own block's scale) or an empty region.
+///
+/// c is the ray's slab through the cell (D its direction, inv_d = 1 / D): resolveHit computes
+/// it per pixel, resolveRow four pixels at a time.
+bool finishHit(const ViewGrid& g, const ViewRays& view, const Eigen::Vector3f& D, const float* inv_d, const Slab& c,
+               std::uint32_t ref, Hit& hit) {
+  constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
+  if (!(c.enter < view.far)) return false;
+  const ViewGrid::Surface& sf = g.surface[ref >> kCellBits];
+  const int ci = int(ref & ((1u << kCellBits) - 1)), s = sf.scale, cs = 1 << s;
+  const Eigen::Vector3i offset = cellOffset(ci, s), lo = sf.base + offset;
+  const float t_enter = std::max(c.enter, view.near);
+  const float t_mid = 0.5f * (t_enter + std::min(c.exit, view.far));
+  const float occ = occOf(sf.cells[ci]);
+  float prev = kUnknown, prev_t = t_enter;
+  if (c.enter > view.near) {  // the ray was in the neighbour across the entry face before
+    const int a = c.axis, back = D[a] > 0 ? -1 : 1;  // towards the neighbour
+    const int n_off = offset[a] + (back < 0 ? -1 : cs);
+    if (unsigned(n_off) < unsigned(kBlockSize)) {
+      // In the same block, at the same scale: the cell one step back on axis a, whose slabs
+      // on the other axes are this cell's (its entry is the later of those and its own on a).
+      static constexpr int kStride[4][3] = {{1, 8, 64}, {1, 4, 16}, {1, 2, 4}, {1, 1, 1}};
+      prev = sampleOf(sf.cells[ci + back * kStride[s][a]]);
+      static constexpr int kOther[3][2] = {{1, 2}, {0, 2}, {0, 1}};
+      const float n_enter = std::max(c.enter - float(cs) * std::abs(inv_d[a]),
+                                     std::max(c.t_in[kOther[a][0]], c.t_in[kOther[a][1]]));
+      prev_t = 0.5f * (std::max(n_enter, view.near) + c.enter);
+    } else {
+      // In the next region: found through the grid (a block of any scale, or an empty region).
+      Eigen::Vector3i p;
+      for (int k = 0; k < 3; ++k) p[k] = std::clamp(fastFloorF(view.Q[k] + D[k] * c.enter), lo[k], lo[k] + cs - 1);
+      p[a] = lo[a] + (back < 0 ? -1 : cs);
+      const std::int32_t r = regionAt(g, p);
+      if (r == kFreeRegion) {
+        prev = -1.f;
+      } else if (r >= 0) {
+        const ViewGrid::Surface& nb = g.surface[std::size_t(r)];
+        const int nci = cellIndex(p - nb.base, nb.scale);
+        prev = sampleOf(nb.cells[nci]);
+        const Slab pc = slab(view.Q, inv_d, (nb.base + cellOffset(nci, nb.scale)).cast<float>(), float(1 << nb.scale));
+        prev_t = 0.5f * (std::max(pc.enter, view.near) + c.enter);
+      }
     }
   }
+  hit.depth = prev <= 0 ? prev_t + (t_mid - prev_t) * (prev / (prev - occ)) : t_enter;
+  hit.ids = sf.ids, hit.rgb = sf.rgb;
+  hit.cell = std::size_t(ci);
+  return true;
+}
+
+/// The hit cell's box of a ref, in grid voxel units.
+inline Eigen::Vector3i cellLo(const ViewGrid& g, std::uint32_t ref, int& size) {
+  const ViewGrid::Surface& sf = g.surface[ref >> kCellBits];
+  size = 1 << sf.scale;
+  return sf.base + cellOffset(int(ref & ((1u << kCellBits) - 1)), sf.scale);
+}
+
+bool resolveHit(const ViewGrid& g, const ViewRays& view, const Eigen::Vector3f& D, std::uint32_t ref, Hit& hit) {
+  int cs = 1;
+  const Eigen::Vector3i lo = cellLo(g, ref, cs);
+  float inv_d[3];
+  for (int a = 0; a < 3; ++a) inv_d[a] = 1.f / D[a];
+  return finishHit(g, view, D, inv_d, slab(view.Q, inv_d, lo.cast<float>(), float(cs)), ref, hit);
+}
+
+/// Writes a hit's depth, id and colour (kNoId and black for a map without them).
+inline void writeHit(const Hit& hit, float& depth, std::uint32_t& id, std::uint8_t* bgr) {
+  depth = hit.depth;
+  if (hit.ids) {
+    id = hit.ids[hit.cell];
+    const std::uint8_t* c = hit.rgb + 3 * hit.cell;
+    bgr[0] = c[0], bgr[1] = c[1], bgr[2] = c[2];
+  } else {
+    id = kNoId;
+  }
+}
+
+/// One row of the bounded path (outputs already cleared): the hit cells' slabs four pixels at
+/// a time with SSE2 (the same min / max as slab()), then finishHit per hit pixel.
+void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, const float* inv_row, const std::int32_t* ref_row,
+                float* depth_row, std::uint8_t* colour_row, std::uint32_t* seg_row) {
+  int u = 0;
+  Hit hit;
+#if defined(__SSE2__)
+  const Eigen::Vector3f D_row = view.D_0 + view.D_v * float(row);
+  __m128 Q4[3], D_row4[3], D_u4[3];
+  for (int a = 0; a < 3; ++a) Q4[a] = _mm_set1_ps(view.Q[a]), D_row4[a] = _mm_set1_ps(D_row[a]), D_u4[a] = _mm_set1_ps(view.D_u[a]);
+  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f);
+  for (; u + 4 <= width; u += 4) {
+    const int mask = _mm_movemask_ps(_mm_cmpgt_ps(_mm_loadu_ps(inv_row + u), zero));
+    if (mask == 0) continue;
+    alignas(16) float lo[3][4], size[4];
+    for (int k = 0; k < 4; ++k) {
+      int cs = 1;
+      const Eigen::Vector3i l = (mask >> k) & 1 ? cellLo(g, std::uint32_t(ref_row[u + k]), cs) : Eigen::Vector3i::Zero();
+      lo[0][k] = float(l.x()), lo[1][k] = float(l.y()), lo[2][k] = float(l.z()), size[k] = float(cs);
+    }
+    const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u)), size4 = _mm_load_ps(size);
+    alignas(16) float d[3][4], inv_d[3][4], t_in[3][4], t_out[3][4];
+    for (int a = 0; a < 3; ++a) {
+      const __m128 da = _mm_add_ps(D_row4[a], _mm_mul_ps(D_u4[a], fu)), ia = _mm_div_ps(one, da);
+      const __m128 t0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(lo[a]), Q4[a]), ia);
+      const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_add_ps(_mm_load_ps(lo[a]), size4), Q4[a]), ia);
+      _mm_store_ps(d[a], da), _mm_store_ps(inv_d[a], ia);
+      _mm_store_ps(t_in[a], _mm_min_ps(t0, t1)), _mm_store_ps(t_out[a], _mm_max_ps(t0, t1));
+    }
+    for (int k = 0; k < 4; ++k) {
+      if (!((mask >> k) & 1)) continue;
+      Slab c;
+      for (int a = 0; a < 3; ++a) c.t_in[a] = t_in[a][k];
+      c.axis = argMax3(c.t_in);
+      c.enter = c.t_in[c.axis];
+      c.exit = std::min(t_out[0][k], std::min(t_out[1][k], t_out[2][k]));
+      const float id[3] = {inv_d[0][k], inv_d[1][k], inv_d[2][k]};
+      if (finishHit(g, view, Eigen::Vector3f(d[0][k], d[1][k], d[2][k]), id, c, std::uint32_t(ref_row[u + k]), hit))
+        writeHit(hit, depth_row[u + k], seg_row[u + k], &colour_row[3 * (u + k)]);
+    }
+  }
+#endif
+  for (; u < width; ++u)
+    if (inv_row[u] > 0.f && resolveHit(g, view, view.ray(u, row), std::uint32_t(ref_row[u]), hit))
+      writeHit(hit, depth_row[u], seg_row[u], &colour_row[3 * u]);
 }
 
 void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, RenderOutput& out,
@@ -419,10 +685,12 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
   // Kept between calls, one image per calling thread. The workers below must read the
   // caller's image through this reference: naming a thread_local inside the parallel body
   // would give each worker its own (empty) instance.
-  thread_local cv::Mat bound_storage;
+  thread_local cv::Mat inv_depth_storage, refs_storage;
   thread_local ViewGrid grid_storage;
-  cv::Mat& bound = bound_storage;
+  thread_local std::vector<CellBox> boxes_storage;
+  cv::Mat &inv_depth = inv_depth_storage, &refs = refs_storage;
   ViewGrid& grid = grid_storage;
+  std::vector<CellBox>& boxes = boxes_storage;
   const int threads = m.cfg.threads > 0 ? m.cfg.threads : int(tbb::task_arena::automatic);
   // Rows [0, height) split over the threads, f(row_lo, row_hi) per part.
   auto parallelRows = [&](int grain, auto&& f) {
@@ -434,43 +702,34 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
     });
   };
   buildViewGrid(m, cam, T_KC, grid);
+  const ViewRays view(m, grid, cam, T_KC);
   if (bounded) {
-    bound.create(cam.height, cam.width, CV_32FC1);
+    collectCellBoxes(m, grid, view, boxes);
+    inv_depth.create(cam.height, cam.width, CV_32FC1);
+    refs.create(cam.height, cam.width, CV_32SC1);
     // Bands of rows, each thread visiting every box for its band: few and large (the box set-up
     // is repeated per band).
     const int band = (cam.height + std::max(1, threads) - 1) / std::max(1, threads);
-    parallelRows(band, [&](int r0, int r1) { surfaceBounds(m, grid, cam, T_KC, bound, r0, r1); });
+    parallelRows(band, [&](int r0, int r1) { rasterizeCells(boxes, view, cam.width, inv_depth, refs, r0, r1); });
   }
   const RayCaster caster(m, grid, T_KC.translation());
-  // Pixel rays in voxel units: D(u, v) = D_0 + u D_u + v D_v.
-  const Eigen::Matrix3d R = T_KC.linear() * m.inv_v;
-  const Eigen::Vector3f D_0 = (R * cam.ray(0, 0)).cast<float>();
-  const Eigen::Vector3f D_u = (R.col(0) / cam.fx).cast<float>(), D_v = (R.col(1) / cam.fy).cast<float>();
   auto rows = [&](int r0, int r1) {
     for (int row = r0; row < r1; ++row) {
       float* depth_row = out.depth.ptr<float>(row);
       auto* colour_row = out.colour.ptr<std::uint8_t>(row);
       auto* seg_row = reinterpret_cast<std::uint32_t*>(out.segments.ptr<std::int32_t>(row));
-      for (int u = 0; u < cam.width; ++u) {
-        depth_row[u] = 0.f;
-        colour_row[3 * u] = colour_row[3 * u + 1] = colour_row[3 * u + 2] = 0;
-        seg_row[u] = kNotMapped;
-        float t0 = float(near);
-        if (bounded) {
-          const float inv_z = bound.ptr<float>(row)[u];
-          if (!(inv_z * float(far) >= 1.f)) continue;  // no occupied cell within range on this ray
-          t0 = std::max(float(near), 1.f / inv_z - float(m.v));
-        }
-        Hit hit;
-        if (!caster.cast(D_0 + D_u * float(u) + D_v * float(row), t0, float(far), hit)) continue;
-        depth_row[u] = hit.depth;
-        if (!hit.block->ids.empty()) {
-          seg_row[u] = hit.block->ids[hit.cell];
-          std::copy_n(&hit.block->rgb[3 * hit.cell], 3, &colour_row[3 * u]);
-        } else {
-          seg_row[u] = kNoId;
-        }
+      std::fill_n(depth_row, cam.width, 0.f);
+      std::fill_n(colour_row, 3 * cam.width, std::uint8_t(0));
+      std::fill_n(seg_row, cam.width, kNotMapped);
+      if (bounded) {
+        resolveRow(grid, view, row, cam.width, inv_depth.ptr<float>(row), refs.ptr<std::int32_t>(row), depth_row, colour_row,
+                   seg_row);
+        continue;
       }
+      Hit hit;
+      for (int u = 0; u < cam.width; ++u)
+        if (caster.cast(view.ray(u, row), float(near), float(far), hit))
+          writeHit(hit, depth_row[u], seg_row[u], &colour_row[3 * u]);
     }
   };
   parallelRows(4, rows);
