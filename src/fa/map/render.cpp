@@ -549,53 +549,66 @@ inline Slab slab(const Eigen::Vector3f& Q, const float* inv_d, const Eigen::Vect
   return s;
 }
 
-/// The march's answer for a ray whose first occupied cell is known (RayCaster::cast documents
-/// the samples): the zero crossing between the cell's sample and the previous segment's, which
-/// is the cell across the entry face (at its own block's scale) or an empty region.
-///
-/// c is the ray's slab through the cell (D its direction, inv_d = 1 / D): resolveHit computes
-/// it per pixel, resolveRow four pixels at a time.
+/// The march's samples before a ray's first occupied cell is entered (RayCaster::cast
+/// documents them): the previous segment's sample and depth. That segment is the cell across
+/// the entry face (at its own block's scale) or an empty region; none when the ray starts in
+/// the cell (prev stays unknown). c is the ray's slab through the cell (ci of surface sf, at
+/// offset in its block), D its direction and inv_d = 1 / D.
+inline void previousSample(const ViewGrid& g, const ViewRays& view, const Eigen::Vector3f& D, const float* inv_d,
+                           const Slab& c, const ViewGrid::Surface& sf, int ci, const Eigen::Vector3i& offset, float& prev,
+                           float& prev_t) {
+  prev = std::numeric_limits<float>::quiet_NaN(), prev_t = std::max(c.enter, view.near);
+  if (!(c.enter > view.near)) return;  // the ray starts in the cell
+  const int s = sf.scale, cs = 1 << s;
+  const int a = c.axis, back = D[a] > 0 ? -1 : 1;  // towards the neighbour
+  const int n_off = offset[a] + (back < 0 ? -1 : cs);
+  if (unsigned(n_off) < unsigned(kBlockSize)) {
+    // In the same block, at the same scale: the cell one step back on axis a, whose slabs on
+    // the other axes are this cell's (its entry is the later of those and its own on a).
+    static constexpr int kStride[4][3] = {{1, 8, 64}, {1, 4, 16}, {1, 2, 4}, {1, 1, 1}};
+    static constexpr int kOther[3][2] = {{1, 2}, {0, 2}, {0, 1}};
+    prev = sampleOf(sf.cells[ci + back * kStride[s][a]]);
+    const float n_enter =
+        std::max(c.enter - float(cs) * std::abs(inv_d[a]), std::max(c.t_in[kOther[a][0]], c.t_in[kOther[a][1]]));
+    prev_t = 0.5f * (std::max(n_enter, view.near) + c.enter);
+    return;
+  }
+  // In the next region, found through the grid: a block of any scale, or an empty region
+  // (sampled at its exit, which is this cell's entry).
+  const Eigen::Vector3i lo = sf.base + offset;
+  Eigen::Vector3i p;
+  for (int k = 0; k < 3; ++k) p[k] = std::clamp(fastFloorF(view.Q[k] + D[k] * c.enter), lo[k], lo[k] + cs - 1);
+  p[a] = lo[a] + (back < 0 ? -1 : cs);
+  const std::int32_t r = regionAt(g, p);
+  if (r == kFreeRegion) {
+    prev = -1.f;
+  } else if (r >= 0) {
+    const ViewGrid::Surface& nb = g.surface[std::size_t(r)];
+    const int nci = cellIndex(p - nb.base, nb.scale);
+    prev = sampleOf(nb.cells[nci]);
+    const Slab pc = slab(view.Q, inv_d, (nb.base + cellOffset(nci, nb.scale)).cast<float>(), float(1 << nb.scale));
+    prev_t = 0.5f * (std::max(pc.enter, view.near) + c.enter);
+  }
+}
+
+/// The surface's depth: the zero crossing of the occupancy between the previous sample and the
+/// cell's (at the middle of the ray's segment in it), or the cell's entry when the previous
+/// sample is unknown (RayCaster::traverseBlock, the same operations in the same order).
+inline float crossing(float prev, float prev_t, float occ, float t_enter, float t_mid) {
+  return prev <= 0 ? prev_t + (t_mid - prev_t) * (prev / (prev - occ)) : t_enter;
+}
+
+/// The march's answer for a ray whose first occupied cell is known (ref), with its slab c
+/// through the cell (D its direction, inv_d = 1 / D).
 bool finishHit(const ViewGrid& g, const ViewRays& view, const Eigen::Vector3f& D, const float* inv_d, const Slab& c,
                std::uint32_t ref, Hit& hit) {
-  constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
   if (!(c.enter < view.far)) return false;
   const ViewGrid::Surface& sf = g.surface[ref >> kCellBits];
-  const int ci = int(ref & ((1u << kCellBits) - 1)), s = sf.scale, cs = 1 << s;
-  const Eigen::Vector3i offset = cellOffset(ci, s), lo = sf.base + offset;
+  const int ci = int(ref & ((1u << kCellBits) - 1));
+  float prev, prev_t;
+  previousSample(g, view, D, inv_d, c, sf, ci, cellOffset(ci, sf.scale), prev, prev_t);
   const float t_enter = std::max(c.enter, view.near);
-  const float t_mid = 0.5f * (t_enter + std::min(c.exit, view.far));
-  const float occ = occOf(sf.cells[ci]);
-  float prev = kUnknown, prev_t = t_enter;
-  if (c.enter > view.near) {  // the ray was in the neighbour across the entry face before
-    const int a = c.axis, back = D[a] > 0 ? -1 : 1;  // towards the neighbour
-    const int n_off = offset[a] + (back < 0 ? -1 : cs);
-    if (unsigned(n_off) < unsigned(kBlockSize)) {
-      // In the same block, at the same scale: the cell one step back on axis a, whose slabs
-      // on the other axes are this cell's (its entry is the later of those and its own on a).
-      static constexpr int kStride[4][3] = {{1, 8, 64}, {1, 4, 16}, {1, 2, 4}, {1, 1, 1}};
-      prev = sampleOf(sf.cells[ci + back * kStride[s][a]]);
-      static constexpr int kOther[3][2] = {{1, 2}, {0, 2}, {0, 1}};
-      const float n_enter = std::max(c.enter - float(cs) * std::abs(inv_d[a]),
-                                     std::max(c.t_in[kOther[a][0]], c.t_in[kOther[a][1]]));
-      prev_t = 0.5f * (std::max(n_enter, view.near) + c.enter);
-    } else {
-      // In the next region: found through the grid (a block of any scale, or an empty region).
-      Eigen::Vector3i p;
-      for (int k = 0; k < 3; ++k) p[k] = std::clamp(fastFloorF(view.Q[k] + D[k] * c.enter), lo[k], lo[k] + cs - 1);
-      p[a] = lo[a] + (back < 0 ? -1 : cs);
-      const std::int32_t r = regionAt(g, p);
-      if (r == kFreeRegion) {
-        prev = -1.f;
-      } else if (r >= 0) {
-        const ViewGrid::Surface& nb = g.surface[std::size_t(r)];
-        const int nci = cellIndex(p - nb.base, nb.scale);
-        prev = sampleOf(nb.cells[nci]);
-        const Slab pc = slab(view.Q, inv_d, (nb.base + cellOffset(nci, nb.scale)).cast<float>(), float(1 << nb.scale));
-        prev_t = 0.5f * (std::max(pc.enter, view.near) + c.enter);
-      }
-    }
-  }
-  hit.depth = prev <= 0 ? prev_t + (t_mid - prev_t) * (prev / (prev - occ)) : t_enter;
+  hit.depth = crossing(prev, prev_t, occOf(sf.cells[ci]), t_enter, 0.5f * (t_enter + std::min(c.exit, view.far)));
   hit.ids = sf.ids, hit.rgb = sf.rgb;
   hit.cell = std::size_t(ci);
   return true;
@@ -633,20 +646,27 @@ inline void writeHit(const Hit& hit, float& depth, std::uint32_t& id, std::uint8
 void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, const float* inv_row, const std::int32_t* ref_row,
                 float* depth_row, std::uint8_t* colour_row, std::uint32_t* seg_row) {
   int u = 0;
-  Hit hit;
 #if defined(__SSE2__)
   const Eigen::Vector3f D_row = view.D_0 + view.D_v * float(row);
   __m128 Q4[3], D_row4[3], D_u4[3];
   for (int a = 0; a < 3; ++a) Q4[a] = _mm_set1_ps(view.Q[a]), D_row4[a] = _mm_set1_ps(D_row[a]), D_u4[a] = _mm_set1_ps(view.D_u[a]);
-  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f);
+  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f), half = _mm_set1_ps(0.5f);
+  const __m128 near4 = _mm_set1_ps(view.near), far4 = _mm_set1_ps(view.far), block4 = _mm_set1_ps(float(kBlockSize));
+  const __m128 all_ones = _mm_castsi128_ps(_mm_set1_epi32(-1)), sign_bit = _mm_set1_ps(-0.f);
   for (; u + 4 <= width; u += 4) {
     const int mask = _mm_movemask_ps(_mm_cmpgt_ps(_mm_loadu_ps(inv_row + u), zero));
     if (mask == 0) continue;
-    alignas(16) float lo[3][4], size[4];
+    alignas(16) float lo[3][4], off[3][4], size[4], occ[4], prev[4], prev_t[4];
+    const ViewGrid::Surface* sfs[4];
+    int cis[4];
     for (int k = 0; k < 4; ++k) {
-      int cs = 1;
-      const Eigen::Vector3i l = (mask >> k) & 1 ? cellLo(g, std::uint32_t(ref_row[u + k]), cs) : Eigen::Vector3i::Zero();
-      lo[0][k] = float(l.x()), lo[1][k] = float(l.y()), lo[2][k] = float(l.z()), size[k] = float(cs);
+      const std::uint32_t ref = (mask >> k) & 1 ? std::uint32_t(ref_row[u + k]) : std::uint32_t(ref_row[u + __builtin_ctz(unsigned(mask))]);
+      sfs[k] = &g.surface[ref >> kCellBits];
+      cis[k] = int(ref & ((1u << kCellBits) - 1));
+      const Eigen::Vector3i o = cellOffset(cis[k], sfs[k]->scale), l = sfs[k]->base + o;
+      lo[0][k] = float(l.x()), lo[1][k] = float(l.y()), lo[2][k] = float(l.z()), size[k] = float(1 << sfs[k]->scale);
+      off[0][k] = float(o.x()), off[1][k] = float(o.y()), off[2][k] = float(o.z());
+      occ[k] = occOf(sfs[k]->cells[cis[k]]);
     }
     const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u)), size4 = _mm_load_ps(size);
     alignas(16) float d[3][4], inv_d[3][4], t_in[3][4], t_out[3][4];
@@ -657,19 +677,64 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
       _mm_store_ps(d[a], da), _mm_store_ps(inv_d[a], ia);
       _mm_store_ps(t_in[a], _mm_min_ps(t0, t1)), _mm_store_ps(t_out[a], _mm_max_ps(t0, t1));
     }
+    const __m128 enter = _mm_max_ps(_mm_load_ps(t_in[0]), _mm_max_ps(_mm_load_ps(t_in[1]), _mm_load_ps(t_in[2])));
+    const __m128 exit = _mm_min_ps(_mm_load_ps(t_out[0]), _mm_min_ps(_mm_load_ps(t_out[1]), _mm_load_ps(t_out[2])));
+    const int valid = mask & _mm_movemask_ps(_mm_cmplt_ps(enter, far4));
+    // The previous sample in the common case with SSE2: the entry axis (argMax3's choice, as
+    // masks), the neighbour one cell back on it in the same block (same scale) and its entry
+    // depth; previousSample per lane for the others (another block, or the ray starts inside).
+    const __m128 tx = _mm_load_ps(t_in[0]), ty = _mm_load_ps(t_in[1]), tz = _mm_load_ps(t_in[2]);
+    const __m128 gy = _mm_cmpgt_ps(ty, tx), mz = _mm_cmpgt_ps(tz, _mm_max_ps(tx, ty));
+    const __m128 my = _mm_andnot_ps(mz, gy), mx = _mm_andnot_ps(mz, _mm_andnot_ps(gy, all_ones));
+    auto sel = [&](__m128 x, __m128 y, __m128 z) {
+      return _mm_or_ps(_mm_and_ps(mx, x), _mm_or_ps(_mm_and_ps(my, y), _mm_and_ps(mz, z)));
+    };
+    const __m128 d_a = sel(_mm_load_ps(d[0]), _mm_load_ps(d[1]), _mm_load_ps(d[2]));
+    const __m128 inv_a = _mm_andnot_ps(sign_bit, sel(_mm_load_ps(inv_d[0]), _mm_load_ps(inv_d[1]), _mm_load_ps(inv_d[2])));
+    const __m128 off_a = sel(_mm_load_ps(off[0]), _mm_load_ps(off[1]), _mm_load_ps(off[2]));
+    const __m128 back_lo = _mm_cmpgt_ps(d_a, zero);  // the neighbour is on the low side
+    const __m128 n_off = _mm_or_ps(_mm_and_ps(back_lo, _mm_sub_ps(off_a, one)), _mm_andnot_ps(back_lo, _mm_add_ps(off_a, size4)));
+    const __m128 starts_before = _mm_cmpgt_ps(enter, near4);
+    const int in_block = _mm_movemask_ps(
+        _mm_and_ps(starts_before, _mm_and_ps(_mm_cmpge_ps(n_off, zero), _mm_cmplt_ps(n_off, block4))));
+    const __m128 other = sel(_mm_max_ps(ty, tz), _mm_max_ps(tx, tz), _mm_max_ps(tx, ty));
+    const __m128 n_enter = _mm_max_ps(_mm_sub_ps(enter, _mm_mul_ps(size4, inv_a)), other);
+    _mm_store_ps(prev_t, _mm_mul_ps(half, _mm_add_ps(_mm_max_ps(n_enter, near4), enter)));
+    const int ax_y = _mm_movemask_ps(my), ax_z = _mm_movemask_ps(mz), lo_side = _mm_movemask_ps(back_lo);
+    const int before = _mm_movemask_ps(starts_before);
+    static constexpr int kStride[4][3] = {{1, 8, 64}, {1, 4, 16}, {1, 2, 4}, {1, 1, 1}};
     for (int k = 0; k < 4; ++k) {
-      if (!((mask >> k) & 1)) continue;
-      Slab c;
-      for (int a = 0; a < 3; ++a) c.t_in[a] = t_in[a][k];
-      c.axis = argMax3(c.t_in);
-      c.enter = c.t_in[c.axis];
-      c.exit = std::min(t_out[0][k], std::min(t_out[1][k], t_out[2][k]));
-      const float id[3] = {inv_d[0][k], inv_d[1][k], inv_d[2][k]};
-      if (finishHit(g, view, Eigen::Vector3f(d[0][k], d[1][k], d[2][k]), id, c, std::uint32_t(ref_row[u + k]), hit))
-        writeHit(hit, depth_row[u + k], seg_row[u + k], &colour_row[3 * (u + k)]);
+      const ViewGrid::Surface& sf = *sfs[k];
+      if ((in_block >> k) & 1) {
+        const int a = (ax_z >> k) & 1 ? 2 : (ax_y >> k) & 1;
+        prev[k] = sampleOf(sf.cells[cis[k] + ((lo_side >> k) & 1 ? -1 : 1) * kStride[sf.scale][a]]);
+      } else if ((before >> k) & 1) {
+        Slab c;
+        for (int a = 0; a < 3; ++a) c.t_in[a] = t_in[a][k];
+        c.axis = argMax3(c.t_in);
+        c.enter = c.t_in[c.axis];
+        const float id[3] = {inv_d[0][k], inv_d[1][k], inv_d[2][k]};
+        previousSample(g, view, Eigen::Vector3f(d[0][k], d[1][k], d[2][k]), id, c, sf, cis[k], cellOffset(cis[k], sf.scale),
+                       prev[k], prev_t[k]);
+      } else {
+        prev[k] = std::numeric_limits<float>::quiet_NaN();  // the ray starts in the cell
+      }
+    }
+    const __m128 t_enter = _mm_max_ps(enter, near4), t_mid = _mm_mul_ps(half, _mm_add_ps(t_enter, _mm_min_ps(exit, far4)));
+    const __m128 p = _mm_load_ps(prev), pt = _mm_load_ps(prev_t);
+    const __m128 z = _mm_add_ps(pt, _mm_mul_ps(_mm_sub_ps(t_mid, pt), _mm_div_ps(p, _mm_sub_ps(p, _mm_load_ps(occ)))));
+    const __m128 known = _mm_cmple_ps(p, zero);
+    alignas(16) float depth[4];
+    _mm_store_ps(depth, _mm_or_ps(_mm_and_ps(known, z), _mm_andnot_ps(known, t_enter)));
+    for (int k = 0; k < 4; ++k) {
+      if (!((valid >> k) & 1)) continue;
+      Hit hit;
+      hit.depth = depth[k], hit.ids = sfs[k]->ids, hit.rgb = sfs[k]->rgb, hit.cell = std::size_t(cis[k]);
+      writeHit(hit, depth_row[u + k], seg_row[u + k], &colour_row[3 * (u + k)]);
     }
   }
 #endif
+  Hit hit;
   for (; u < width; ++u)
     if (inv_row[u] > 0.f && resolveHit(g, view, view.ray(u, row), std::uint32_t(ref_row[u]), hit))
       writeHit(hit, depth_row[u], seg_row[u], &colour_row[3 * u]);
