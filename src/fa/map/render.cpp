@@ -641,6 +641,12 @@ inline void writeHit(const Hit& hit, float& depth, std::uint32_t& id, std::uint8
   }
 }
 
+#if defined(__SSE2__)
+/// Four floats written one at a time, as a vector: loading them with one 16-byte load would
+/// stall on store forwarding (the four stores cannot forward to one load).
+inline __m128 load4(const float* p) { return _mm_set_ps(p[3], p[2], p[1], p[0]); }
+#endif
+
 /// One row of the bounded path (outputs already cleared): the hit cells' slabs four pixels at
 /// a time with SSE2 (the same min / max as slab()), then finishHit per hit pixel.
 void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, const float* inv_row, const std::int32_t* ref_row,
@@ -668,12 +674,12 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
       off[0][k] = float(o.x()), off[1][k] = float(o.y()), off[2][k] = float(o.z());
       occ[k] = occOf(sfs[k]->cells[cis[k]]);
     }
-    const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u)), size4 = _mm_load_ps(size);
+    const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u)), size4 = load4(size);
     alignas(16) float d[3][4], inv_d[3][4], t_in[3][4], t_out[3][4];
     for (int a = 0; a < 3; ++a) {
       const __m128 da = _mm_add_ps(D_row4[a], _mm_mul_ps(D_u4[a], fu)), ia = _mm_div_ps(one, da);
-      const __m128 t0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(lo[a]), Q4[a]), ia);
-      const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_add_ps(_mm_load_ps(lo[a]), size4), Q4[a]), ia);
+      const __m128 t0 = _mm_mul_ps(_mm_sub_ps(load4(lo[a]), Q4[a]), ia);
+      const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_add_ps(load4(lo[a]), size4), Q4[a]), ia);
       _mm_store_ps(d[a], da), _mm_store_ps(inv_d[a], ia);
       _mm_store_ps(t_in[a], _mm_min_ps(t0, t1)), _mm_store_ps(t_out[a], _mm_max_ps(t0, t1));
     }
@@ -691,7 +697,7 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
     };
     const __m128 d_a = sel(_mm_load_ps(d[0]), _mm_load_ps(d[1]), _mm_load_ps(d[2]));
     const __m128 inv_a = _mm_andnot_ps(sign_bit, sel(_mm_load_ps(inv_d[0]), _mm_load_ps(inv_d[1]), _mm_load_ps(inv_d[2])));
-    const __m128 off_a = sel(_mm_load_ps(off[0]), _mm_load_ps(off[1]), _mm_load_ps(off[2]));
+    const __m128 off_a = sel(load4(off[0]), load4(off[1]), load4(off[2]));
     const __m128 back_lo = _mm_cmpgt_ps(d_a, zero);  // the neighbour is on the low side
     const __m128 n_off = _mm_or_ps(_mm_and_ps(back_lo, _mm_sub_ps(off_a, one)), _mm_andnot_ps(back_lo, _mm_add_ps(off_a, size4)));
     const __m128 starts_before = _mm_cmpgt_ps(enter, near4);
@@ -721,8 +727,8 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
       }
     }
     const __m128 t_enter = _mm_max_ps(enter, near4), t_mid = _mm_mul_ps(half, _mm_add_ps(t_enter, _mm_min_ps(exit, far4)));
-    const __m128 p = _mm_load_ps(prev), pt = _mm_load_ps(prev_t);
-    const __m128 z = _mm_add_ps(pt, _mm_mul_ps(_mm_sub_ps(t_mid, pt), _mm_div_ps(p, _mm_sub_ps(p, _mm_load_ps(occ)))));
+    const __m128 p = load4(prev), pt = load4(prev_t);
+    const __m128 z = _mm_add_ps(pt, _mm_mul_ps(_mm_sub_ps(t_mid, pt), _mm_div_ps(p, _mm_sub_ps(p, load4(occ)))));
     const __m128 known = _mm_cmple_ps(p, zero);
     alignas(16) float depth[4];
     _mm_store_ps(depth, _mm_or_ps(_mm_and_ps(known, z), _mm_andnot_ps(known, t_enter)));
