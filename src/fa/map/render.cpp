@@ -424,27 +424,50 @@ void rasterizeCells(const std::vector<CellBox>& boxes, const ViewRays& view, int
     const float e = box.size;
     const Eigen::Vector3f c0 = Mi * (Eigen::Vector3f(box.lo[0], box.lo[1], box.lo[2]) - Q);
     const Eigen::Vector3f ex = Mi.col(0) * e, ey = Mi.col(1) * e, ez = Mi.col(2) * e;
-    std::array<Eigen::Vector3f, 8> c;
-    float z0 = std::numeric_limits<float>::infinity(), z1 = -z0;
-    for (int k = 0; k < 8; ++k) {
-      c[std::size_t(k)] = c0 + ((k & 1) ? ex : Eigen::Vector3f::Zero()) + ((k & 2) ? ey : Eigen::Vector3f::Zero()) +
-                          ((k & 4) ? ez : Eigen::Vector3f::Zero());
-      z0 = std::min(z0, c[std::size_t(k)].z()), z1 = std::max(z1, c[std::size_t(k)].z());
-    }
+    // Depth range of the corners: c0's, plus the negative (or positive) parts of the edges.
+    const float z0 = c0.z() + std::min(ex.z(), 0.f) + std::min(ey.z(), 0.f) + std::min(ez.z(), 0.f);
+    const float z1 = c0.z() + std::max(ex.z(), 0.f) + std::max(ey.z(), 0.f) + std::max(ez.z(), 0.f);
     if (z1 < near || z0 > far) continue;
     float u0 = std::numeric_limits<float>::infinity(), u1 = -u0, v0 = u0, v1 = -u0;
-    auto project = [&](const Eigen::Vector3f& p) {
-      const float iz = 1.f / p.z(), u = p.x() * iz, v = p.y() * iz;
-      u0 = std::min(u0, u), u1 = std::max(u1, u), v0 = std::min(v0, v), v1 = std::max(v1, v);
-    };
-    for (const auto& p : c)
-      if (p.z() >= near) project(p);
-    if (z0 < near) {
-      static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
-                                            {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
-      for (const auto& ed : kEdges) {
-        const Eigen::Vector3f &p = c[std::size_t(ed[0])], &q = c[std::size_t(ed[1])];
-        if ((p.z() < near) != (q.z() < near)) project(p + (q - p) * ((near - p.z()) / (q.z() - p.z())));
+#if defined(__SSE2__)
+    if (z0 >= near) {  // the common case: all eight corners in front, projected four at a time
+      auto corners = [&](int a, __m128& lo4, __m128& hi4) {  // coordinate a of corners 0-3 and 4-7
+        lo4 = _mm_add_ps(_mm_set1_ps(c0[a]), _mm_set_ps(ex[a] + ey[a], ey[a], ex[a], 0.f));
+        hi4 = _mm_add_ps(lo4, _mm_set1_ps(ez[a]));
+      };
+      __m128 x0, x1, y0, y1, zl, zh;
+      corners(0, x0, x1), corners(1, y0, y1), corners(2, zl, zh);
+      const __m128 ul = _mm_div_ps(x0, zl), uh = _mm_div_ps(x1, zh), vl = _mm_div_ps(y0, zl), vh = _mm_div_ps(y1, zh);
+      auto hmin = [](__m128 a) {
+        a = _mm_min_ps(a, _mm_shuffle_ps(a, a, _MM_SHUFFLE(1, 0, 3, 2)));
+        return _mm_cvtss_f32(_mm_min_ps(a, _mm_shuffle_ps(a, a, _MM_SHUFFLE(2, 3, 0, 1))));
+      };
+      auto hmax = [](__m128 a) {
+        a = _mm_max_ps(a, _mm_shuffle_ps(a, a, _MM_SHUFFLE(1, 0, 3, 2)));
+        return _mm_cvtss_f32(_mm_max_ps(a, _mm_shuffle_ps(a, a, _MM_SHUFFLE(2, 3, 0, 1))));
+      };
+      u0 = hmin(_mm_min_ps(ul, uh)), u1 = hmax(_mm_max_ps(ul, uh));
+      v0 = hmin(_mm_min_ps(vl, vh)), v1 = hmax(_mm_max_ps(vl, vh));
+    } else
+#endif
+    {
+      std::array<Eigen::Vector3f, 8> c;
+      for (int k = 0; k < 8; ++k)
+        c[std::size_t(k)] = c0 + ((k & 1) ? ex : Eigen::Vector3f::Zero()) + ((k & 2) ? ey : Eigen::Vector3f::Zero()) +
+                            ((k & 4) ? ez : Eigen::Vector3f::Zero());
+      auto project = [&](const Eigen::Vector3f& p) {
+        const float iz = 1.f / p.z(), u = p.x() * iz, v = p.y() * iz;
+        u0 = std::min(u0, u), u1 = std::max(u1, u), v0 = std::min(v0, v), v1 = std::max(v1, v);
+      };
+      for (const auto& p : c)
+        if (p.z() >= near) project(p);
+      if (z0 < near) {
+        static constexpr int kEdges[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
+                                              {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
+        for (const auto& ed : kEdges) {
+          const Eigen::Vector3f &p = c[std::size_t(ed[0])], &q = c[std::size_t(ed[1])];
+          if ((p.z() < near) != (q.z() < near)) project(p + (q - p) * ((near - p.z()) / (q.z() - p.z())));
+        }
       }
     }
     // The pixel centres (integer u, v) inside the projection, with a hundredth of a pixel of
@@ -647,7 +670,7 @@ inline void writeHit(const Hit& hit, float& depth, std::uint32_t& id, std::uint8
 inline __m128 load4(const float* p) { return _mm_set_ps(p[3], p[2], p[1], p[0]); }
 #endif
 
-/// One row of the bounded path (outputs already cleared): the hit cells' slabs four pixels at
+/// One row of the bounded path (every output pixel written): the hit cells' slabs four pixels at
 /// a time with SSE2 (the same min / max as slab()), then finishHit per hit pixel.
 void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, const float* inv_row, const std::int32_t* ref_row,
                 float* depth_row, std::uint8_t* colour_row, std::uint32_t* seg_row) {
@@ -659,9 +682,21 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
   const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f), half = _mm_set1_ps(0.5f);
   const __m128 near4 = _mm_set1_ps(view.near), far4 = _mm_set1_ps(view.far), block4 = _mm_set1_ps(float(kBlockSize));
   const __m128 all_ones = _mm_castsi128_ps(_mm_set1_epi32(-1)), sign_bit = _mm_set1_ps(-0.f);
+  const __m128i not_mapped = _mm_set1_epi32(std::int32_t(kNotMapped));
+  // Lane masks by movemask value.
+  static const __m128i valid4[16] = {
+      _mm_set_epi32(0, 0, 0, 0),    _mm_set_epi32(0, 0, 0, -1),    _mm_set_epi32(0, 0, -1, 0),    _mm_set_epi32(0, 0, -1, -1),
+      _mm_set_epi32(0, -1, 0, 0),   _mm_set_epi32(0, -1, 0, -1),   _mm_set_epi32(0, -1, -1, 0),   _mm_set_epi32(0, -1, -1, -1),
+      _mm_set_epi32(-1, 0, 0, 0),   _mm_set_epi32(-1, 0, 0, -1),   _mm_set_epi32(-1, 0, -1, 0),   _mm_set_epi32(-1, 0, -1, -1),
+      _mm_set_epi32(-1, -1, 0, 0),  _mm_set_epi32(-1, -1, 0, -1),  _mm_set_epi32(-1, -1, -1, 0),  _mm_set_epi32(-1, -1, -1, -1)};
   for (; u + 4 <= width; u += 4) {
     const int mask = _mm_movemask_ps(_mm_cmpgt_ps(_mm_loadu_ps(inv_row + u), zero));
-    if (mask == 0) continue;
+    if (mask == 0) {  // no surface on these four rays
+      _mm_storeu_ps(depth_row + u, zero);
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(seg_row + u), not_mapped);
+      std::fill_n(colour_row + 3 * u, 12, std::uint8_t(0));
+      continue;
+    }
     alignas(16) float lo[3][4], off[3][4], size[4], occ[4], prev[4], prev_t[4];
     const ViewGrid::Surface* sfs[4];
     int cis[4];
@@ -730,20 +765,28 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
     const __m128 p = load4(prev), pt = load4(prev_t);
     const __m128 z = _mm_add_ps(pt, _mm_mul_ps(_mm_sub_ps(t_mid, pt), _mm_div_ps(p, _mm_sub_ps(p, load4(occ)))));
     const __m128 known = _mm_cmple_ps(p, zero);
-    alignas(16) float depth[4];
-    _mm_store_ps(depth, _mm_or_ps(_mm_and_ps(known, z), _mm_andnot_ps(known, t_enter)));
+    _mm_storeu_ps(depth_row + u, _mm_and_ps(_mm_castsi128_ps(valid4[valid]),
+                                            _mm_or_ps(_mm_and_ps(known, z), _mm_andnot_ps(known, t_enter))));
     for (int k = 0; k < 4; ++k) {
-      if (!((valid >> k) & 1)) continue;
-      Hit hit;
-      hit.depth = depth[k], hit.ids = sfs[k]->ids, hit.rgb = sfs[k]->rgb, hit.cell = std::size_t(cis[k]);
-      writeHit(hit, depth_row[u + k], seg_row[u + k], &colour_row[3 * (u + k)]);
+      std::uint8_t* bgr = colour_row + 3 * (u + k);
+      if ((valid >> k) & 1 && sfs[k]->ids) {
+        seg_row[u + k] = sfs[k]->ids[cis[k]];
+        const std::uint8_t* c = sfs[k]->rgb + 3 * cis[k];
+        bgr[0] = c[0], bgr[1] = c[1], bgr[2] = c[2];
+      } else {
+        seg_row[u + k] = (valid >> k) & 1 ? kNoId : kNotMapped;
+        bgr[0] = bgr[1] = bgr[2] = 0;
+      }
     }
   }
 #endif
   Hit hit;
-  for (; u < width; ++u)
+  for (; u < width; ++u) {
+    depth_row[u] = 0.f, seg_row[u] = kNotMapped;
+    std::fill_n(colour_row + 3 * u, 3, std::uint8_t(0));
     if (inv_row[u] > 0.f && resolveHit(g, view, view.ray(u, row), std::uint32_t(ref_row[u]), hit))
       writeHit(hit, depth_row[u], seg_row[u], &colour_row[3 * u]);
+  }
 }
 
 void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, RenderOutput& out,
@@ -789,14 +832,14 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
       float* depth_row = out.depth.ptr<float>(row);
       auto* colour_row = out.colour.ptr<std::uint8_t>(row);
       auto* seg_row = reinterpret_cast<std::uint32_t*>(out.segments.ptr<std::int32_t>(row));
-      std::fill_n(depth_row, cam.width, 0.f);
-      std::fill_n(colour_row, 3 * cam.width, std::uint8_t(0));
-      std::fill_n(seg_row, cam.width, kNotMapped);
       if (bounded) {
         resolveRow(grid, view, row, cam.width, inv_depth.ptr<float>(row), refs.ptr<std::int32_t>(row), depth_row, colour_row,
                    seg_row);
         continue;
       }
+      std::fill_n(depth_row, cam.width, 0.f);
+      std::fill_n(colour_row, 3 * cam.width, std::uint8_t(0));
+      std::fill_n(seg_row, cam.width, kNotMapped);
       Hit hit;
       for (int u = 0; u < cam.width; ++u)
         if (caster.cast(view.ray(u, row), float(near), float(far), hit))
