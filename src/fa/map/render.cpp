@@ -750,6 +750,22 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
         const int a = (ax_z >> k) & 1 ? 2 : (ax_y >> k) & 1;
         prev[k] = sampleOf(sf.cells[cis[k] + ((lo_side >> k) & 1 ? -1 : 1) * kStride[sf.scale][a]]);
       } else if ((before >> k) & 1) {
+        // In the next region: an empty one, a block at the same scale (the same-scale entry
+        // above holds), or at another scale (previousSample).
+        const int a = (ax_z >> k) & 1 ? 2 : (ax_y >> k) & 1;
+        Eigen::Vector3i p = sf.base + cellOffset(cis[k], sf.scale);
+        p[a] += (lo_side >> k) & 1 ? -1 : 1 << sf.scale;
+        const std::int32_t r = regionAt(g, p);
+        if (r < 0) {
+          prev[k] = r == kFreeRegion ? -1.f : std::numeric_limits<float>::quiet_NaN();
+          prev_t[k] = t_in[a][k];  // the region's exit: this cell's entry
+          continue;
+        }
+        const ViewGrid::Surface& nb = g.surface[std::size_t(r)];
+        if (nb.scale == sf.scale) {
+          prev[k] = sampleOf(nb.cells[cellIndex(p - nb.base, nb.scale)]);
+          continue;
+        }
         Slab c;
         for (int a = 0; a < 3; ++a) c.t_in[a] = t_in[a][k];
         c.axis = argMax3(c.t_in);
