@@ -143,8 +143,9 @@ class OccupancyMap {
   /// (unsigned bits): voxel id, kNoId for observed voxels without id, kNotMapped otherwise.
   void lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC, cv::Mat& ids) const;
   /// Ray-casts the map from T_KC: the first crossing of occupancy 0 along each pixel ray.
-  /// Rays start at a conservative per-pixel bound from the projected occupied cells of scale 1
-  /// (see render.cpp); the result equals renderReference().
+  /// Marches no ray: the first layer of occupied cells is rasterised into a depth buffer and
+  /// each pixel's crossing is found in closed form (see render.cpp); the result equals
+  /// renderReference().
   void render(const PinholeCamera& cam, const Transform& T_KC, RenderOutput& out) const;
   /// The same ray cast with every ray marched from the near to the far plane: the slow,
   /// obviously correct reference of render(), for tests and benchmarks.

@@ -358,17 +358,31 @@ TEST(OccupancyMap, RenderedDepthMatchesTheScene) {
 namespace fa::map {
 namespace {
 
-// The bounded fast path starts each ray at a conservative per-pixel bound: it must find the
-// same first crossing as marching from the near plane, from poses inside and outside the
-// mapped region, on one thread and on two (the workers read the caller's bound image).
-class BoundedRender : public ::testing::TestWithParam<int> {};
+// The fast path rasterises the first layer of occupied cells and resolves each pixel in closed
+// form: it must give the march's answer (depth to 1e-4 m and id) from poses inside and outside
+// the mapped region, on a voxel corner (the camera on three cell planes), through a map whose
+// blocks have several scales (neighbours across blocks of other scales), on one thread and
+// on two (the workers read the caller's buffers).
+struct FastRenderCase {
+  int threads;
+  bool mixed_scales;
+};
+class FastRender : public ::testing::TestWithParam<FastRenderCase> {};
 
-TEST_P(BoundedRender, EqualsReference) {
+TEST_P(FastRender, EqualsReference) {
   const auto& s = seq();
   MapConfig cfg;
-  cfg.threads = GetParam();
+  cfg.threads = GetParam().threads;
+  if (GetParam().mixed_scales) cfg.scale_1_footprint = 0.25, cfg.scale_2_footprint = 0.5, cfg.scale_3_footprint = 0.9;
   IntegratedSequence last(cfg);
   auto& [map, depth, colour, ids, T_WC] = last;
+  std::array<std::size_t, 4> blocks_at{};
+  map.forEachBlock([&](const BlockView& b) { ++blocks_at[std::size_t(b.scale)]; });
+  std::printf("blocks per scale: %zu %zu %zu %zu\n", blocks_at[0], blocks_at[1], blocks_at[2], blocks_at[3]);
+  if (GetParam().mixed_scales) {
+    EXPECT_GT(blocks_at[0], 20u);
+    EXPECT_GT(blocks_at[1] + blocks_at[2] + blocks_at[3], 20u);
+  }
   std::vector<Transform> poses = {T_WC};
   Transform back = T_WC;
   back.translation() -= T_WC.linear().col(2) * 1.0;  // a metre behind the last camera
@@ -376,24 +390,32 @@ TEST_P(BoundedRender, EqualsReference) {
   Transform turned = T_WC;
   turned.linear() = T_WC.linear() * Eigen::AngleAxisd(0.6, Vec3::UnitY()).toRotationMatrix();
   poses.push_back(turned);
+  Transform on_corner = turned;
+  const double v = map.voxelSize();
+  on_corner.translation() = (turned.translation() / v).array().round().matrix() * v;
+  poses.push_back(on_corner);
   for (const auto& T : poses) {
     RenderOutput fast, ref;
     map.render(s.cam, T, fast);
     map.renderReference(s.cam, T, ref);
     std::size_t hits = 0, differ = 0;
-    for (int v = 0; v < fast.depth.rows; ++v)
+    for (int r = 0; r < fast.depth.rows; ++r)
       for (int u = 0; u < fast.depth.cols; ++u) {
-        const float a = fast.depth.at<float>(v, u), b = ref.depth.at<float>(v, u);
+        const float a = fast.depth.at<float>(r, u), b = ref.depth.at<float>(r, u);
         hits += b > 0;
-        differ += std::abs(a - b) > 1e-4f || fast.segments.at<std::int32_t>(v, u) != ref.segments.at<std::int32_t>(v, u);
+        differ += std::abs(a - b) > 1e-4f || fast.segments.at<std::int32_t>(r, u) != ref.segments.at<std::int32_t>(r, u) ||
+                  fast.colour.at<cv::Vec3b>(r, u) != ref.colour.at<cv::Vec3b>(r, u);
       }
-    std::printf("bounded render: %zu hits, %zu pixels differ\n", hits, differ);
+    std::printf("fast render: %zu hits, %zu pixels differ\n", hits, differ);
     EXPECT_GT(hits, 1000u);
     EXPECT_LE(differ, hits / 10000);
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Threads, BoundedRender, ::testing::Values(1, 2));
+INSTANTIATE_TEST_SUITE_P(Cases, FastRender,
+                         ::testing::Values(FastRenderCase{1, false}, FastRenderCase{2, false}, FastRenderCase{1, true},
+                                           FastRenderCase{2, true}));
+
 
 // The SSE2 normals against the obvious per-pixel cross product of back-projected neighbours.
 TEST(OccupancyMap, RenderedNormalsAreCrossProductsOfNeighbouringPoints) {

@@ -177,7 +177,7 @@ inline int argMax3(const float* v) {
 /// interpolated between the previous sample and this one, or the cell's entry when the
 /// previous segment was unknown. A segment's sample does not depend on where the march started
 /// inside it, so any start in front of the segment before the surface gives the same answer
-/// (the bounded fast path relies on it).
+/// (the fast path, which resolves the crossing from the first cell, relies on it).
 struct RayCaster {
   const ViewGrid& g;
   Eigen::Vector3f Q;
@@ -670,7 +670,7 @@ inline void writeHit(const Hit& hit, float& depth, std::uint32_t& id, std::uint8
 inline __m128 load4(const float* p) { return _mm_set_ps(p[3], p[2], p[1], p[0]); }
 #endif
 
-/// One row of the bounded path (every output pixel written): the hit cells' slabs four pixels at
+/// One row of the fast path (every output pixel written): the hit cells' slabs four pixels at
 /// a time with SSE2 (the same min / max as slab()), then finishHit per hit pixel.
 void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, const float* inv_row, const std::int32_t* ref_row,
                 float* depth_row, std::uint8_t* colour_row, std::uint32_t* seg_row) {
@@ -806,7 +806,7 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
 }
 
 void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Transform& T_KC, RenderOutput& out,
-                bool bounded) {
+                bool fast) {
   out.depth.create(cam.height, cam.width, CV_32FC1);
   out.normals.create(cam.height, cam.width, CV_32FC3);
   out.colour.create(cam.height, cam.width, CV_8UC3);
@@ -833,7 +833,10 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
   };
   buildViewGrid(m, cam, T_KC, grid);
   const ViewRays view(m, grid, cam, T_KC);
-  if (bounded) {
+  // A ref packs the surface index above the cell bits: a (huge) view with more surface blocks
+  // than that takes the reference path.
+  if (grid.surface.size() >= (std::size_t(1) << (32 - kCellBits))) fast = false;
+  if (fast) {
     collectCellBoxes(m, grid, view, boxes);
     inv_depth.create(cam.height, cam.width, CV_32FC1);
     refs.create(cam.height, cam.width, CV_32SC1);
@@ -848,7 +851,7 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
       float* depth_row = out.depth.ptr<float>(row);
       auto* colour_row = out.colour.ptr<std::uint8_t>(row);
       auto* seg_row = reinterpret_cast<std::uint32_t*>(out.segments.ptr<std::int32_t>(row));
-      if (bounded) {
+      if (fast) {
         resolveRow(grid, view, row, cam.width, inv_depth.ptr<float>(row), refs.ptr<std::int32_t>(row), depth_row, colour_row,
                    seg_row);
         continue;
