@@ -14,7 +14,7 @@ option(FA_BUILD_TESTS "Build the tests" ON)
 option(FA_BUILD_BENCHMARKS "Build the benchmarks" ON)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs ximgproc)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs ximgproc features2d calib3d rgbd)
 find_package(TBB REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(yaml-cpp REQUIRED)
@@ -25,6 +25,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev)
 find_package(Torch REQUIRED)  # the clip backend's TorchScript models (Debian libtorch-dev 1.13)
 find_package(ZLIB REQUIRED)  # gzip-compressed CLIP merges file (Debian zlib1g-dev)
+find_package(Ceres REQUIRED)  # SLAM backend: pose-graph optimisation (Debian libceres-dev)
 find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian libnanoflann-dev, header-only)
 
 # Root of the shared, read-only data (../shared/data from the project root).
@@ -42,7 +43,7 @@ target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_include_directories(findanything PRIVATE ${OCTOMAP_INCLUDE_DIRS})
-target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann ${TORCH_LIBRARIES})
+target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres)
 # Reported by the benchmarks (fa bench).
 target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 

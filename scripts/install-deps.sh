@@ -23,6 +23,7 @@ PACKAGES=(
   zlib1g-dev             # reads CLIP's gzip-compressed BPE merges
   libtorch-dev           # TorchScript models of the clip backend (libtorch 1.13, CPU)
   libopenblas0-pthread   # a fast BLAS for libtorch (Debian's default reference BLAS is 10x slower)
+  libceres-dev           # SLAM backend: bundle adjustment and pose-graph optimisation
 )
 
 missing=()

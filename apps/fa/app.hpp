@@ -12,6 +12,7 @@
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/sim_config.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
+#include "fa/slam/rgbd_slam.hpp"
 
 namespace fa::app {
 
@@ -22,6 +23,7 @@ struct Settings {
   map::MapConfig map;
   pipeline::SemanticConfig semantic;
   slam::OdometryConfig slam;
+  slam::LoopClosureConfig loop;
   ConfigSchema schema;
 
   Settings() {
@@ -37,6 +39,7 @@ struct Settings {
     schema.section("efficientsam", semantic.efficientsam);
     schema.section("pipeline", semantic.pipeline);
     schema.section("slam", slam);
+    schema.section("loop", loop);
   }
   Settings(const Settings&) = delete;
 };

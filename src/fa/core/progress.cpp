@@ -22,6 +22,11 @@ void Progress::update(std::size_t done) {
   print(done, false);
 }
 
+void Progress::note(const std::string& message) {
+  if (tty_) std::fprintf(stderr, "\r\033[K");
+  std::fprintf(stderr, "[%s] %s\n", label_.c_str(), message.c_str());
+}
+
 void Progress::finish() {
   if (finished_) return;
   finished_ = true;

@@ -12,6 +12,8 @@ class Progress {
  public:
   Progress(std::string label, std::size_t total, std::string unit = "frames", double interval_s = 1.0);
   void update(std::size_t done);
+  /// Prints a message on a line of its own (an event during the work), then the bar again.
+  void note(const std::string& message);
   /// Prints the final line (total time and mean rate).
   void finish();
 

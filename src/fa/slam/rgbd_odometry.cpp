@@ -13,6 +13,7 @@ namespace fa::slam {
 
 void OdometryConfig::validate() const {
   if (features < 50) throw std::invalid_argument("slam.features must be at least 50");
+  if (fast_threshold < 1 || fast_threshold > 255) throw std::invalid_argument("slam.fast_threshold must be in [1, 255]");
   if (!(ratio > 0 && ratio <= 1)) throw std::invalid_argument("slam.ratio must be in (0, 1]");
   if (!(ransac_px > 0)) throw std::invalid_argument("slam.ransac_px must be positive");
   if (ransac_iterations < 1) throw std::invalid_argument("slam.ransac_iterations must be positive");
@@ -25,7 +26,7 @@ RgbdOdometry::RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam) 
   cfg_.validate();
   if (!cam.valid()) throw std::invalid_argument("RgbdOdometry: invalid camera");
   K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
-  orb_ = cv::ORB::create(cfg_.features);
+  orb_ = cv::ORB::create(cfg_.features, 1.2f, 8, 31, 0, 2, cv::ORB::HARRIS_SCORE, 31, cfg_.fast_threshold);
 }
 
 void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC) {
@@ -44,6 +45,12 @@ void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC) {
   for (std::size_t k = 0; k < keep.size(); ++k) descriptors_.row(keep[k]).copyTo(kf_descriptors_.row(int(k)));
   T_WK_ = T_WC;
   keyframe_id_ = next_keyframe_id_++;
+}
+
+void RgbdOdometry::correctKeyframePose(const Transform& T_WK) {
+  const Transform correction = T_WK * T_WK_.inverse();  // in W: old estimate -> new
+  T_WK_ = T_WK;
+  T_WC_prev_ = correction * T_WC_prev_;
 }
 
 OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) {

@@ -27,6 +27,7 @@ namespace fa::slam {
 
 struct OdometryConfig {
   int features = 1000;            ///< ORB keypoints per frame
+  int fast_threshold = 7;         ///< ORB's FAST corner threshold (intensity levels); lower finds corners on faint texture
   double ratio = 0.8;             ///< Lowe's ratio of the best to the second-best match distance
   double ransac_px = 3.0;         ///< px, PnP RANSAC inlier reprojection error
   int ransac_iterations = 300;    ///< PnP RANSAC iterations
@@ -38,6 +39,7 @@ struct OdometryConfig {
   template <class V>
   void visit(V&& v) {
     v("features", features, "", "ORB keypoints per frame");
+    v("fast_threshold", fast_threshold, "", "FAST corner threshold of ORB (lower: more corners on faint texture)");
     v("ratio", ratio, "", "Lowe's ratio test of the two nearest matches");
     v("ransac_px", ransac_px, "px", "PnP RANSAC inlier reprojection error");
     v("ransac_iterations", ransac_iterations, "", "PnP RANSAC iterations");
@@ -64,6 +66,16 @@ class RgbdOdometry {
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   OdometryResult track(const cv::Mat& colour, const cv::Mat& depth);
   std::uint64_t keyframes() const { return next_keyframe_id_; }
+
+  // The current keyframe, for the backend (loop detection): its id, pose estimate, and its
+  // keypoints that have a depth, as points in its camera frame with their descriptors.
+  std::uint64_t keyframeId() const { return keyframe_id_; }
+  const Transform& keyframePose() const { return T_WK_; }
+  const std::vector<cv::Point3f>& keyframePoints() const { return kf_points_K_; }
+  const cv::Mat& keyframeDescriptors() const { return kf_descriptors_; }
+  /// The backend moved the current keyframe to T_WK (after an optimisation): the frontend
+  /// continues from there (its last pose moves with the keyframe, the velocity is kept).
+  void correctKeyframePose(const Transform& T_WK);
 
  private:
   void startKeyframe(const cv::Mat& depth, const Transform& T_WC);

@@ -1,0 +1,140 @@
+#pragma once
+// RGB-D SLAM (system.md step 1; issue 6): the frontend (RgbdOdometry) plus a backend that
+// keeps every keyframe in a pose graph, detects loop closures and optimises the graph.
+//
+// Per new keyframe (the backend runs only then):
+// 1. a node for it, with an odometry edge from the previous keyframe: the relative pose of the
+//    two frontend estimates (weak when the keyframe was started after a tracking loss);
+// 2. loop detection: the keyframe's descriptors query the KeyframeDatabase for the
+//    best-voted keyframes at least min_separation keyframes older (unless a loop was accepted
+//    less than cooldown keyframes ago: that place is constrained already); each candidate is verified
+//    geometrically (ratio-tested matches of the two keyframes' descriptors, the candidate's
+//    3-D points against this keyframe's pixels, PnP RANSAC, at least min_inliers inliers and
+//    a consistent inlier ratio); a verified candidate adds a loop edge;
+// 3. after a loop edge, the whole graph is optimised (PoseGraph, Ceres); every keyframe pose
+//    that changed is published (SlamResult::updated) and the frontend continues from the
+//    corrected pose of its keyframe.
+// Every frame keeps its pose relative to its keyframe, T_KC, so the whole trajectory follows
+// the optimised keyframes (trajectory()).
+//
+// Not here: sliding-window bundle adjustment with reprojection factors, IMU factors, stereo
+// input (RGB-D only).
+#include <cstdint>
+#include <map>
+#include <vector>
+
+#include "fa/slam/keyframe_database.hpp"
+#include "fa/slam/pose_graph.hpp"
+#include "fa/slam/rgbd_odometry.hpp"
+
+namespace fa::slam {
+
+struct LoopClosureConfig {
+  bool enabled = true;          ///< detect loops and optimise the pose graph
+  int min_separation = 30;      ///< keyframes between a keyframe and its loop candidates
+  int candidates = 2;           ///< best-voted keyframes verified per new keyframe
+  double relative_score = 0.5;  ///< candidates below this fraction of the best score are not verified
+  int cooldown = 5;             ///< keyframes without loop detection after an accepted loop
+  int ransac_iterations = 100;  ///< PnP RANSAC iterations of the verification
+  int verify_features = 300;    ///< at most this many of the keyframe's features (evenly spaced) are matched in a verification
+  double min_score = 0.05;      ///< fraction of a keyframe's descriptors that must vote for a candidate
+  double ratio = 0.8;           ///< Lowe's ratio of the verification matches
+  int min_inliers = 40;         ///< PnP inliers that accept a loop
+  double min_inlier_ratio = 0.3;  ///< inliers / ratio-tested matches that accept a loop
+  double ransac_px = 3.0;       ///< px, PnP RANSAC inlier reprojection error of the verification
+  double odom_sigma_t = 0.01;   ///< m, odometry edge translation sigma
+  double odom_sigma_r = 0.005;  ///< rad, odometry edge rotation sigma
+  double loop_sigma_t = 0.02;   ///< m, loop edge translation sigma
+  double loop_sigma_r = 0.01;   ///< rad, loop edge rotation sigma
+  double lost_sigma_scale = 100;  ///< odometry sigmas times this for a keyframe started after a loss
+  int iterations = 50;          ///< Ceres iterations per optimisation
+
+  template <class V>
+  void visit(V&& v) {
+    v("enabled", enabled, "", "detect loop closures and optimise the keyframe pose graph");
+    v("min_separation", min_separation, "keyframes", "keyframes between a keyframe and its loop candidates");
+    v("candidates", candidates, "", "best-voted keyframes verified per new keyframe");
+    v("relative_score", relative_score, "", "candidates below this fraction of the best score are not verified");
+    v("cooldown", cooldown, "keyframes", "keyframes without loop detection after an accepted loop");
+    v("ransac_iterations", ransac_iterations, "", "PnP RANSAC iterations of the verification");
+    v("verify_features", verify_features, "", "features of the new keyframe matched in a verification (evenly spaced)");
+    v("min_score", min_score, "", "fraction of the descriptors that must vote for a candidate");
+    v("ratio", ratio, "", "Lowe's ratio of the verification matches");
+    v("min_inliers", min_inliers, "", "PnP inliers that accept a loop");
+    v("min_inlier_ratio", min_inlier_ratio, "", "PnP inliers / matches that accept a loop");
+    v("ransac_px", ransac_px, "px", "PnP RANSAC inlier error of the verification");
+    v("odom_sigma_t", odom_sigma_t, "m", "odometry edge translation sigma");
+    v("odom_sigma_r", odom_sigma_r, "rad", "odometry edge rotation sigma");
+    v("loop_sigma_t", loop_sigma_t, "m", "loop edge translation sigma");
+    v("loop_sigma_r", loop_sigma_r, "rad", "loop edge rotation sigma");
+    v("lost_sigma_scale", lost_sigma_scale, "", "odometry sigmas scale after a tracking loss");
+    v("iterations", iterations, "", "Ceres iterations per pose-graph optimisation");
+  }
+  void validate() const;
+};
+
+struct LoopClosure {
+  std::uint64_t from = 0, to = 0;  ///< the old keyframe and the new one
+  int matches = 0, inliers = 0;
+};
+
+struct SlamResult {
+  OdometryResult odometry;                 ///< the frontend's result (its T_WC before any correction)
+  Transform T_WC = Transform::Identity();  ///< this frame's pose after the backend
+  std::uint64_t keyframe_id = 0;           ///< the frame's keyframe
+  Transform T_WK = Transform::Identity();  ///< its current pose
+  bool loop_closed = false;
+  std::vector<LoopClosure> loops;          ///< accepted this frame
+  /// Keyframe poses changed by an optimisation this frame (empty when none ran).
+  std::map<std::uint64_t, Transform> updated;
+  double frontend_ms = 0, backend_ms = 0;
+  double optimise_ms = 0;  ///< of backend_ms, the pose-graph optimisation (0 when none ran)
+  int optimise_iterations = 0;
+};
+
+class RgbdSlam {
+ public:
+  RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam);
+  /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
+  SlamResult track(const cv::Mat& colour, const cv::Mat& depth);
+
+  /// Every frame so far: its keyframe's current pose times its T_KC.
+  std::vector<Transform> trajectory() const;
+  std::size_t keyframes() const { return graph_.size(); }
+  const std::vector<LoopClosure>& loops() const { return loops_; }
+  const PoseGraph& graph() const { return graph_; }
+
+ private:
+  struct Keyframe {
+    std::uint64_t id = 0;
+    std::vector<cv::Point3f> points_K;
+    std::vector<cv::Point2f> pixels;
+    cv::Mat descriptors;
+  };
+  bool verify(const Keyframe& query, const Keyframe& candidate, Transform& T_candidate_query, LoopClosure& lc);
+
+  LoopClosureConfig cfg_;
+  PinholeCamera cam_;
+  cv::Mat K_;
+  RgbdOdometry odometry_;
+  PoseGraph graph_;
+  KeyframeDatabase database_;
+  std::map<std::uint64_t, Keyframe> keyframes_;
+  std::vector<LoopClosure> loops_;
+  bool has_previous_ = false;
+  std::uint64_t last_loop_keyframe_ = 0;
+  bool any_loop_ = false;
+  std::uint64_t previous_id_ = 0;
+  Transform previous_T_WK_ = Transform::Identity();  // the frontend's estimate of the previous keyframe
+  struct FramePose {
+    std::uint64_t keyframe_id;
+    Transform T_KC;
+  };
+  std::vector<FramePose> frames_;
+  cv::BFMatcher matcher_{cv::NORM_HAMMING};
+  std::vector<std::vector<cv::DMatch>> knn_;
+  cv::Mat query_descriptors_;
+  std::vector<int> query_rows_;
+};
+
+}  // namespace fa::slam
