@@ -13,6 +13,7 @@
 #include "fa/sim/sim_config.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
 #include "fa/slam/rgbd_slam.hpp"
+#include "fa/submap/submap_config.hpp"
 
 namespace fa::app {
 
@@ -24,6 +25,7 @@ struct Settings {
   pipeline::SemanticConfig semantic;
   slam::OdometryConfig slam;
   slam::LoopClosureConfig loop;
+  submap::SubmapConfig submap;
   ConfigSchema schema;
 
   Settings() {
@@ -40,6 +42,7 @@ struct Settings {
     schema.section("pipeline", semantic.pipeline);
     schema.section("slam", slam);
     schema.section("loop", loop);
+    schema.section("submap", submap);
   }
   Settings(const Settings&) = delete;
 };

@@ -1,12 +1,18 @@
 // fa bench integrate DATASET [--vs octomap|none] [--frames N] [--json FILE] [--threads T]:
 // our occupancy map against OctoMap on the same frames, interleaved per frame.
+// fa bench submaps DATASET [--frames N] [--json FILE]: the submap ablation with SLAM poses
+// (pipeline/submap_ablation.hpp).
 #include <cstdio>
 #include <memory>
 #include <optional>
 #include <string>
 
+#include <opencv2/core/utility.hpp>
+
 #include "app.hpp"
+#include "fa/core/image_io.hpp"
 #include "fa/eval/integration_bench.hpp"
+#include "fa/pipeline/submap_ablation.hpp"
 
 namespace fa::app {
 
@@ -38,6 +44,27 @@ void runBenchIntegrate(Settings& s, const BenchIntegrateOptions& opts) {
   }
 }
 
+struct BenchSubmapsOptions {
+  std::string dataset, json;
+  std::size_t frames = 0;
+  ConfigOptions config;
+};
+
+void runBenchSubmaps(Settings& s, const BenchSubmapsOptions& o) {
+  resolveConfig(s, o.config, dataset::detectFormat(o.dataset));
+  const auto ds = dataset::openDataset(o.dataset, s.dataset);
+  cv::setNumThreads(1);  // the SLAM's stated cost is one core's
+  pipeline::SubmapAblationOptions opt;
+  opt.max_frames = o.frames;
+  opt.progress = !o.config.quiet;
+  const auto r = pipeline::runSubmapAblation(*ds, s.map, s.submap, s.slam, s.loop, opt);
+  std::fputs(r.toMarkdown().c_str(), stdout);
+  if (!o.json.empty()) {
+    writeFileAtomic(o.json, r.toJson().dump(2) + "\n");
+    std::printf("  wrote %s\n", o.json.c_str());
+  }
+}
+
 }  // namespace
 
 void registerBench(CLI::App& app, Settings& s) {
@@ -57,6 +84,16 @@ void registerBench(CLI::App& app, Settings& s) {
       ->check(CLI::NonNegativeNumber);
   addConfigOptions(cmd, opts->config);
   cmd->callback([&s, opts] { runBenchIntegrate(s, *opts); });
+
+  auto so = std::make_shared<BenchSubmapsOptions>();
+  auto* sub = bench->add_subcommand("submaps",
+                                    "submaps vs one monolithic map with SLAM poses (loop closure on): f-mIoU after Sim(3) "
+                                    "alignment, ground-truth instances as segments");
+  sub->add_option("dataset", so->dataset, "a synthetic scene (fa sim): poses, instance images, labelled points")->required();
+  sub->add_option("--frames", so->frames, "the first N frames (0 = all)")->capture_default_str();
+  sub->add_option("--json", so->json, "also write the results as JSON to FILE (atomically)");
+  addConfigOptions(sub, so->config);
+  sub->callback([&s, so] { runBenchSubmaps(s, *so); });
 }
 
 }  // namespace fa::app

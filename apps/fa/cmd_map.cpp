@@ -13,7 +13,7 @@
 #include "fa/core/error.hpp"
 #include "fa/core/progress.hpp"
 #include "fa/eval/trajectory_eval.hpp"
-#include "fa/slam/rgbd_odometry.hpp"
+#include "fa/slam/rgbd_slam.hpp"
 #include "fa/map/mesher.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/viz/mesh_render.hpp"
@@ -34,27 +34,34 @@ struct MeshOptions {
   std::string map, out, png;
 };
 
-/// Poses from the RGB-D odometry frontend, run over the frames first; frames where tracking
-/// was lost get none (they are left out of the map and counted as frames without a pose).
+/// Poses from the RGB-D SLAM (odometry, keyframe pose graph, loop closure), run over the
+/// frames first: each frame gets its pose in the final, optimised trajectory. Frames where
+/// tracking was lost get none (they are left out of the map and counted as frames without a
+/// pose).
 std::vector<std::optional<Transform>> slamPoses(const dataset::Dataset& ds, Settings& s, std::size_t max_frames,
                                                 std::size_t every, bool quiet) {
-  slam::RgbdOdometry odometry(s.slam, ds.camera());
+  slam::RgbdSlam slam(s.slam, s.loop, ds.camera());
   std::vector<std::optional<Transform>> poses(ds.size());
   std::size_t total = (ds.size() + every - 1) / every, lost = 0;
   if (max_frames) total = std::min(total, max_frames);
   Progress bar("slam", total);
   RgbdFrame frame;
+  std::vector<bool> tracked;
   for (std::size_t k = 0; k < total; ++k) {
-    const std::size_t i = k * every;
-    ds.load(i, frame);
-    const auto r = odometry.track(frame.colour, frame.depth);
-    if (r.tracked) poses[i] = r.T_WC;
-    else ++lost;
+    ds.load(k * every, frame);
+    const auto r = slam.track(frame.colour, frame.depth);
+    tracked.push_back(r.odometry.tracked);
+    lost += !r.odometry.tracked;
+    for (const auto& lc : r.loops)
+      if (!quiet) bar.note(fmt::format("loop closure: keyframe {} -> {} ({} inliers)", lc.from, lc.to, lc.inliers));
     if (!quiet) bar.update(k + 1);
   }
   if (!quiet) bar.finish();
-  std::fprintf(stderr, "slam: %llu keyframes, %zu of %zu frames lost (left out of the map)\n",
-               static_cast<unsigned long long>(odometry.keyframes()), lost, total);
+  const auto T = slam.trajectory();
+  for (std::size_t k = 0; k < total; ++k)
+    if (tracked[k]) poses[k * every] = T[k];
+  std::fprintf(stderr, "slam: %zu keyframes, %zu loop closures, %zu of %zu frames lost (left out of the map)\n", slam.keyframes(),
+               slam.loops().size(), lost, total);
   return poses;
 }
 

@@ -95,6 +95,7 @@ TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& gt,
   // Least-squares alignments (Umeyama 1991; Horn's closed form without scale).
   const Mat4 A_se3 = Eigen::umeyama(P, Q, false), A_sim3 = Eigen::umeyama(P, Q, true);
   r.T_gt_est = fromMatrix(A_se3);
+  r.S_gt_est = A_sim3;
   std::vector<double> e_se3(pairs.size()), e_sim3(pairs.size());
   for (std::size_t k = 0; k < pairs.size(); ++k) {
     const Eigen::Vector4d p(P(0, Eigen::Index(k)), P(1, Eigen::Index(k)), P(2, Eigen::Index(k)), 1.0);

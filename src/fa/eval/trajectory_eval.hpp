@@ -40,6 +40,8 @@ struct TrajectoryErrors {
   double rpe_rot_deg = 0;      ///< mean relative rotation error
   double path_length_m = 0;    ///< of the matched ground truth
   Transform T_gt_est = Transform::Identity();  ///< the SE(3) alignment
+  /// The Sim(3) alignment as a 4x4 matrix [s R, t; 0, 1]: point_gt = s R point_est + t.
+  Eigen::Matrix4d S_gt_est = Eigen::Matrix4d::Identity();
 };
 
 /// Throws std::invalid_argument when fewer than 3 poses match.
