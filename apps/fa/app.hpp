@@ -13,6 +13,7 @@
 #include "fa/sim/sim_config.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
 #include "fa/slam/rgbd_slam.hpp"
+#include "fa/slam/stereo_depth.hpp"
 #include "fa/submap/submap_config.hpp"
 
 namespace fa::app {
@@ -25,6 +26,7 @@ struct Settings {
   pipeline::SemanticConfig semantic;
   slam::OdometryConfig slam;
   slam::LoopClosureConfig loop;
+  slam::StereoDepthConfig stereo;
   submap::SubmapConfig submap;
   ConfigSchema schema;
 
@@ -42,6 +44,7 @@ struct Settings {
     schema.section("pipeline", semantic.pipeline);
     schema.section("slam", slam);
     schema.section("loop", loop);
+    schema.section("stereo", stereo);
     schema.section("submap", submap);
   }
   Settings(const Settings&) = delete;

@@ -1,5 +1,6 @@
 // fa slam DATASET --out traj.txt: RGB-D SLAM (odometry, keyframe pose graph, loop closure) alone,
 // as a TUM trajectory of every frame after the last optimisation.
+#include <chrono>
 #include <cstdio>
 #include <memory>
 
@@ -12,6 +13,7 @@
 #include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/core/progress.hpp"
+#include "fa/dataset/synthetic.hpp"
 #include "fa/dataset/trajectory_io.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/slam/rgbd_slam.hpp"
@@ -30,8 +32,18 @@ void runSlam(Settings& s, const SlamOptions& o) {
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
   cv::setNumThreads(1);  // the frontend's stated cost is one core's (OpenCV would use them all)
   slam::RgbdSlam slam(s.slam, s.loop, ds->camera());
+  // Stereo input: depth from the rectified pair instead of the dataset's depth images.
+  std::unique_ptr<slam::StereoDepth> stereo;
+  const dataset::SyntheticDataset* synthetic = nullptr;
+  if (s.slam.input == "stereo") {
+    synthetic = dynamic_cast<const dataset::SyntheticDataset*>(ds.get());
+    if (!synthetic || !synthetic->hasStereo())
+      throw InputError(ds->root(), "slam.input=stereo needs a sequence with right images (fa sim with sim.stereo=true)");
+    stereo = std::make_unique<slam::StereoDepth>(s.stereo, ds->camera(), synthetic->stereoBaseline());
+  }
+  cv::Mat stereo_depth;
   const std::size_t n = o.frames ? std::min(o.frames, ds->size()) : ds->size();
-  std::vector<double> frontend_ms, backend_ms, keyframe_backend_ms, optimise_ms;
+  std::vector<double> frontend_ms, backend_ms, keyframe_backend_ms, optimise_ms, stereo_ms;
   std::size_t lost = 0;
   std::vector<std::size_t> lost_frames;
   std::vector<int> matches, inliers;
@@ -42,7 +54,13 @@ void runSlam(Settings& s, const SlamOptions& o) {
     ds->load(i, frame);
     slam::SlamResult r;
     try {
-      r = slam.track(frame.colour, frame.depth);
+      if (stereo) {
+        const cv::Mat right = synthetic->loadRight(i);
+        const auto t0 = std::chrono::steady_clock::now();
+        stereo->compute(frame.colour, right, stereo_depth);
+        stereo_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      }
+      r = slam.track(frame.colour, stereo ? stereo_depth : frame.depth);
     } catch (const std::invalid_argument& e) {
       throw InputError(ds->root(), fmt::format("frame {}: {}", i, e.what()));
     }
@@ -69,10 +87,11 @@ void runSlam(Settings& s, const SlamOptions& o) {
   };
   std::printf("%s", fmt::format("tracked {} frames of {} ({}x{}): {} keyframes, {} loop closures, {} frames lost{}\n"
                                 "  per frame (1 thread): frontend median {:.1f} ms; backend mean {:.2f} ms "
-                                "(median {:.2f} ms per keyframe)\n  wrote {}\n",
+                                "(median {:.2f} ms per keyframe){}\n  wrote {}\n",
                                 n, o.dataset, ds->camera().width, ds->camera().height, slam.keyframes(), slam.loops().size(), lost,
                                 lost ? fmt::format(" (first at frame {})", lost_frames.front()) : "", pipeline::median(frontend_ms),
-                                mean(backend_ms), pipeline::median(keyframe_backend_ms), o.out)
+                                mean(backend_ms), pipeline::median(keyframe_backend_ms),
+                                stereo ? fmt::format("; stereo depth median {:.1f} ms", pipeline::median(stereo_ms)) : "", o.out)
                         .c_str());
   if (o.json_file.empty()) return;
   nlohmann::json j;
@@ -82,6 +101,7 @@ void runSlam(Settings& s, const SlamOptions& o) {
   j["frames_lost"] = lost;
   j["lost_frames"] = lost_frames;
   j["loop_closure"] = s.loop.enabled;
+  j["input"] = s.slam.input;
   nlohmann::json loops = nlohmann::json::array();
   for (const auto& lc : slam.loops()) loops.push_back({{"from", lc.from}, {"to", lc.to}, {"matches", lc.matches}, {"inliers", lc.inliers}});
   j["loops"] = loops;
@@ -91,6 +111,7 @@ void runSlam(Settings& s, const SlamOptions& o) {
   j["frontend_ms"] = frontend_ms;
   j["backend_ms"] = backend_ms;
   j["optimise_ms"] = optimise_ms;
+  if (stereo) j["stereo_depth_ms_median"] = pipeline::median(stereo_ms);
   j["matches"] = matches;
   j["inliers"] = inliers;
   j["trajectory"] = o.out;

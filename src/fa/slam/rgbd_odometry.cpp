@@ -12,6 +12,7 @@
 namespace fa::slam {
 
 void OdometryConfig::validate() const {
+  if (input != "rgbd" && input != "stereo") throw std::invalid_argument("slam.input must be rgbd or stereo");
   if (features < 50) throw std::invalid_argument("slam.features must be at least 50");
   if (fast_threshold < 1 || fast_threshold > 255) throw std::invalid_argument("slam.fast_threshold must be in [1, 255]");
   if (!(ratio > 0 && ratio <= 1)) throw std::invalid_argument("slam.ratio must be in (0, 1]");

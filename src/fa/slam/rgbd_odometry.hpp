@@ -15,6 +15,7 @@
 // Not here yet: the backend (bundle adjustment over a window of keyframes with Ceres, IMU
 // factors), the pose graph and loop closure. Without them the trajectory drifts.
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -26,6 +27,7 @@
 namespace fa::slam {
 
 struct OdometryConfig {
+  std::string input = "rgbd";     ///< rgbd (the dataset's depth) or stereo (depth from the stereo pair, StereoDepth)
   int features = 1000;            ///< ORB keypoints per frame
   int fast_threshold = 7;         ///< ORB's FAST corner threshold (intensity levels); lower finds corners on faint texture
   double ratio = 0.8;             ///< Lowe's ratio of the best to the second-best match distance
@@ -38,6 +40,7 @@ struct OdometryConfig {
 
   template <class V>
   void visit(V&& v) {
+    v("input", input, "", "rgbd (the dataset's depth) or stereo (depth from the rectified stereo pair by SGBM)");
     v("features", features, "", "ORB keypoints per frame");
     v("fast_threshold", fast_threshold, "", "FAST corner threshold of ORB (lower: more corners on faint texture)");
     v("ratio", ratio, "", "Lowe's ratio test of the two nearest matches");
