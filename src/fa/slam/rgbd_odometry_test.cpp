@@ -84,3 +84,43 @@ TEST(RgbdOdometry, ReportsLossOnATexturelessFrameAndResumes) {
 
 }  // namespace
 }  // namespace fa::slam
+
+namespace fa::slam {
+namespace {
+
+// Fast motion: frames skipped so that the camera jumps (the look-around sweep turns it by
+// tens of degrees between the two frames). The frontend must either track the jump with a
+// correct pose or report the frame lost; a wrong pose must never pass as tracked.
+TEST(RgbdOdometry, AFastJumpIsTrackedCorrectlyOrReportedLost) {
+  TempDir dir("odojump");
+  auto cfg = sim::test::smallScene(640, 480, 41, 5);
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);  // 10 fps: 6 cm and up to 2 degrees per frame
+  const auto ds = dataset::openDataset(dir / "scene");
+  std::size_t tracked = 0, lost = 0;
+  for (std::size_t jump : {1u, 2u, 3u, 20u, 40u}) {
+    RgbdOdometry odo(OdometryConfig{}, ds->camera());
+    const RgbdFrame a = ds->load(0), b = ds->load(jump);
+    odo.track(a.colour, a.depth);
+    const auto r = odo.track(b.colour, b.depth);
+    const Transform truth = ds->pose(0)->inverse() * *ds->pose(jump);  // W of the odometry = the first camera
+    const double err_t = (r.T_WC.translation() - truth.translation()).norm();
+    const double err_r = Eigen::AngleAxisd(Eigen::Matrix3d(r.T_WC.linear().transpose() * truth.linear())).angle() * 180 / M_PI;
+    const double moved = truth.translation().norm();
+    std::printf("jump of %zu frames (%.2f m, %.1f deg): %s, error %.3f m %.2f deg, %d inliers\n", jump, moved,
+                Eigen::AngleAxisd(Eigen::Matrix3d(truth.linear())).angle() * 180 / M_PI, r.tracked ? "tracked" : "lost", err_t,
+                err_r, r.inliers);
+    if (r.tracked) {
+      ++tracked;
+      EXPECT_LT(err_t, 0.05 + 0.05 * moved) << jump;
+      EXPECT_LT(err_r, 2.0) << jump;
+    } else {
+      ++lost;
+      EXPECT_TRUE(r.keyframe);  // a lost frame restarts tracking from a new keyframe
+    }
+  }
+  EXPECT_GT(tracked, 0u);  // short jumps track
+  EXPECT_GT(lost, 0u);     // the longest jumps see another part of the building
+}
+
+}  // namespace
+}  // namespace fa::slam
