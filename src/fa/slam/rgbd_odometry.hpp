@@ -12,8 +12,8 @@
 // pose is a constant-velocity prediction (not to be integrated into a map), and it starts
 // a new keyframe so that tracking can resume.
 //
-// Not here yet: the backend (bundle adjustment over a window of keyframes with Ceres, IMU
-// factors), the pose graph and loop closure. Without them the trajectory drifts.
+// The backend (keyframe pose graph, loop closure) is RgbdSlam (rgbd_slam.hpp); this class
+// alone drifts.
 #include <cstdint>
 #include <string>
 #include <vector>
