@@ -26,6 +26,7 @@ struct Settings {
   pipeline::SemanticConfig semantic;
   slam::OdometryConfig slam;
   slam::LoopClosureConfig loop;
+  slam::BundleAdjustmentConfig ba;
   slam::StereoDepthConfig stereo;
   submap::SubmapConfig submap;
   ConfigSchema schema;
@@ -44,6 +45,7 @@ struct Settings {
     schema.section("pipeline", semantic.pipeline);
     schema.section("slam", slam);
     schema.section("loop", loop);
+    schema.section("ba", ba);
     schema.section("stereo", stereo);
     schema.section("submap", submap);
   }

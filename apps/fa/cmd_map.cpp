@@ -40,7 +40,7 @@ struct MeshOptions {
 /// pose).
 std::vector<std::optional<Transform>> slamPoses(const dataset::Dataset& ds, Settings& s, std::size_t max_frames,
                                                 std::size_t every, bool quiet) {
-  slam::RgbdSlam slam(s.slam, s.loop, ds.camera());
+  slam::RgbdSlam slam(s.slam, s.loop, ds.camera(), s.ba);
   std::vector<std::optional<Transform>> poses(ds.size());
   std::size_t total = (ds.size() + every - 1) / every, lost = 0;
   if (max_frames) total = std::min(total, max_frames);

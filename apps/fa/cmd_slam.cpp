@@ -31,7 +31,7 @@ void runSlam(Settings& s, const SlamOptions& o) {
   resolveConfig(s, o.cfg, dataset::detectFormat(o.dataset));
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
   cv::setNumThreads(1);  // the frontend's stated cost is one core's (OpenCV would use them all)
-  slam::RgbdSlam slam(s.slam, s.loop, ds->camera());
+  slam::RgbdSlam slam(s.slam, s.loop, ds->camera(), s.ba);
   // Stereo input: depth from the rectified pair instead of the dataset's depth images.
   std::unique_ptr<slam::StereoDepth> stereo;
   const dataset::SyntheticDataset* synthetic = nullptr;
@@ -43,7 +43,7 @@ void runSlam(Settings& s, const SlamOptions& o) {
   }
   cv::Mat stereo_depth;
   const std::size_t n = o.frames ? std::min(o.frames, ds->size()) : ds->size();
-  std::vector<double> frontend_ms, backend_ms, keyframe_backend_ms, optimise_ms, stereo_ms;
+  std::vector<double> frontend_ms, backend_ms, keyframe_backend_ms, optimise_ms, stereo_ms, ba_ms;
   std::size_t lost = 0;
   std::vector<std::size_t> lost_frames;
   std::vector<int> matches, inliers;
@@ -67,6 +67,7 @@ void runSlam(Settings& s, const SlamOptions& o) {
     frontend_ms.push_back(r.frontend_ms), backend_ms.push_back(r.backend_ms);
     if (r.odometry.keyframe) keyframe_backend_ms.push_back(r.backend_ms);
     if (r.loop_closed) optimise_ms.push_back(r.optimise_ms);
+    if (r.odometry.keyframe) ba_ms.push_back(r.ba_ms);
     matches.push_back(r.odometry.matches), inliers.push_back(r.odometry.inliers);
     if (!r.odometry.tracked) ++lost, lost_frames.push_back(i);
     for (const auto& lc : r.loops)
@@ -111,6 +112,8 @@ void runSlam(Settings& s, const SlamOptions& o) {
   j["frontend_ms"] = frontend_ms;
   j["backend_ms"] = backend_ms;
   j["optimise_ms"] = optimise_ms;
+  j["bundle_adjustment"] = s.ba.enabled;
+  j["ba_ms_median_per_keyframe"] = pipeline::median(ba_ms);
   if (stereo) j["stereo_depth_ms_median"] = pipeline::median(stereo_ms);
   j["matches"] = matches;
   j["inliers"] = inliers;

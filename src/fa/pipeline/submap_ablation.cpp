@@ -63,7 +63,8 @@ Eigen::Matrix4d alignWithAxes(const std::vector<Transform>& est, const std::vect
 
 SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::MapConfig& map_cfg,
                                        const submap::SubmapConfig& submap_cfg, const slam::OdometryConfig& odometry,
-                                       const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt) {
+                                       const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt,
+                                       const slam::BundleAdjustmentConfig& ba) {
   if (!ds.hasInstances()) throw InputError(ds.root(), "the submap ablation needs instance images (a synthetic scene)");
   const auto gt = dataset::openGroundTruth(ds);
   if (!gt) throw InputError(ds.root(), "the submap ablation needs ground-truth labels (a synthetic scene)");
@@ -71,7 +72,7 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
   submap::SubmapConfig with = submap_cfg, without = submap_cfg, reference = submap_cfg;
   with.enabled = true, without.enabled = false, reference.enabled = false;
   submap::SubmapManager submaps(with, map_cfg), monolithic(without, map_cfg), truth(reference, map_cfg);
-  slam::RgbdSlam slam(odometry, loop, ds.camera());
+  slam::RgbdSlam slam(odometry, loop, ds.camera(), ba);
   SubmapAblationResult r;
   r.frames = opt.max_frames ? std::min(opt.max_frames, ds.size()) : ds.size();
   eval::Trajectory gt_traj;

@@ -50,6 +50,7 @@ struct SubmapAblationResult {
 /// scene). Throws fa::InputError / std::invalid_argument otherwise.
 SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::MapConfig& map_cfg,
                                        const submap::SubmapConfig& submap_cfg, const slam::OdometryConfig& odometry,
-                                       const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt = {});
+                                       const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt = {},
+                                       const slam::BundleAdjustmentConfig& ba = {});
 
 }  // namespace fa::pipeline

@@ -55,6 +55,24 @@ void PoseGraph::addNode(std::uint64_t id, const Transform& T_WK) {
   nodes_.emplace(id, n);
 }
 
+void PoseGraph::setPose(std::uint64_t id, const Transform& T_WK) {
+  const auto it = nodes_.find(id);
+  if (it == nodes_.end()) throw std::invalid_argument(fmt::format("PoseGraph::setPose: keyframe {} is not in the graph", id));
+  const Eigen::Quaterniond q(T_WK.linear());
+  Node& n = it->second;
+  n.q[0] = q.x(), n.q[1] = q.y(), n.q[2] = q.z(), n.q[3] = q.w();
+  for (int k = 0; k < 3; ++k) n.t[k] = T_WK.translation()[k];
+}
+
+bool PoseGraph::setOdometryMeasurement(std::uint64_t from, std::uint64_t to, const Transform& T_from_to) {
+  for (auto it = edges_.rbegin(); it != edges_.rend(); ++it)  // recent edges are at the back
+    if (!it->loop && it->from == from && it->to == to) {
+      it->T_from_to = T_from_to;
+      return true;
+    }
+  return false;
+}
+
 void PoseGraph::addEdge(const PoseGraphEdge& e) {
   if (!nodes_.count(e.from) || !nodes_.count(e.to))
     throw std::invalid_argument(fmt::format("PoseGraph::addEdge: keyframe {} or {} is not in the graph", e.from, e.to));

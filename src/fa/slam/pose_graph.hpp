@@ -39,6 +39,12 @@ class PoseGraph {
   /// Optimises every node but the first (Levenberg-Marquardt, sparse normal Cholesky).
   PoseGraphSummary optimise(int max_iterations = 50);
 
+  /// Sets a node's estimate (the local bundle adjustment refined it).
+  void setPose(std::uint64_t id, const Transform& T_WK);
+  /// Replaces the measurement of the odometry edge from -> to (a refined relative pose);
+  /// false when there is none.
+  bool setOdometryMeasurement(std::uint64_t from, std::uint64_t to, const Transform& T_from_to);
+
   bool has(std::uint64_t id) const { return nodes_.count(id) != 0; }
   Transform pose(std::uint64_t id) const;
   std::map<std::uint64_t, Transform> poses() const;

@@ -30,9 +30,10 @@ RgbdOdometry::RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam) 
   orb_ = cv::ORB::create(cfg_.features, 1.2f, 8, 31, 0, 2, cv::ORB::HARRIS_SCORE, 31, cfg_.fast_threshold);
 }
 
-void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC) {
+void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC, bool tracked) {
   kf_points_K_.clear();
   std::vector<int> keep;
+  point_of_keypoint_.assign(keypoints_.size(), -1);
   for (std::size_t i = 0; i < keypoints_.size(); ++i) {
     const cv::Point2f& p = keypoints_[i].pt;
     const int u = int(std::lround(p.x)), v = int(std::lround(p.y));
@@ -40,10 +41,20 @@ void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC) {
     const float z = depth.at<float>(v, u);
     if (!(z >= cfg_.min_depth && z <= cfg_.max_depth)) continue;
     kf_points_K_.emplace_back(float((p.x - cam_.cx) / cam_.fx * z), float((p.y - cam_.cy) / cam_.fy * z), z);
+    point_of_keypoint_[i] = int(keep.size());
     keep.push_back(int(i));
   }
   kf_descriptors_.create(int(keep.size()), descriptors_.cols, descriptors_.type());
   for (std::size_t k = 0; k < keep.size(); ++k) descriptors_.row(keep[k]).copyTo(kf_descriptors_.row(int(k)));
+  // The inlier matches to the previous keyframe whose keypoint has a depth: the same scene
+  // point in both keyframes (the backend's landmark tracks).
+  links_.clear();
+  if (tracked)
+    for (int k : inliers_) {
+      const int point = point_of_keypoint_[std::size_t(match_keypoint_[std::size_t(k)])];
+      if (point >= 0) links_.emplace_back(match_point_[std::size_t(k)], point);
+    }
+  linked_keyframe_id_ = keyframe_id_;
   T_WK_ = T_WC;
   keyframe_id_ = next_keyframe_id_++;
 }
@@ -73,18 +84,19 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) 
   };
   if (!initialised_) {
     initialised_ = true;
-    startKeyframe(depth, Transform::Identity());
+    startKeyframe(depth, Transform::Identity(), false);
     r.keyframe = true, r.keyframe_id = keyframe_id_;
     return finish();
   }
   const Transform T_WC_pred = T_WC_prev_ * T_prev_curr_;  // constant velocity
-  object_.clear(), image_.clear();
+  object_.clear(), image_.clear(), match_keypoint_.clear(), match_point_.clear();
   if (!kf_descriptors_.empty() && !descriptors_.empty()) {
     knn_.clear();  // knnMatch appends
     matcher_.knnMatch(descriptors_, kf_descriptors_, knn_, 2);
     for (const auto& m : knn_) {
       if (m.size() < 2 || m[0].distance >= cfg_.ratio * m[1].distance) continue;
       object_.push_back(kf_points_K_[std::size_t(m[0].trainIdx)]);
+      match_keypoint_.push_back(m[0].queryIdx), match_point_.push_back(m[0].trainIdx);
       image_.push_back(keypoints_[std::size_t(m[0].queryIdx)].pt);
     }
   }
@@ -119,7 +131,7 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) 
   r.T_WC = ok ? Transform(T_WK_ * T_CK.inverse()) : T_WC_pred;
   // A new keyframe when the overlap with the keyframe drops, or to resume after a loss.
   if (!ok || double(r.inliers) < cfg_.keyframe_overlap * double(kf_points_K_.size())) {
-    startKeyframe(depth, r.T_WC);
+    startKeyframe(depth, r.T_WC, ok);
     r.keyframe = true, r.keyframe_id = keyframe_id_;
   }
   return finish();

@@ -16,6 +16,7 @@
 // alone drifts.
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -76,12 +77,17 @@ class RgbdOdometry {
   const Transform& keyframePose() const { return T_WK_; }
   const std::vector<cv::Point3f>& keyframePoints() const { return kf_points_K_; }
   const cv::Mat& keyframeDescriptors() const { return kf_descriptors_; }
+  /// For a keyframe started by a tracked frame: pairs (point index in the previous keyframe,
+  /// point index in this one) of PnP inliers, the same scene point seen by both; empty for
+  /// the first keyframe and after a loss. linkedKeyframeId() is that previous keyframe.
+  const std::vector<std::pair<int, int>>& keyframeLinks() const { return links_; }
+  std::uint64_t linkedKeyframeId() const { return linked_keyframe_id_; }
   /// The backend moved the current keyframe to T_WK (after an optimisation): the frontend
   /// continues from there (its last pose moves with the keyframe, the velocity is kept).
   void correctKeyframePose(const Transform& T_WK);
 
  private:
-  void startKeyframe(const cv::Mat& depth, const Transform& T_WC);
+  void startKeyframe(const cv::Mat& depth, const Transform& T_WC, bool tracked);
 
   OdometryConfig cfg_;
   PinholeCamera cam_;
@@ -102,6 +108,10 @@ class RgbdOdometry {
   std::vector<cv::Point3f> object_, inlier_object_;
   std::vector<cv::Point2f> image_, inlier_image_;
   std::vector<int> inliers_;
+  std::vector<int> match_keypoint_, match_point_;  // per match: keypoint of this frame, keyframe point
+  std::vector<int> point_of_keypoint_;             // keypoint -> keyframe point index (-1: no depth)
+  std::vector<std::pair<int, int>> links_;
+  std::uint64_t linked_keyframe_id_ = 0;
 };
 
 }  // namespace fa::slam

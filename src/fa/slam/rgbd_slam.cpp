@@ -1,8 +1,10 @@
 #include "fa/slam/rgbd_slam.hpp"
 
+#include <array>
 #include <chrono>
 #include <stdexcept>
 
+#include <ceres/ceres.h>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
@@ -26,9 +28,42 @@ void LoopClosureConfig::validate() const {
   if (iterations < 1) throw std::invalid_argument("loop.iterations must be positive");
 }
 
-RgbdSlam::RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam)
-    : cfg_(loop), cam_(cam), odometry_(odometry, cam) {
+void BundleAdjustmentConfig::validate() const {
+  if (window < 2) throw std::invalid_argument("ba.window must be at least 2");
+  if (iterations < 1) throw std::invalid_argument("ba.iterations must be positive");
+  if (!(pixel_sigma > 0 && depth_sigma > 0 && huber > 0)) throw std::invalid_argument("ba.pixel_sigma, depth_sigma, huber must be positive");
+}
+
+namespace {
+
+/// One observation of a landmark X_W by keyframe K (pose T_WK as quaternion and translation):
+/// the pixel and the depth of its keyframe point, against X_W projected into K.
+struct ReprojectionDepthError {
+  double u, v, z, fx, fy, cx, cy, inv_sigma_px, inv_sigma_z;
+
+  template <class T>
+  bool operator()(const T* q_WK_, const T* t_WK_, const T* X_W_, T* r) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> q_WK(q_WK_);
+    const Eigen::Map<const Eigen::Matrix<T, 3, 1>> t_WK(t_WK_), X_W(X_W_);
+    const Eigen::Matrix<T, 3, 1> p = q_WK.conjugate() * (X_W - t_WK);  // point_K
+    if (p.z() <= T(1e-6)) {  // behind the camera: a large, smooth penalty instead of a division by ~0
+      r[0] = r[1] = T(1e3), r[2] = (p.z() - T(z)) * T(inv_sigma_z);
+      return true;
+    }
+    r[0] = (T(fx) * p.x() / p.z() + T(cx) - T(u)) * T(inv_sigma_px);
+    r[1] = (T(fy) * p.y() / p.z() + T(cy) - T(v)) * T(inv_sigma_px);
+    r[2] = (p.z() - T(z)) * T(inv_sigma_z);
+    return true;
+  }
+};
+
+}  // namespace
+
+RgbdSlam::RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam,
+                   const BundleAdjustmentConfig& ba)
+    : cfg_(loop), cam_(cam), odometry_(odometry, cam), ba_(ba) {
   cfg_.validate();
+  ba_.validate();
   K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
 }
 
@@ -77,6 +112,80 @@ bool RgbdSlam::verify(const Keyframe& query, const Keyframe& candidate, Transfor
   return true;
 }
 
+std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
+  std::map<std::uint64_t, Transform> moved;
+  if (window_.size() < 2) return moved;
+  // Poses of the window, and the landmarks seen by two or more of its keyframes.
+  struct Pose {
+    double q[4], t[3];
+  };
+  std::map<std::uint64_t, Pose> poses;
+  for (std::uint64_t id : window_) {
+    const Transform T = graph_.pose(id);
+    const Eigen::Quaterniond q(T.linear());
+    Pose& p = poses[id];
+    p.q[0] = q.x(), p.q[1] = q.y(), p.q[2] = q.z(), p.q[3] = q.w();
+    for (int k = 0; k < 3; ++k) p.t[k] = T.translation()[k];
+  }
+  std::map<int, int> seen;  // landmark -> observations in the window
+  for (std::uint64_t id : window_)
+    for (int l : landmark_of_.at(id))
+      if (l >= 0) ++seen[l];
+  std::map<int, std::array<double, 3>> X;  // landmark -> position in W, from its oldest observation in the window
+  ceres::Problem::Options po;
+  po.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  ceres::EigenQuaternionManifold quaternion;
+  ceres::HuberLoss huber(ba_.huber);
+  int residuals = 0;
+  for (std::uint64_t id : window_) {
+    Pose& pose = poses.at(id);
+    const Keyframe& kf = keyframes_.at(id);
+    const std::vector<int>& lm = landmark_of_.at(id);
+    const Transform T_WK = graph_.pose(id);
+    for (std::size_t i = 0; i < lm.size(); ++i) {
+      if (lm[i] < 0 || seen.at(lm[i]) < 2) continue;
+      const cv::Point3f& p = kf.points_K[i];
+      auto it = X.find(lm[i]);
+      if (it == X.end()) {
+        const Vec3 x = T_WK * Vec3(p.x, p.y, p.z);
+        it = X.emplace(lm[i], std::array<double, 3>{x.x(), x.y(), x.z()}).first;
+      }
+      auto* cost = new ceres::AutoDiffCostFunction<ReprojectionDepthError, 3, 4, 3, 3>(new ReprojectionDepthError{
+          kf.pixels[i].x, kf.pixels[i].y, p.z, cam_.fx, cam_.fy, cam_.cx, cam_.cy, 1 / ba_.pixel_sigma,
+          1 / (ba_.depth_sigma * std::max(0.1, double(p.z)))});
+      problem.AddResidualBlock(cost, &huber, pose.q, pose.t, it->second.data());
+      ++residuals;
+    }
+  }
+  if (residuals == 0) return moved;
+  for (auto& [id, p] : poses) {
+    if (!problem.HasParameterBlock(p.q)) continue;
+    problem.SetManifold(p.q, &quaternion);
+    if (id == window_.front()) problem.SetParameterBlockConstant(p.q), problem.SetParameterBlockConstant(p.t);
+  }
+  if (!problem.HasParameterBlock(poses.at(window_.front()).q)) return moved;  // nothing anchors the window
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_SCHUR;
+  so.max_num_iterations = ba_.iterations;
+  so.num_threads = 1;
+  so.logging_type = ceres::SILENT;
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  if (!summary.IsSolutionUsable()) return moved;
+  for (auto& [id, p] : poses) {
+    if (id == window_.front() || !problem.HasParameterBlock(p.q)) continue;
+    const Transform T = makeTransform(Eigen::Quaterniond(p.q[3], p.q[0], p.q[1], p.q[2]).normalized().toRotationMatrix(),
+                                      Vec3(p.t[0], p.t[1], p.t[2]));
+    graph_.setPose(id, T);
+    moved.emplace(id, T);
+  }
+  for (std::size_t k = 1; k < window_.size(); ++k)
+    graph_.setOdometryMeasurement(window_[k - 1], window_[k], graph_.pose(window_[k - 1]).inverse() * graph_.pose(window_[k]));
+  return moved;
+}
+
 SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
   SlamResult out;
   out.odometry = odometry_.track(colour, depth);
@@ -101,6 +210,27 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
     k.descriptors = odometry_.keyframeDescriptors().clone();
     k.pixels.clear();
     for (const auto& p : k.points_K) k.pixels.emplace_back(float(cam_.fx * p.x / p.z + cam_.cx), float(cam_.fy * p.y / p.z + cam_.cy));
+    // Landmark tracks: this keyframe's points linked to the previous keyframe's.
+    std::vector<int>& lm = landmark_of_[kf];
+    lm.assign(k.points_K.size(), -1);
+    if (has_previous_ && odometry_.linkedKeyframeId() == previous_id_) {
+      std::vector<int>& prev = landmark_of_.at(previous_id_);
+      for (const auto& [from, to] : odometry_.keyframeLinks()) {
+        if (prev[std::size_t(from)] < 0) prev[std::size_t(from)] = next_landmark_++;
+        lm[std::size_t(to)] = prev[std::size_t(from)];
+      }
+    }
+    // 1b. The local bundle adjustment over the newest keyframes.
+    if (ba_.enabled) {
+      window_.push_back(kf);
+      if (window_.size() > std::size_t(ba_.window)) window_.erase(window_.begin());
+      // A keyframe started after a loss shares no landmark with the window: restart it there.
+      if (!out.odometry.tracked) window_.assign(1, kf);
+      const auto tb = std::chrono::steady_clock::now();
+      for (const auto& [id, T] : bundleAdjust()) out.updated[id] = T;
+      out.ba_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tb).count();
+      odometry_.correctKeyframePose(graph_.pose(kf));
+    }
     // 2. Loop detection against keyframes at least min_separation older.
     const bool cooling = any_loop_ && kf - last_loop_keyframe_ <= std::uint64_t(cfg_.cooldown);
     if (cfg_.enabled && !cooling && kf >= std::uint64_t(cfg_.min_separation)) {
@@ -131,7 +261,7 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
         out.loop_closed = true;
         for (const auto& [id, T] : graph_.poses()) {
           const Transform& old = before.at(id);
-          if ((old.matrix() - T.matrix()).cwiseAbs().maxCoeff() > 1e-12) out.updated.emplace(id, T);
+          if ((old.matrix() - T.matrix()).cwiseAbs().maxCoeff() > 1e-12) out.updated[id] = T;
         }
         odometry_.correctKeyframePose(graph_.pose(kf));
       }

@@ -17,8 +17,15 @@
 // Every frame keeps its pose relative to its keyframe, T_KC, so the whole trajectory follows
 // the optimised keyframes (trajectory()).
 //
-// Not here: sliding-window bundle adjustment with reprojection factors, IMU factors, stereo
-// input (RGB-D only).
+// Before loop detection, a local bundle adjustment (Ceres) refines the newest `ba.window`
+// keyframes and the landmarks they share: a landmark is a keyframe point linked to the
+// previous keyframe's point by a PnP inlier match (tracked over consecutive keyframes); its
+// residuals in each observing keyframe are the reprojection error (pixel_sigma) and the
+// depth error (RGB-D, depth_sigma per metre), under a Huber loss. The oldest keyframe of the
+// window is held fixed; the refined poses and the window's odometry edges go back to the
+// pose graph, and the moved keyframes are published like an optimisation's.
+//
+// Not here: IMU factors, relocalisation after a loss.
 #include <cstdint>
 #include <map>
 #include <vector>
@@ -73,6 +80,27 @@ struct LoopClosureConfig {
   void validate() const;
 };
 
+/// The local (sliding-window) bundle adjustment run at each new keyframe.
+struct BundleAdjustmentConfig {
+  bool enabled = true;        ///< refine the newest keyframes and their landmarks
+  int window = 5;             ///< keyframes in the window (the oldest is held fixed)
+  int iterations = 5;         ///< Levenberg-Marquardt iterations per keyframe
+  double pixel_sigma = 1.0;   ///< px, reprojection residual sigma
+  double depth_sigma = 0.02;  ///< m per m of depth, depth residual sigma (RGB-D; Kinect-like noise and misregistration)
+  double huber = 2.0;         ///< Huber loss threshold, in sigmas
+
+  template <class V>
+  void visit(V&& v) {
+    v("enabled", enabled, "", "local bundle adjustment over the newest keyframes");
+    v("window", window, "keyframes", "keyframes in the window (the oldest held fixed)");
+    v("iterations", iterations, "", "Levenberg-Marquardt iterations per keyframe");
+    v("pixel_sigma", pixel_sigma, "px", "reprojection residual sigma");
+    v("depth_sigma", depth_sigma, "m/m", "depth residual sigma per metre of depth");
+    v("huber", huber, "sigmas", "Huber loss threshold");
+  }
+  void validate() const;
+};
+
 struct LoopClosure {
   std::uint64_t from = 0, to = 0;  ///< the old keyframe and the new one
   int matches = 0, inliers = 0;
@@ -89,12 +117,14 @@ struct SlamResult {
   std::map<std::uint64_t, Transform> updated;
   double frontend_ms = 0, backend_ms = 0;
   double optimise_ms = 0;  ///< of backend_ms, the pose-graph optimisation (0 when none ran)
+  double ba_ms = 0;        ///< of backend_ms, the local bundle adjustment (0 when none ran)
   int optimise_iterations = 0;
 };
 
 class RgbdSlam {
  public:
-  RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam);
+  RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam,
+           const BundleAdjustmentConfig& ba = {});
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   SlamResult track(const cv::Mat& colour, const cv::Mat& depth);
 
@@ -112,6 +142,16 @@ class RgbdSlam {
     cv::Mat descriptors;
   };
   bool verify(const Keyframe& query, const Keyframe& candidate, Transform& T_candidate_query, LoopClosure& lc);
+  /// Refines the window's keyframes (all but the oldest) and the landmarks seen by two or
+  /// more of them; writes the poses and the window's odometry edges back to the graph.
+  /// Returns the keyframes it moved.
+  std::map<std::uint64_t, Transform> bundleAdjust();
+
+  BundleAdjustmentConfig ba_;
+  std::vector<std::uint64_t> window_;  // the newest keyframes, oldest first
+  /// Per keyframe, per point: its landmark (a scene point tracked over keyframes), -1 = none.
+  std::map<std::uint64_t, std::vector<int>> landmark_of_;
+  int next_landmark_ = 0;
 
   LoopClosureConfig cfg_;
   PinholeCamera cam_;

@@ -22,15 +22,18 @@ struct SlamRun {
 };
 
 // Frames 0..n-1 of the sequence, then back n-1..0: the way back revisits the start.
-SlamRun runThereAndBack(const dataset::Dataset& ds, std::size_t n, bool loop_closure) {
+SlamRun runThereAndBack(const dataset::Dataset& ds, std::size_t n, bool loop_closure, bool bundle_adjustment = true,
+                        bool back = true) {
   LoopClosureConfig lc;
   lc.enabled = loop_closure;
   lc.min_separation = 20;
-  RgbdSlam slam(OdometryConfig{}, lc, ds.camera());
+  BundleAdjustmentConfig ba;
+  ba.enabled = bundle_adjustment;
+  RgbdSlam slam(OdometryConfig{}, lc, ds.camera(), ba);
   eval::Trajectory gt;
   SlamRun run;
   RgbdFrame f;
-  for (std::size_t k = 0; k < 2 * n; ++k) {
+  for (std::size_t k = 0; k < (back ? 2 * n : n); ++k) {
     const std::size_t i = k < n ? k : 2 * n - 1 - k;
     ds.load(i, f);
     const SlamResult r = slam.track(f.colour, f.depth);
@@ -72,6 +75,24 @@ TEST(RgbdSlam, LoopClosureOnTheWayBackReducesTheError) {
   EXPECT_LT(with.errors.ate_rmse_m, 0.05 * with.errors.path_length_m);
 }
 
+// The local bundle adjustment (reprojection and depth residuals over the newest keyframes)
+// against odometry alone, on the way out only (no loop to close).
+TEST(RgbdSlam, LocalBundleAdjustmentReducesDrift) {
+  TempDir dir("slamba");
+  auto cfg = sim::test::smallScene(640, 480, 35, 5);
+  cfg.fps = 30;
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  const SlamRun with = runThereAndBack(*ds, ds->size(), false, true, false);
+  const SlamRun without = runThereAndBack(*ds, ds->size(), false, false, false);
+  std::printf("way out, %zu frames, path %.2f m: ATE %.4f m with bundle adjustment (%zu keyframe updates), %.4f m without\n",
+              ds->size(), with.errors.path_length_m, with.errors.ate_rmse_m, with.published, without.errors.ate_rmse_m);
+  EXPECT_GT(with.published, 0u);
+  EXPECT_TRUE(with.published_matches_graph);
+  EXPECT_EQ(without.published, 0u);
+  EXPECT_LT(with.errors.ate_rmse_m, without.errors.ate_rmse_m);
+}
+
 TEST(RgbdSlam, RejectsBadSettings) {
   const PinholeCamera cam = sim::simCamera(sim::test::smallScene(320, 240, 1));
   LoopClosureConfig bad;
@@ -80,6 +101,9 @@ TEST(RgbdSlam, RejectsBadSettings) {
   bad = {};
   bad.verify_features = 10;
   EXPECT_THROW(RgbdSlam(OdometryConfig{}, bad, cam), std::invalid_argument);
+  BundleAdjustmentConfig bad_ba;
+  bad_ba.window = 1;
+  EXPECT_THROW(RgbdSlam(OdometryConfig{}, LoopClosureConfig{}, cam, bad_ba), std::invalid_argument);
 }
 
 }  // namespace
