@@ -132,7 +132,7 @@ nlohmann::json SubmapAblationResult::toJson() const {
 }
 
 std::string SubmapAblationResult::toMarkdown() const {
-  std::string s = fmt::format("SLAM: {} frames ({} tracked), {} keyframes, {} loop closures, {} optimisations; ATE {:.3f} m "
+  std::string s = fmt::format("SLAM: {} frames ({} tracked), {} keyframes, {} loop closures, {} frames with keyframe pose updates; ATE {:.3f} m "
                               "({:.2f} % of {:.1f} m), Sim(3) {:.3f} m\n\n",
                               frames, tracked, keyframes, loops, optimisations, slam.ate_rmse_m,
                               slam.path_length_m > 0 ? 100 * slam.ate_rmse_m / slam.path_length_m : 0.0, slam.path_length_m,

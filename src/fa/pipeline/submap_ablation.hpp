@@ -38,6 +38,8 @@ struct SubmapAblationOptions {
 };
 
 struct SubmapAblationResult {
+  /// optimisations: frames after which the SLAM published moved keyframes (bundle
+  /// adjustment or loop closure), applied to both maps.
   std::size_t frames = 0, tracked = 0, keyframes = 0, loops = 0, optimisations = 0, submaps = 0;
   eval::TrajectoryErrors slam;        ///< the final SLAM trajectory against the dataset's poses
   eval::SemanticResult with_submaps, monolithic, ground_truth_poses;
