@@ -40,6 +40,9 @@ struct MeshOptions {
 /// pose).
 std::vector<std::optional<Transform>> slamPoses(const dataset::Dataset& ds, Settings& s, std::size_t max_frames,
                                                 std::size_t every, bool quiet) {
+  if (s.slam.input != "rgbd")
+    throw InputError(ds.root(), "fa map --poses slam uses the dataset's depth: slam.input=" + s.slam.input +
+                                    " is supported by fa slam only (write its trajectory, then fa map --poses FILE)");
   slam::RgbdSlam slam(s.slam, s.loop, ds.camera(), s.ba);
   std::vector<std::optional<Transform>> poses(ds.size());
   std::size_t total = (ds.size() + every - 1) / every, lost = 0;

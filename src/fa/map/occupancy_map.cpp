@@ -38,6 +38,7 @@ OccupancyMap::Impl::Impl(const MapConfig& c) : cfg(c), v(c.voxel_size), inv_v(1.
     throw std::invalid_argument("map.map_size must be a power of two >= 16");
   if (c.map_size > 8192)  // the id lookup packs block coordinates in 3 x 10 bits
     throw std::invalid_argument("map.map_size must be at most 8192 voxels (use submaps for larger areas)");
+  if (!(c.near_plane > 0)) throw std::invalid_argument("map.near_plane must be positive");
   if (c.far_plane <= c.near_plane) throw std::invalid_argument("map.far_plane must exceed map.near_plane");
   if (c.uncertainty_model != "quadratic" && c.uncertainty_model != "linear")
     throw std::invalid_argument("map.uncertainty_model must be quadratic or linear");

@@ -144,8 +144,9 @@ class OccupancyMap {
   void lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC, cv::Mat& ids) const;
   /// Ray-casts the map from T_KC: the first crossing of occupancy 0 along each pixel ray.
   /// Marches no ray: the first layer of occupied cells is rasterised into a depth buffer and
-  /// each pixel's crossing is found in closed form (see render.cpp); the result equals
-  /// renderReference().
+  /// each pixel's crossing is found in closed form (see render.cpp); the result agrees with
+  /// renderReference() (the tests allow 1 pixel in 10,000 to differ: rays that graze a cell
+  /// edge, where the two may round to different cells).
   void render(const PinholeCamera& cam, const Transform& T_KC, RenderOutput& out) const;
   /// The same ray cast with every ray marched from the near to the far plane: the slow,
   /// obviously correct reference of render(), for tests and benchmarks.

@@ -194,11 +194,23 @@ struct RayCaster {
     constexpr float kB = float(kBlockSize);
     float inv_d[3], face[3];
     int step[3], b[3], rstep[3];
+    // A ray that starts outside the grid (a camera outside the map's cube: the grid is
+    // clipped to the map) starts where it enters the grid.
+    float g_exit = t_end;
     for (int a = 0; a < 3; ++a) {
-      const float q = Q[a] + D[a] * t_begin;
-      if (!(q >= 0.f)) return false;  // outside the grid (and the map)
+      const float size = float(g.dim[a] * kBlockSize);
+      if (D[a] == 0) {
+        if (!(Q[a] >= 0.f && Q[a] < size)) return false;
+        continue;
+      }
+      const float t0 = -Q[a] / D[a], t1 = (size - Q[a]) / D[a];
+      t_begin = std::max(t_begin, std::min(t0, t1)), g_exit = std::min(g_exit, std::max(t0, t1));
+    }
+    if (!(t_begin < g_exit)) return false;
+    for (int a = 0; a < 3; ++a) {
+      // On the grid's boundary, rounding may put the start just outside it.
+      const float q = std::clamp(Q[a] + D[a] * t_begin, 0.f, float(g.dim[a] * kBlockSize) - 1e-3f);
       b[a] = int(q) / kBlockSize;      // q >= 0: truncation is floor
-      if (b[a] >= g.dim[a]) return false;
       step[a] = D[a] > 0 ? 1 : (D[a] < 0 ? -1 : 0);
       inv_d[a] = step[a] != 0 ? 1.f / D[a] : 0.f;
       // The coordinate of the block face the ray heads for along a, relative to the block.
@@ -470,6 +482,10 @@ void rasterizeCells(const std::vector<CellBox>& boxes, const ViewRays& view, int
         }
       }
     }
+    // Nothing projected (rounding put every corner behind the near plane although the box
+    // reaches it): nothing to draw. Clamped before the integer conversion.
+    if (!(u0 <= u1 && v0 <= v1)) continue;
+    u0 = std::max(u0, -2.f), u1 = std::min(u1, float(width) + 1), v0 = std::max(v0, -2.f), v1 = std::min(v1, float(row_hi) + 1);
     // The pixel centres (integer u, v) inside the projection, with a hundredth of a pixel of
     // margin for the rounding of the corners' projections (the slab test decides, exactly).
     const int cu0 = std::max(0, fastFloorF(u0 - 0.01f) + 1), cu1 = std::min(width - 1, fastFloorF(u1 + 0.01f));
@@ -549,6 +565,10 @@ void rasterizeCells(const std::vector<CellBox>& boxes, const ViewRays& view, int
     }
   }
 }
+
+/// A ray direction component, kept off zero: 1 / 0 would make a slab's entry 0 * inf = NaN
+/// when the camera lies on the slab's plane; a tiny component gives 0 or a huge value.
+inline float nonZero(float d) { return d == 0.f ? 1e-30f : d; }
 
 /// The entry and exit depth of ray q(t) = Q + D t through the box [lo, lo + size]: per axis,
 /// the slab's entry and exit (inv_d = 1 / D, infinite for a zero component), then the box's
@@ -648,7 +668,7 @@ bool resolveHit(const ViewGrid& g, const ViewRays& view, const Eigen::Vector3f& 
   int cs = 1;
   const Eigen::Vector3i lo = cellLo(g, ref, cs);
   float inv_d[3];
-  for (int a = 0; a < 3; ++a) inv_d[a] = 1.f / D[a];
+  for (int a = 0; a < 3; ++a) inv_d[a] = 1.f / nonZero(D[a]);
   return finishHit(g, view, D, inv_d, slab(view.Q, inv_d, lo.cast<float>(), float(cs)), ref, hit);
 }
 
@@ -679,7 +699,7 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
   const Eigen::Vector3f D_row = view.D_0 + view.D_v * float(row);
   __m128 Q4[3], D_row4[3], D_u4[3];
   for (int a = 0; a < 3; ++a) Q4[a] = _mm_set1_ps(view.Q[a]), D_row4[a] = _mm_set1_ps(D_row[a]), D_u4[a] = _mm_set1_ps(view.D_u[a]);
-  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f), half = _mm_set1_ps(0.5f);
+  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.f), half = _mm_set1_ps(0.5f), tiny4 = _mm_set1_ps(1e-30f);
   const __m128 near4 = _mm_set1_ps(view.near), far4 = _mm_set1_ps(view.far), block4 = _mm_set1_ps(float(kBlockSize));
   const __m128 all_ones = _mm_castsi128_ps(_mm_set1_epi32(-1)), sign_bit = _mm_set1_ps(-0.f);
   const __m128i not_mapped = _mm_set1_epi32(std::int32_t(kNotMapped));
@@ -712,7 +732,9 @@ void resolveRow(const ViewGrid& g, const ViewRays& view, int row, int width, con
     const __m128 fu = _mm_set_ps(float(u + 3), float(u + 2), float(u + 1), float(u)), size4 = load4(size);
     alignas(16) float d[3][4], inv_d[3][4], t_in[3][4], t_out[3][4];
     for (int a = 0; a < 3; ++a) {
-      const __m128 da = _mm_add_ps(D_row4[a], _mm_mul_ps(D_u4[a], fu)), ia = _mm_div_ps(one, da);
+      __m128 da = _mm_add_ps(D_row4[a], _mm_mul_ps(D_u4[a], fu));
+      da = _mm_or_ps(da, _mm_and_ps(_mm_cmpeq_ps(da, zero), tiny4));  // as nonZero()
+      const __m128 ia = _mm_div_ps(one, da);
       const __m128 t0 = _mm_mul_ps(_mm_sub_ps(load4(lo[a]), Q4[a]), ia);
       const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_add_ps(load4(lo[a]), size4), Q4[a]), ia);
       _mm_store_ps(d[a], da), _mm_store_ps(inv_d[a], ia);
@@ -842,7 +864,8 @@ void renderImpl(const OccupancyMap::Impl& m, const PinholeCamera& cam, const Tra
     refs.create(cam.height, cam.width, CV_32SC1);
     // Bands of rows, each thread visiting every box for its band: few and large (the box set-up
     // is repeated per band).
-    const int band = (cam.height + std::max(1, threads) - 1) / std::max(1, threads);
+    const int workers = threads > 0 ? threads : tbb::this_task_arena::max_concurrency();
+    const int band = (cam.height + std::max(1, workers) - 1) / std::max(1, workers);
     parallelRows(band, [&](int r0, int r1) { rasterizeCells(boxes, view, cam.width, inv_depth, refs, r0, r1); });
   }
   const RayCaster caster(m, grid, T_KC.translation());

@@ -41,7 +41,8 @@ eval::SegmentedPoints mapPoints(const submap::SubmapManager& maps, const Eigen::
   const int classes = int(tables.class_names.size());
   out.segment_features = eval::FeatureMatrix::Zero(Eigen::Index(tables.instance_class.size()), classes);
   for (std::size_t i = 1; i < tables.instance_class.size(); ++i)
-    if (tables.instance_class[i] > 0) out.segment_features(Eigen::Index(i), tables.instance_class[i]) = 1.f;
+    if (tables.instance_class[i] > 0 && tables.instance_class[i] < classes)
+      out.segment_features(Eigen::Index(i), tables.instance_class[i]) = 1.f;
   return out;
 }
 
@@ -66,6 +67,7 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
                                        const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt,
                                        const slam::BundleAdjustmentConfig& ba) {
   if (!ds.hasInstances()) throw InputError(ds.root(), "the submap ablation needs instance images (a synthetic scene)");
+  if (odometry.input != "rgbd") throw std::invalid_argument("the submap ablation runs the SLAM on the dataset's depth: slam.input must be rgbd");
   const auto gt = dataset::openGroundTruth(ds);
   if (!gt) throw InputError(ds.root(), "the submap ablation needs ground-truth labels (a synthetic scene)");
   const eval::LabelledPoints gt_points = eval::syntheticGroundTruth(ds.root());

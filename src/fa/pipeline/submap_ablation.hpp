@@ -13,7 +13,7 @@
 // Segments are the dataset's ground-truth instance ids (an oracle segmenter and encoder), so
 // that the difference between the maps comes from their geometry alone. Scoring: the
 // findanything protocol (semantic_eval.hpp) on the occupied voxel centres of all submaps in W
-// (one point per 5 cm voxel of W, the oldest submap's where submaps overlap), after mapping
+// (one point per voxel of W at the map's voxel size, the oldest submap's where submaps overlap), after mapping
 // the SLAM's frame W onto the ground truth's with the Sim(3) alignment of the final
 // trajectory (as the paper aligns the maps before evaluating; fitted to the camera centres
 // and their axes, so that a straight path does not leave the rotation free). A voxel's class is its

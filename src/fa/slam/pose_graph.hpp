@@ -50,7 +50,8 @@ class PoseGraph {
   std::map<std::uint64_t, Transform> poses() const;
   std::size_t size() const { return nodes_.size(); }
   const std::vector<PoseGraphEdge>& edges() const { return edges_; }
-  /// Sum of squared residuals of the current estimate (the cost Ceres minimises, times 2).
+  /// Sum of squared residuals of the current estimate, without the loop edges' Cauchy loss
+  /// (with only odometry edges, twice the cost Ceres minimises).
   double cost() const;
 
  private:

@@ -31,6 +31,7 @@ RgbdOdometry::RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam) 
 }
 
 void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC, bool tracked) {
+  kf_points_prev_ = kf_points_K_.size();  // the previous keyframe's points, which the links index
   kf_points_K_.clear();
   std::vector<int> keep;
   point_of_keypoint_.assign(keypoints_.size(), -1);
@@ -48,12 +49,19 @@ void RgbdOdometry::startKeyframe(const cv::Mat& depth, const Transform& T_WC, bo
   for (std::size_t k = 0; k < keep.size(); ++k) descriptors_.row(keep[k]).copyTo(kf_descriptors_.row(int(k)));
   // The inlier matches to the previous keyframe whose keypoint has a depth: the same scene
   // point in both keyframes (the backend's landmark tracks).
+  // One link per previous point: two keypoints (ORB fires on one corner at two pyramid
+  // levels) may match the same point; the first is kept.
   links_.clear();
-  if (tracked)
+  if (tracked) {
+    linked_.assign(kf_points_prev_, 0);
     for (int k : inliers_) {
       const int point = point_of_keypoint_[std::size_t(match_keypoint_[std::size_t(k)])];
-      if (point >= 0) links_.emplace_back(match_point_[std::size_t(k)], point);
+      const int from = match_point_[std::size_t(k)];
+      if (point < 0 || linked_[std::size_t(from)]) continue;
+      linked_[std::size_t(from)] = 1;
+      links_.emplace_back(from, point);
     }
+  }
   linked_keyframe_id_ = keyframe_id_;
   T_WK_ = T_WC;
   keyframe_id_ = next_keyframe_id_++;

@@ -111,6 +111,8 @@ class RgbdOdometry {
   std::vector<int> match_keypoint_, match_point_;  // per match: keypoint of this frame, keyframe point
   std::vector<int> point_of_keypoint_;             // keypoint -> keyframe point index (-1: no depth)
   std::vector<std::pair<int, int>> links_;
+  std::vector<std::uint8_t> linked_;  // scratch: previous points already linked
+  std::size_t kf_points_prev_ = 0;
   std::uint64_t linked_keyframe_id_ = 0;
 };
 

@@ -1,5 +1,6 @@
 #include "fa/slam/rgbd_slam.hpp"
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <stdexcept>
@@ -61,7 +62,7 @@ struct ReprojectionDepthError {
 
 RgbdSlam::RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam,
                    const BundleAdjustmentConfig& ba)
-    : cfg_(loop), cam_(cam), odometry_(odometry, cam), ba_(ba) {
+    : ba_(ba), cfg_(loop), cam_(cam), odometry_(odometry, cam) {
   cfg_.validate();
   ba_.validate();
   K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
@@ -127,10 +128,15 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
     p.q[0] = q.x(), p.q[1] = q.y(), p.q[2] = q.z(), p.q[3] = q.w();
     for (int k = 0; k < 3; ++k) p.t[k] = T.translation()[k];
   }
-  std::map<int, int> seen;  // landmark -> observations in the window
-  for (std::uint64_t id : window_)
+  std::map<int, int> seen;  // landmark -> keyframes of the window that observe it
+  for (std::uint64_t id : window_) {
+    std::vector<int> here;
     for (int l : landmark_of_.at(id))
-      if (l >= 0) ++seen[l];
+      if (l >= 0) here.push_back(l);
+    std::sort(here.begin(), here.end());
+    here.erase(std::unique(here.begin(), here.end()), here.end());
+    for (int l : here) ++seen[l];
+  }
   std::map<int, std::array<double, 3>> X;  // landmark -> position in W, from its oldest observation in the window
   ceres::Problem::Options po;
   po.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
