@@ -1,6 +1,8 @@
 // RGB-D SLAM with loop closure on a synthetic sequence that comes back on itself.
 #include "fa/slam/rgbd_slam.hpp"
 
+#include <memory>
+
 #include <gtest/gtest.h>
 
 #include "fa/dataset/dataset.hpp"
@@ -51,12 +53,21 @@ SlamRun runThereAndBack(const dataset::Dataset& ds, std::size_t n, bool loop_clo
   return run;
 }
 
+// 35 frames of the demo building at 640x480, 30 fps (a handheld camera's rate), written once
+// for the tests of this file.
+const dataset::Dataset& handheldSequence() {
+  static TempDir dir("slamseq");
+  static const std::unique_ptr<dataset::Dataset> ds = [] {
+    auto cfg = sim::test::smallScene(640, 480, 35, 5);
+    cfg.fps = 30;
+    sim::writeSyntheticDataset(cfg, dir / "scene", false);
+    return dataset::openDataset(dir / "scene");
+  }();
+  return *ds;
+}
+
 TEST(RgbdSlam, LoopClosureOnTheWayBackReducesTheError) {
-  TempDir dir("slamloop");
-  auto cfg = sim::test::smallScene(640, 480, 35, 5);
-  cfg.fps = 30;
-  sim::writeSyntheticDataset(cfg, dir / "scene", false);
-  const auto ds = dataset::openDataset(dir / "scene");
+  const auto* ds = &handheldSequence();
   const SlamRun with = runThereAndBack(*ds, ds->size(), true), without = runThereAndBack(*ds, ds->size(), false);
   std::printf("there and back, %zu frames, path %.2f m: with %zu loop closures (%zu keyframe poses published) ATE %.4f m, "
               "return error %.4f m; without ATE %.4f m, return error %.4f m\n",
@@ -78,11 +89,7 @@ TEST(RgbdSlam, LoopClosureOnTheWayBackReducesTheError) {
 // The local bundle adjustment (reprojection and depth residuals over the newest keyframes)
 // against odometry alone, on the way out only (no loop to close).
 TEST(RgbdSlam, LocalBundleAdjustmentReducesDrift) {
-  TempDir dir("slamba");
-  auto cfg = sim::test::smallScene(640, 480, 35, 5);
-  cfg.fps = 30;
-  sim::writeSyntheticDataset(cfg, dir / "scene", false);
-  const auto ds = dataset::openDataset(dir / "scene");
+  const auto* ds = &handheldSequence();
   const SlamRun with = runThereAndBack(*ds, ds->size(), false, true, false);
   const SlamRun without = runThereAndBack(*ds, ds->size(), false, false, false);
   std::printf("way out, %zu frames, path %.2f m: ATE %.4f m with bundle adjustment (%zu keyframe updates), %.4f m without\n",
