@@ -39,29 +39,30 @@ struct RelativePoseError {
   }
 };
 
-Transform toTransform(const double* q, const double* t) {
-  Eigen::Quaterniond qq(q[3], q[0], q[1], q[2]);
-  return makeTransform(qq.normalized().toRotationMatrix(), Vec3(t[0], t[1], t[2]));
+}  // namespace
+
+void toParameters(const Transform& T, double* q, double* t) {
+  const Eigen::Quaterniond qq(T.linear());
+  q[0] = qq.x(), q[1] = qq.y(), q[2] = qq.z(), q[3] = qq.w();
+  for (int k = 0; k < 3; ++k) t[k] = T.translation()[k];
 }
 
-}  // namespace
+Transform fromParameters(const double* q, const double* t) {
+  const Eigen::Quaterniond qq(q[3], q[0], q[1], q[2]);
+  return makeTransform(qq.normalized().toRotationMatrix(), Vec3(t[0], t[1], t[2]));
+}
 
 void PoseGraph::addNode(std::uint64_t id, const Transform& T_WK) {
   if (nodes_.count(id)) throw std::invalid_argument(fmt::format("PoseGraph::addNode: keyframe {} exists", id));
   Node n;
-  const Eigen::Quaterniond q(T_WK.linear());
-  n.q[0] = q.x(), n.q[1] = q.y(), n.q[2] = q.z(), n.q[3] = q.w();
-  for (int k = 0; k < 3; ++k) n.t[k] = T_WK.translation()[k];
+  toParameters(T_WK, n.q, n.t);
   nodes_.emplace(id, n);
 }
 
 void PoseGraph::setPose(std::uint64_t id, const Transform& T_WK) {
   const auto it = nodes_.find(id);
   if (it == nodes_.end()) throw std::invalid_argument(fmt::format("PoseGraph::setPose: keyframe {} is not in the graph", id));
-  const Eigen::Quaterniond q(T_WK.linear());
-  Node& n = it->second;
-  n.q[0] = q.x(), n.q[1] = q.y(), n.q[2] = q.z(), n.q[3] = q.w();
-  for (int k = 0; k < 3; ++k) n.t[k] = T_WK.translation()[k];
+  toParameters(T_WK, it->second.q, it->second.t);
 }
 
 bool PoseGraph::setOdometryMeasurement(std::uint64_t from, std::uint64_t to, const Transform& T_from_to) {
@@ -121,12 +122,12 @@ PoseGraphSummary PoseGraph::optimise(int max_iterations) {
 Transform PoseGraph::pose(std::uint64_t id) const {
   const auto it = nodes_.find(id);
   if (it == nodes_.end()) throw std::invalid_argument(fmt::format("PoseGraph::pose: keyframe {} is not in the graph", id));
-  return toTransform(it->second.q, it->second.t);
+  return fromParameters(it->second.q, it->second.t);
 }
 
 std::map<std::uint64_t, Transform> PoseGraph::poses() const {
   std::map<std::uint64_t, Transform> out;
-  for (const auto& [id, n] : nodes_) out.emplace(id, toTransform(n.q, n.t));
+  for (const auto& [id, n] : nodes_) out.emplace(id, fromParameters(n.q, n.t));
   return out;
 }
 

@@ -15,6 +15,11 @@
 
 namespace fa::slam {
 
+/// A pose as Ceres' parameter blocks: Eigen quaternion coefficients (x, y, z, w) and a
+/// translation, and back (the quaternion normalised).
+void toParameters(const Transform& T, double* q, double* t);
+Transform fromParameters(const double* q, const double* t);
+
 struct PoseGraphEdge {
   std::uint64_t from = 0, to = 0;
   Transform T_from_to = Transform::Identity();  ///< measured T_KfromKto

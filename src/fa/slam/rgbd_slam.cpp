@@ -122,11 +122,8 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   };
   std::map<std::uint64_t, Pose> poses;
   for (std::uint64_t id : window_) {
-    const Transform T = graph_.pose(id);
-    const Eigen::Quaterniond q(T.linear());
     Pose& p = poses[id];
-    p.q[0] = q.x(), p.q[1] = q.y(), p.q[2] = q.z(), p.q[3] = q.w();
-    for (int k = 0; k < 3; ++k) p.t[k] = T.translation()[k];
+    toParameters(graph_.pose(id), p.q, p.t);
   }
   std::map<int, int> seen;  // landmark -> keyframes of the window that observe it
   for (std::uint64_t id : window_) {
@@ -182,8 +179,7 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   if (!summary.IsSolutionUsable()) return moved;
   for (auto& [id, p] : poses) {
     if (id == window_.front() || !problem.HasParameterBlock(p.q)) continue;
-    const Transform T = makeTransform(Eigen::Quaterniond(p.q[3], p.q[0], p.q[1], p.q[2]).normalized().toRotationMatrix(),
-                                      Vec3(p.t[0], p.t[1], p.t[2]));
+    const Transform T = fromParameters(p.q, p.t);
     graph_.setPose(id, T);
     moved.emplace(id, T);
   }
