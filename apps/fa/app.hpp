@@ -10,7 +10,9 @@
 #include "fa/dataset/dataset.hpp"
 #include "fa/map/map_config.hpp"
 #include "fa/pipeline/map_builder.hpp"
+#include "fa/query/query.hpp"
 #include "fa/sim/sim_config.hpp"
+#include "fa/pipeline/dataset_slam.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
 #include "fa/slam/rgbd_slam.hpp"
 #include "fa/slam/stereo_depth.hpp"
@@ -29,6 +31,7 @@ struct Settings {
   slam::BundleAdjustmentConfig ba;
   slam::StereoDepthConfig stereo;
   submap::SubmapConfig submap;
+  query::QueryConfig query;
   ConfigSchema schema;
 
   Settings() {
@@ -48,6 +51,7 @@ struct Settings {
     schema.section("ba", ba);
     schema.section("stereo", stereo);
     schema.section("submap", submap);
+    schema.section("query", query);
   }
   Settings(const Settings&) = delete;
 };
@@ -64,6 +68,8 @@ void addConfigOptions(CLI::App* cmd, ConfigOptions& opts);
 /// every --config file, every --set override. Prints the effective configuration to stderr
 /// unless quiet. Throws fa::InputError on a bad file or key.
 void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& preset);
+/// The SLAM's sections of the settings.
+inline pipeline::SlamSettings slamSettings(const Settings& s) { return {s.slam, s.loop, s.ba, s.stereo}; }
 
 /// The folder of the shipped YAML presets (config/ of the source tree).
 std::filesystem::path configDir();

@@ -57,7 +57,7 @@ void runBenchSubmaps(Settings& s, const BenchSubmapsOptions& o) {
   pipeline::SubmapAblationOptions opt;
   opt.max_frames = o.frames;
   opt.progress = !o.config.quiet;
-  const auto r = pipeline::runSubmapAblation(*ds, s.map, s.submap, s.slam, s.loop, opt, s.ba);
+  const auto r = pipeline::runSubmapAblation(*ds, s.map, s.submap, slamSettings(s), opt);
   std::fputs(r.toMarkdown().c_str(), stdout);
   if (!o.json.empty()) {
     writeFileAtomic(o.json, r.toJson().dump(2) + "\n");

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <memory>
 #include <fstream>
 
 
@@ -13,7 +14,8 @@
 #include "fa/core/error.hpp"
 #include "fa/core/progress.hpp"
 #include "fa/eval/trajectory_eval.hpp"
-#include "fa/slam/rgbd_slam.hpp"
+#include "fa/dataset/trajectory_io.hpp"
+#include "fa/pipeline/dataset_slam.hpp"
 #include "fa/map/mesher.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/viz/mesh_render.hpp"
@@ -34,37 +36,29 @@ struct MeshOptions {
   std::string map, out, png;
 };
 
-/// Poses from the RGB-D SLAM (odometry, keyframe pose graph, loop closure), run over the
-/// frames first: each frame gets its pose in the final, optimised trajectory. Frames where
-/// tracking was lost get none (they are left out of the map and counted as frames without a
-/// pose).
-std::vector<std::optional<Transform>> slamPoses(const dataset::Dataset& ds, Settings& s, std::size_t max_frames,
-                                                std::size_t every, bool quiet) {
-  if (s.slam.input != "rgbd")
-    throw InputError(ds.root(), "fa map --poses slam uses the dataset's depth: slam.input=" + s.slam.input +
-                                    " is supported by fa slam only (write its trajectory, then fa map --poses FILE)");
-  slam::RgbdSlam slam(s.slam, s.loop, ds.camera(), s.ba);
+/// --poses slam-final: the SLAM runs over the frames first; each frame gets its pose in the
+/// final, optimised trajectory (offline: the best single map). Frames where tracking was lost
+/// get none (they are left out of the map and counted as frames without a pose).
+std::vector<std::optional<Transform>> finalSlamPoses(const dataset::Dataset& ds, pipeline::DatasetSlam& run, std::size_t max_frames,
+                                                     std::size_t every, bool quiet) {
   std::vector<std::optional<Transform>> poses(ds.size());
-  std::size_t total = (ds.size() + every - 1) / every, lost = 0;
+  std::size_t total = (ds.size() + every - 1) / every;
   if (max_frames) total = std::min(total, max_frames);
   Progress bar("slam", total);
   RgbdFrame frame;
   std::vector<bool> tracked;
   for (std::size_t k = 0; k < total; ++k) {
     ds.load(k * every, frame);
-    const auto r = slam.track(frame.colour, frame.depth);
+    const auto r = run.track(k * every, frame);
     tracked.push_back(r.odometry.tracked);
-    lost += !r.odometry.tracked;
     for (const auto& lc : r.loops)
       if (!quiet) bar.note(fmt::format("loop closure: keyframe {} -> {} ({} inliers)", lc.from, lc.to, lc.inliers));
     if (!quiet) bar.update(k + 1);
   }
   if (!quiet) bar.finish();
-  const auto T = slam.trajectory();
+  const auto T = run.slam().trajectory();
   for (std::size_t k = 0; k < total; ++k)
     if (tracked[k]) poses[k * every] = T[k];
-  std::fprintf(stderr, "slam: %zu keyframes, %zu loop closures, %zu of %zu frames lost (left out of the map)\n", slam.keyframes(),
-               slam.loops().size(), lost, total);
   return poses;
 }
 
@@ -102,8 +96,34 @@ void runMap(Settings& s, const MapOptions& o) {
   if (!o.format.empty()) s.dataset.format = o.format;
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
   pipeline::MapBuildOptions opts;
-  if (o.poses == "slam") {
-    opts.poses = slamPoses(*ds, s, o.frames, o.every, o.cfg.quiet);
+  const bool live_slam = o.poses == "slam", final_slam = o.poses == "slam-final";
+  std::unique_ptr<pipeline::DatasetSlam> slam;
+  std::vector<std::size_t> slam_indices;  // dataset index of each frame the SLAM saw
+  if (live_slam || final_slam) {
+    if (s.semantic.pipeline.mode == "online") throw InputError(o.dataset, "--poses slam runs sequentially: drop pipeline.mode=online");
+    slam = std::make_unique<pipeline::DatasetSlam>(*ds, slamSettings(s));
+  }
+  if (live_slam) {
+    // Live: every frame is integrated with its pose at that moment into the submap of its
+    // keyframe; keyframe poses the SLAM corrects later move their submaps (system.md step 2).
+    opts.submap = s.submap;
+    opts.pose_source = [&](std::size_t i, const RgbdFrame& frame) {
+      const slam::SlamResult r = slam->track(i, frame);
+      slam_indices.push_back(i);
+      pipeline::FramePose p;
+      if (r.odometry.tracked) p.T_WC = r.T_WC;  // a lost frame is not absorbed into the map
+      p.keyframe_id = r.keyframe_id;
+      p.T_WK = r.T_WK;
+      p.updated = r.updated;
+      for (const auto& lc : r.loops)
+        if (!o.cfg.quiet)
+          std::fprintf(stderr, "\nloop closure: keyframe %llu -> %llu (%d inliers), %zu keyframes moved\n", (unsigned long long)lc.from,
+                       (unsigned long long)lc.to, lc.inliers, r.updated.size());
+      return p;
+    };
+  } else if (final_slam) {
+    opts.poses = finalSlamPoses(*ds, *slam, o.frames, o.every, o.cfg.quiet);
+    for (std::size_t k = 0; k < slam->stats().frames; ++k) slam_indices.push_back(k * std::max<std::size_t>(1, o.every));
   } else if (o.poses != "gt") {
     opts.poses = filePoses(*ds, o.poses);
   }
@@ -119,17 +139,54 @@ void runMap(Settings& s, const MapOptions& o) {
   if (o.no_overseg) s.semantic.tracking.prefer_smallest = false;
   opts.dense_baseline = o.dense;
   opts.dense.pixel_stride = o.dense_stride;
-  std::fprintf(stderr, "segmenter %s, encoder %s\n", opts.segmenter.c_str(), opts.encoder.c_str());
+  std::fprintf(stderr, "segmenter %s, encoder %s, poses %s%s\n", opts.segmenter.c_str(), opts.encoder.c_str(), o.poses.c_str(),
+               live_slam ? (s.submap.enabled ? " (live, submaps)" : " (live, monolithic: submap.enabled=false)") : "");
   const auto r = pipeline::buildMap(*ds, s.map, opts, s.semantic);
-  const auto o2 = pipeline::writeMapOutputs(r, *ds, o.out);
+  nlohmann::json extra;
+  extra["poses"] = o.poses;
+  if (slam) {
+    // The SLAM's costs, its final trajectory beside the map, and where the dataset has
+    // ground-truth poses the Sim(3) that aligns the map to them (fa eval applies it).
+    extra["slam"] = slam->stats().toJson(false);
+    extra["slam"]["input"] = s.slam.input;
+    const auto T = slam->slam().trajectory();
+    std::vector<dataset::StampedPose> traj;
+    std::vector<Transform> est, gt;
+    for (std::size_t k = 0; k < T.size() && k < slam_indices.size(); ++k) {
+      const std::size_t i = slam_indices[k];
+      traj.push_back({ds->timestamp(i), T[k]});
+      if (const auto p = ds->pose(i)) est.push_back(T[k]), gt.push_back(*p);
+    }
+    std::filesystem::create_directories(o.out);
+    dataset::writeTumTrajectory(std::filesystem::path(o.out) / "trajectory.txt", traj);
+    if (est.size() >= 3) {
+      const Eigen::Matrix4d S = eval::alignSim3WithAxes(est, gt);
+      extra["S_gt_W"] = std::vector<double>(S.data(), S.data() + 16);  // column-major 4x4
+      eval::Trajectory e, g;
+      e.T_WC = est, g.T_WC = gt;
+      const auto err = eval::evaluateTrajectory(e, g);
+      extra["slam"]["ate_rmse_m"] = err.ate_rmse_m;
+      extra["slam"]["path_length_m"] = err.path_length_m;
+    }
+  }
+  const auto o2 = pipeline::writeMapOutputs(r, *ds, o.out, extra);
+  const bool as_submaps = r.keyframe_anchored;
   std::printf("%s", fmt::format("mapped {} frames of {} ({}x{}), voxel {} m, range {} m, {} thread(s)\n"
-                                "  integration median {:.1f} ms per frame; {} blocks, {:.2f} MiB\n"
+                                "  integration median {:.1f} ms per frame; {} submap(s), {} blocks, {:.2f} MiB\n"
                                 "  mesh {} vertices, {} triangles; ray-cast view {:.1f} ms; {} segments\n"
-                                "  wrote {}/map.famap, segments.fasegs, mesh.ply, mesh.png, render.png, map.json\n",
+                                "  wrote {}/{}, mesh.ply, mesh.png, render.png, map.json{}\n",
                                 r.frames, o.dataset, ds->camera().width, ds->camera().height, s.map.voxel_size,
-                                s.map.far_plane, s.map.threads, o2.integrate_ms_median, r.map.blockCount(),
-                                r.map.memoryBytes() / 1048576.0, o2.mesh_vertices, o2.mesh_triangles, o2.render_ms, r.segments.size(), o.out)
+                                s.map.far_plane, s.map.threads, o2.integrate_ms_median, r.submaps.size(), r.submaps.blockCount(),
+                                r.submaps.mapBytes() / 1048576.0, o2.mesh_vertices, o2.mesh_triangles, o2.render_ms,
+                                r.submaps.segmentCount(), o.out,
+                                as_submaps ? "submaps.json, submaps/" : "map.famap, segments.fasegs", slam ? ", trajectory.txt" : "")
                         .c_str());
+  if (slam) {
+    std::printf("  slam (input %s): %s\n", s.slam.input.c_str(), slam->stats().summary().c_str());
+    if (extra["slam"].contains("ate_rmse_m"))
+      std::printf("  slam ATE %.3f m over %.1f m against the dataset's poses; %zu submap pose updates\n",
+                  extra["slam"]["ate_rmse_m"].get<double>(), extra["slam"]["path_length_m"].get<double>(), r.pose_updates);
+  }
   if (s.semantic.pipeline.mode == "online")
     std::printf("%s", fmt::format("  online: {} frames with segments (median latency {:.0f} ms), {} depth only, {} not integrated\n",
                                   r.frames_semantic,
@@ -139,7 +196,7 @@ void runMap(Settings& s, const MapOptions& o) {
                           .c_str());
   if (r.dense)
     std::printf("%s", fmt::format("  dense per-voxel baseline: {} voxels with features, {:.1f} MiB (segment features: {:.2f} MiB)\n",
-                                  r.dense->size(), r.dense->memoryBytes() / 1048576.0, r.segments.featureBytes() / 1048576.0)
+                                  r.dense->size(), r.dense->memoryBytes() / 1048576.0, r.segments().featureBytes() / 1048576.0)
                           .c_str());
 }
 
@@ -151,7 +208,8 @@ void registerMap(CLI::App& app, Settings& s) {
   cmd->add_option("dataset", o->dataset, "dataset folder")->required();
   cmd->add_option("--out", o->out, "output folder")->required();
   cmd->add_option("--format", o->format, "force the dataset format");
-  cmd->add_option("--poses", o->poses, "pose source: gt (the dataset's), slam (the RGB-D odometry frontend) or a TUM / Replica trajectory file")
+  cmd->add_option("--poses", o->poses, "pose source: gt (the dataset's); slam (live SLAM: submaps anchored to keyframes, moved by loop closures); "
+                  "slam-final (SLAM first, one map from its final trajectory); or a TUM / Replica trajectory file")
       ->capture_default_str();
   cmd->add_option("--frames", o->frames, "at most this many frames (0 = all)");
   cmd->add_option("--every", o->every, "use every n-th frame")->capture_default_str();
@@ -169,26 +227,16 @@ void registerMap(CLI::App& app, Settings& s) {
 
   auto m = std::make_shared<MeshOptions>();
   auto* mesh = app.add_subcommand("mesh", "re-export the mesh of a saved map (PLY, optionally a PNG picture)");
-  mesh->add_option("map", m->map, "map file written by fa map (map.famap)")->required();
+  mesh->add_option("map", m->map, "map folder written by fa map (or its map.famap)")->required();
   mesh->add_option("--out", m->out, "output PLY file")->required();
   mesh->add_option("--png", m->png, "also write a picture of the mesh (up direction from map.json beside the map)");
   mesh->callback([m] {
-    const auto map = map::OccupancyMap::load(m->map);
-    const auto mesh = map::extractMesh(map);
+    const auto loaded = pipeline::loadMapFolder(m->map);
+    const auto mesh = loaded.submaps.mesh();  // every submap at its pose, in W
     map::writeMeshPly(mesh, m->out);
-    if (!m->png.empty()) {
-      // The world's up direction: from the map.json that fa map wrote beside the map, else z.
-      Vec3 up = Vec3::UnitZ();
-      const auto info = std::filesystem::path(m->map).parent_path() / "map.json";
-      if (std::filesystem::exists(info)) {
-        std::ifstream in(info);
-        const auto j = nlohmann::json::parse(in, nullptr, false);
-        if (!j.is_discarded() && j.contains("up_K") && j["up_K"].size() == 3)
-          up = Vec3(j["up_K"][0].get<double>(), j["up_K"][1].get<double>(), j["up_K"][2].get<double>());
-      }
-      viz::writeMeshOverviewPng(mesh, up, m->png);
-    }
-    std::printf("wrote %s: %zu vertices, %zu triangles\n", m->out.c_str(), mesh.vertices_K.size(), mesh.triangles.size());
+    if (!m->png.empty()) viz::writeMeshOverviewPng(mesh, loaded.up_W, m->png);
+    std::printf("wrote %s: %zu vertices, %zu triangles (%zu submap(s))\n", m->out.c_str(), mesh.vertices_K.size(), mesh.triangles.size(),
+                loaded.submaps.size());
   });
 }
 

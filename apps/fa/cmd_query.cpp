@@ -1,5 +1,6 @@
 // fa query MAP "text": the segments that best match a natural-language query.
 // fa eval MAP --gt DATASET: 3-D semantic accuracy under either published protocol.
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 
@@ -34,50 +35,60 @@ std::vector<std::string> queryTemplates(const std::string& which) {
   throw InputError("--templates " + which, "expected imagenet (CLIP's 80), photo (\"a photo of a {}.\") or none");
 }
 
-nlohmann::json hitJson(const query::Hit& h) {
+nlohmann::json hitJson(const query::SubmapHit& h, const submap::SubmapManager& submaps) {
+  const auto& seg = h.hit.segment;
   nlohmann::json j;
-  j["segment"] = h.segment.id;
-  j["score"] = h.score;
-  j["voxels"] = h.segment.voxels;
-  j["centroid"] = {h.segment.centroid_K.x(), h.segment.centroid_K.y(), h.segment.centroid_K.z()};
-  if (!h.segment.box_K.isEmpty()) {
-    j["bbox_min"] = {h.segment.box_K.min().x(), h.segment.box_K.min().y(), h.segment.box_K.min().z()};
-    j["bbox_max"] = {h.segment.box_K.max().x(), h.segment.box_K.max().y(), h.segment.box_K.max().z()};
+  j["segment"] = seg.id;
+  j["score"] = h.hit.score;
+  j["voxels"] = seg.voxels;
+  j["centroid"] = {h.centroid_W.x(), h.centroid_W.y(), h.centroid_W.z()};  // W
+  if (!h.box_W.isEmpty()) {
+    j["bbox_min"] = {h.box_W.min().x(), h.box_W.min().y(), h.box_W.min().z()};
+    j["bbox_max"] = {h.box_W.max().x(), h.box_W.max().y(), h.box_W.max().z()};
   }
-  j["pixels"] = h.segment.pixels;
+  j["pixels"] = seg.pixels;
+  j["submap"] = h.submap;
+  j["keyframe_id"] = submaps.submap(h.submap).keyframe_id;
+  nlohmann::json merged = nlohmann::json::array();
+  for (const auto& [sm, id] : h.merged) merged.push_back({{"submap", sm}, {"segment", id}});
+  j["merged"] = merged;
   return j;
 }
 
 void runQuery(Settings& s, const QueryOptions& o) {
   resolveConfig(s, o.cfg, "");
+  s.query.validate();
   const auto m = pipeline::loadMapFolder(o.map);
-  if (m.segments.dim() == 0)
+  if (m.submaps.featureDim() == 0)
     throw InputError(o.map, "this map has no features (it was built with --encoder none): nothing to query");
   auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
   const auto q = query::embedQuery(*text, o.text, queryTemplates(o.templates));
-  const auto act = query::activations(m.segments, q);
-  const auto hits = query::topK(m.segments, act, o.top);
+  const auto act = query::activations(m.submaps, q);
+  const auto hits = query::searchSubmaps(m.submaps, act, o.top, s.query);
   nlohmann::json j;
   j["text"] = o.text;
   j["map"] = o.map;
   j["templates"] = o.templates;
-  for (const auto& h : hits) j["top"].push_back(hitJson(h));
+  j["submaps"] = m.submaps.size();
+  j["top"] = nlohmann::json::array();
+  for (const auto& h : hits) j["top"].push_back(hitJson(h, m.submaps));
   if (!o.png.empty() || !o.ply.empty()) {
-    const auto mesh = query::activationMesh(map::extractMesh(m.map), m.segments, act);
+    const auto mesh = query::activationMesh(m.submaps, act);
     if (!o.ply.empty()) map::writeMeshPly(mesh, o.ply);
-    if (!o.png.empty()) viz::writeMeshOverviewPng(mesh, m.up_K, o.png);
+    if (!o.png.empty()) viz::writeMeshOverviewPng(mesh, m.up_W, o.png);
   }
   if (!o.json_file.empty()) writeFileAtomic(o.json_file, j.dump(2) + "\n");
   if (o.json) {
     std::printf("%s\n", j.dump(2).c_str());
     return;
   }
-  std::printf("query \"%s\": %zu of %zu segments shown\n", o.text.c_str(), hits.size(), m.segments.size());
-  std::printf("  rank  segment   score  voxels  centroid (m)\n");
+  std::printf("query \"%s\": %zu of %zu segments in %zu submap(s) shown\n", o.text.c_str(), hits.size(), m.submaps.segmentCount(),
+              m.submaps.size());
+  std::printf("  rank  segment  submap   score  voxels  centroid in W (m)      merged\n");
   for (std::size_t k = 0; k < hits.size(); ++k) {
     const auto& h = hits[k];
-    std::printf("  %4zu  %7u  %6.3f  %6u  (%.2f, %.2f, %.2f)\n", k + 1, h.segment.id, h.score, h.segment.voxels,
-                h.segment.centroid_K.x(), h.segment.centroid_K.y(), h.segment.centroid_K.z());
+    std::printf("  %4zu  %7u  %6zu  %6.3f  %6u  (%5.2f, %5.2f, %5.2f)  %zu\n", k + 1, h.hit.segment.id, h.submap, h.hit.score,
+                h.hit.segment.voxels, h.centroid_W.x(), h.centroid_W.y(), h.centroid_W.z(), h.merged.size());
   }
   if (!o.png.empty()) std::printf("  activation picture: %s\n", o.png.c_str());
   if (!o.ply.empty()) std::printf("  activation mesh: %s\n", o.ply.c_str());
@@ -93,14 +104,18 @@ void runEval(Settings& s, const EvalOptions& o) {
   if (o.protocol != "findanything" && o.protocol != "rayfronts")
     throw InputError("--protocol " + o.protocol, "expected findanything or rayfronts");
   const auto m = pipeline::loadMapFolder(o.map);
-  if (m.segments.dim() == 0) throw InputError(o.map, "this map has no features (built with --encoder none)");
-  const auto gt = eval::datasetGroundTruth(o.gt, m.map.voxelSize());
+  if (m.submaps.featureDim() == 0) throw InputError(o.map, "this map has no features (built with --encoder none)");
+  const auto gt = eval::datasetGroundTruth(o.gt, m.submaps.mapConfig().voxel_size);
   auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
   eval::MapEvalOptions opt;
   opt.protocol = o.protocol;
   opt.prompt = o.prompt;
   const auto ct = eval::classText(gt, *text, opt);
-  const auto ev = eval::evaluateSegmentMap(m.map, m.segments, gt, ct, opt, o.gt);
+  // A SLAM map is aligned to the ground truth with the Sim(3) fitted when it was built.
+  const Eigen::Matrix4d S_gt_W = m.S_gt_W.value_or(Eigen::Matrix4d::Identity());
+  if (m.S_gt_W && !o.cfg.quiet) std::fprintf(stderr, "aligned to the ground truth with map.json's S_gt_W (scale %.4f)\n",
+                                               std::cbrt(S_gt_W.topLeftCorner<3, 3>().determinant()));
+  const auto ev = eval::evaluateSubmaps(m.submaps, S_gt_W, gt, ct, opt, o.gt);
   const auto& res = ev.result;
   std::printf("%s", fmt::format("protocol {}: mAcc {:.2f}, f-mIoU {:.2f}, mIoU {:.2f}, acc {:.2f} ({} {} counted; "
                                 "{} predicted points, {} without a segment left out)\n",

@@ -2,8 +2,10 @@
 
 #include <cmath>
 #include <stdexcept>
+#include <unordered_set>
 
 #include "fa/core/error.hpp"
+#include "fa/core/voxel_key.hpp"
 #include "fa/dataset/dataset.hpp"
 #include "fa/map/mesher.hpp"
 
@@ -42,41 +44,90 @@ nlohmann::json MapEvalResult::toJson() const {
   return j;
 }
 
+namespace {
+
+/// One map to score: its octree, its segment table and the similarity from its frame K to
+/// the ground truth's (point_gt = S_gt_K point_K).
+struct MapPart {
+  const map::OccupancyMap* map = nullptr;
+  const features::SegmentTable* table = nullptr;
+  Eigen::Matrix4d S_gt_K = Eigen::Matrix4d::Identity();
+};
+
+/// Every part's points in the ground truth's frame, labelled by the row of their segment in
+/// the parts' stacked feature matrix. Under rayfronts, a voxel (of the ground-truth frame's
+/// grid) seen by several parts is counted once, for the first part.
+MapEvalResult evaluateParts(const std::vector<MapPart>& parts, const LabelledPoints& gt, const FeatureMatrix& class_text,
+                            const MapEvalOptions& opt, const std::string& scene) {
+  if (parts.empty() || parts.front().table->dim() == 0)
+    throw std::invalid_argument("the map has no features (built with --encoder none): nothing to evaluate");
+  SegmentedPoints pred;
+  MapEvalResult out;
+  Eigen::Index rows = 0;
+  for (const auto& p : parts) rows += Eigen::Index(p.table->size());
+  pred.segment_features = FeatureMatrix::Zero(rows, parts.front().table->dim());
+  std::unordered_set<std::uint64_t> seen;
+  const double v = parts.front().map->voxelSize();
+  Eigen::Index offset = 0;
+  for (const auto& part : parts) {
+    const auto& table = *part.table;
+    if (table.size()) pred.segment_features.middleRows(offset, Eigen::Index(table.size())) = table.featureMatrix();
+    const Eigen::Matrix4f S = part.S_gt_K.cast<float>();
+    auto add = [&](const Eigen::Vector3f& p_K, std::int32_t row) {
+      if (row < 0) {
+        ++out.unlabelled;
+        return;
+      }
+      pred.xyz.push_back((S * p_K.homogeneous()).head<3>());
+      pred.segment.push_back(row + std::int32_t(offset));
+      ++out.predicted;
+    };
+    auto rowOf = [&](std::uint32_t id) -> std::int32_t {
+      if (id == map::kNoId || id == map::kNotMapped) return -1;
+      const int r = table.row(id);
+      return r < 0 || table.segments()[std::size_t(r)].pixels <= 0 ? -1 : r;
+    };
+    if (opt.protocol == "findanything") {
+      const auto mesh = map::extractMesh(*part.map);
+      for (std::size_t i = 0; i < mesh.vertices_K.size(); ++i) add(mesh.vertices_K[i], rowOf(mesh.segments[i]));
+    } else {
+      // Every finest voxel of a coarse cell is a predicted voxel.
+      part.map->forEachOccupiedCell([&](const Vec3& lo, double edge, const map::VoxelData& d) {
+        const int e = int(std::lround(edge / v));
+        for (int k = 0; k < e * e * e; ++k) {
+          const Eigen::Vector3f c_K = ((lo + (Vec3(k % e, (k / e) % e, k / (e * e)) + Vec3::Constant(0.5)) * v)).cast<float>();
+          if (parts.size() > 1) {
+            const Eigen::Vector3f c_gt = (S * c_K.homogeneous()).head<3>();
+            const Eigen::Vector3i key((c_gt / float(v)).array().floor().cast<int>());
+            if (!seen.insert(packVoxelKey(key)).second) continue;
+          }
+          add(c_K, rowOf(d.segment));
+        }
+      });
+    }
+    offset += Eigen::Index(table.size());
+  }
+  out.result = run(pred, gt, class_text, opt, v, scene);
+  return out;
+}
+
+}  // namespace
+
 MapEvalResult evaluateSegmentMap(const map::OccupancyMap& map, const features::SegmentTable& table,
                                  const LabelledPoints& gt, const FeatureMatrix& class_text, const MapEvalOptions& opt,
                                  const std::string& scene) {
-  if (table.dim() == 0) throw std::invalid_argument("the map has no features (built with --encoder none): nothing to evaluate");
-  SegmentedPoints pred;
-  MapEvalResult out;
-  pred.segment_features = table.featureMatrix();
-  auto add = [&](const Eigen::Vector3f& p, std::int32_t row) {
-    if (row < 0) {
-      ++out.unlabelled;
-      return;
-    }
-    pred.xyz.push_back(p);
-    pred.segment.push_back(row);
-    ++out.predicted;
-  };
-  auto rowOf = [&](std::uint32_t id) -> std::int32_t {
-    if (id == map::kNoId || id == map::kNotMapped) return -1;
-    const int r = table.row(id);
-    return r < 0 || table.segments()[std::size_t(r)].pixels <= 0 ? -1 : r;
-  };
-  if (opt.protocol == "findanything") {
-    const auto mesh = map::extractMesh(map);
-    for (std::size_t i = 0; i < mesh.vertices_K.size(); ++i) add(mesh.vertices_K[i], rowOf(mesh.segments[i]));
-  } else {
-    // Every finest voxel of a coarse cell is a predicted voxel.
-    const double v = map.voxelSize();
-    map.forEachOccupiedCell([&](const Vec3& lo, double edge, const map::VoxelData& d) {
-      const int e = int(std::lround(edge / v));
-      for (int k = 0; k < e * e * e; ++k)
-        add((lo + (Vec3(k % e, (k / e) % e, k / (e * e)) + Vec3::Constant(0.5)) * v).cast<float>(), rowOf(d.segment));
-    });
+  return evaluateParts({MapPart{&map, &table}}, gt, class_text, opt, scene);
+}
+
+MapEvalResult evaluateSubmaps(const submap::SubmapManager& submaps, const Eigen::Matrix4d& S_gt_W, const LabelledPoints& gt,
+                              const FeatureMatrix& class_text, const MapEvalOptions& opt, const std::string& scene) {
+  if (submaps.empty()) throw std::invalid_argument("the map has no submaps: nothing to evaluate");
+  std::vector<MapPart> parts;
+  for (std::size_t i = 0; i < submaps.size(); ++i) {
+    const auto& s = submaps.submap(i);
+    parts.push_back({&s.map, &s.segments, S_gt_W * s.T_WK.matrix()});
   }
-  out.result = run(pred, gt, class_text, opt, map.voxelSize(), scene);
-  return out;
+  return evaluateParts(parts, gt, class_text, opt, scene);
 }
 
 MapEvalResult evaluateDenseMap(const features::DenseFeatureMap& dense, const map::OccupancyMap& map,

@@ -19,6 +19,7 @@
 #include "fa/features/encoder.hpp"
 #include "fa/features/segment_table.hpp"
 #include "fa/map/occupancy_map.hpp"
+#include "fa/submap/submap_manager.hpp"
 
 namespace fa::eval {
 
@@ -44,6 +45,14 @@ struct MapEvalResult {
 MapEvalResult evaluateSegmentMap(const map::OccupancyMap& map, const features::SegmentTable& table,
                                  const LabelledPoints& gt, const FeatureMatrix& class_text, const MapEvalOptions& opt,
                                  const std::string& scene = "");
+
+/// A map of submaps (a monolithic map is one submap): every submap's points are taken to the
+/// ground truth's frame with point_gt = S_gt_W T_WK point_K (S_gt_W: identity for a map built
+/// with the dataset's poses, the Sim(3) alignment for a SLAM map, as the paper aligns its maps
+/// before evaluation). Segments of different submaps are different rows (ids may repeat
+/// across submaps). Under rayfronts a voxel several submaps hold is counted once.
+MapEvalResult evaluateSubmaps(const submap::SubmapManager& submaps, const Eigen::Matrix4d& S_gt_W, const LabelledPoints& gt,
+                              const FeatureMatrix& class_text, const MapEvalOptions& opt, const std::string& scene = "");
 
 /// The dense baseline, built beside `map` on the same frames.
 MapEvalResult evaluateDenseMap(const features::DenseFeatureMap& dense, const map::OccupancyMap& map,

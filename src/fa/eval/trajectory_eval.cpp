@@ -168,4 +168,17 @@ Trajectory readTrajectory(const std::filesystem::path& path) {
   return t;
 }
 
+Eigen::Matrix4d alignSim3WithAxes(const std::vector<Transform>& est, const std::vector<Transform>& gt) {
+  if (est.size() != gt.size() || est.empty())
+    throw std::invalid_argument("alignSim3WithAxes: needs as many estimated as ground-truth poses, at least one");
+  Eigen::Matrix3Xd P(3, 4 * est.size()), Q(3, 4 * est.size());
+  for (std::size_t i = 0; i < est.size(); ++i)
+    for (int k = 0; k < 4; ++k) {
+      const Vec3 offset = k == 0 ? Vec3::Zero() : Vec3(Vec3::Unit(k - 1));
+      P.col(Eigen::Index(4 * i + std::size_t(k))) = est[i] * offset;
+      Q.col(Eigen::Index(4 * i + std::size_t(k))) = gt[i] * offset;
+    }
+  return Eigen::umeyama(P, Q, true);
+}
+
 }  // namespace fa::eval

@@ -54,4 +54,11 @@ TrajectoryErrors evaluateTrajectory(const Trajectory& estimate, const Trajectory
 /// fa::InputError naming the file.
 Trajectory readTrajectory(const std::filesystem::path& file_or_dataset);
 
+/// The Sim(3) S_gt_W that maps an estimated trajectory (in W) onto its ground truth, pose by
+/// pose (Umeyama), fitted to each camera's centre and the tips of its three axes (1 m long):
+/// positions alone leave the rotation free about a straight path; the axes pin it. Used to
+/// align a SLAM map to the ground truth before its evaluation (as the paper does). Throws
+/// std::invalid_argument for lists of different or zero length.
+Eigen::Matrix4d alignSim3WithAxes(const std::vector<Transform>& est_T_WC, const std::vector<Transform>& gt_T_WC);
+
 }  // namespace fa::eval

@@ -108,7 +108,7 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
   auto text = features::makeTextEncoder("sim", sem.sim_encoder, &gt_tables->tables());
   eval::MapEvalOptions eo;
   const auto class_text = eval::classText(gt, *text, eo);
-  const auto main_eval = eval::evaluateSegmentMap(main.map, main.segments, gt, class_text, eo, scene.filename().string());
+  const auto main_eval = eval::evaluateSegmentMap(main.map(), main.segments(), gt, class_text, eo, scene.filename().string());
   const auto& res = main_eval.result;
   nlohmann::json report;
   report["scene"] = scene.string();
@@ -119,11 +119,11 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
                       {"feature_storage", sem.fusion.storage}, {"sampling", sem.fusion.sampling}};
   report["semantic"] = main_eval.toJson();
   report["timing_ms"] = medians(main);
-  report["memory"] = {{"map_bytes", main.map.memoryBytes()},
-                      {"segment_table_bytes", main.segments.memoryBytes()},
-                      {"segment_feature_bytes", main.segments.featureBytes()},
+  report["memory"] = {{"map_bytes", main.map().memoryBytes()},
+                      {"segment_table_bytes", main.segments().memoryBytes()},
+                      {"segment_feature_bytes", main.segments().featureBytes()},
                       {"peak_rss_bytes", peak_rss}};
-  report["segments"] = main.segments.size();
+  report["segments"] = main.segments().size();
   writeFileAtomic(out / "semantic.md", res.toMarkdownTable() + "\n");
   // Ablations on the same frames.
   if (opts.ablations) {
@@ -134,13 +134,13 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
       const auto r = buildMap(*ds, map_cfg, o, s);
       nlohmann::json j;
       if (dense) {
-        j = eval::evaluateDenseMap(*r.dense, r.map, gt, class_text, eo, scene.filename().string()).toJson();
+        j = eval::evaluateDenseMap(*r.dense, r.map(), gt, class_text, eo, scene.filename().string()).toJson();
         j["feature_bytes"] = r.dense->memoryBytes();
         j["voxels"] = r.dense->size();
         report["memory"]["dense_baseline_bytes"] = r.dense->memoryBytes();
       } else {
-        j = eval::evaluateSegmentMap(r.map, r.segments, gt, class_text, eo, scene.filename().string()).toJson();
-        j["segments"] = r.segments.size();
+        j = eval::evaluateSegmentMap(r.map(), r.segments(), gt, class_text, eo, scene.filename().string()).toJson();
+        j["segments"] = r.segments().size();
       }
       report["ablations"][name] = j;
     };
@@ -154,16 +154,16 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
   }
   // Queries: top segments with the ground truth under them, activation pictures and meshes.
   const GtLookup lookup(gt, map_cfg.voxel_size);
-  const auto mesh = map::extractMesh(main.map);
+  const auto mesh = map::extractMesh(main.map());
   const auto templates = eval::imagenetTemplates();
   const auto& tables = gt_tables->tables();
   for (const auto& qtext : opts.queries) {
     const auto q = query::embedQuery(*text, qtext, templates);
-    const auto act = query::activations(main.segments, q);
-    const auto hits = query::topK(main.segments, act, opts.top);
+    const auto act = query::activations(main.segments(), q);
+    const auto hits = query::topK(main.segments(), act, opts.top);
     std::vector<std::uint32_t> ids;
     for (const auto& h : hits) ids.push_back(h.segment.id);
-    const auto voxels = segmentVoxels(main.map, ids);
+    const auto voxels = segmentVoxels(main.map(), ids);
     nlohmann::json jq;
     jq["text"] = qtext;
     std::string slug = qtext;
@@ -183,9 +183,9 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
       t["gt_room_type"] = room > 0 && std::size_t(room) < tables.room_types.size() ? tables.room_types[std::size_t(room)] : "";
       jq["top"].push_back(t);
     }
-    const auto amesh = query::activationMesh(mesh, main.segments, act);
+    const auto amesh = query::activationMesh(mesh, main.segments(), act);
     map::writeMeshPly(amesh, out / ("query_" + slug + ".ply"));
-    viz::writeMeshOverviewPng(amesh, main.up_K, out / ("query_" + slug + ".png"));
+    viz::writeMeshOverviewPng(amesh, main.up_W, out / ("query_" + slug + ".png"));
     jq["png"] = "query_" + slug + ".png";
     jq["ply"] = "query_" + slug + ".ply";
     report["queries"].push_back(jq);
@@ -199,7 +199,7 @@ nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::fi
                     map_cfg.far_plane, map_cfg.threads);
   md += "| run | mAcc | f-mIoU | feature memory |\n|---|---:|---:|---:|\n";
   md += fmt::format("| full fusion | {:.2f} | {:.2f} | {:.2f} MiB |\n", res.mAcc, res.fmIoU,
-                    main.segments.featureBytes() / 1048576.0);
+                    main.segments().featureBytes() / 1048576.0);
   if (report.contains("ablations"))
     for (const auto& [name, j] : report["ablations"].items())
       md += fmt::format("| {} | {:.2f} | {:.2f} | {} |\n", name, j["mAcc"].get<double>(), j["fmIoU"].get<double>(),

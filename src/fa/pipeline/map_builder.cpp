@@ -53,16 +53,28 @@ void PipelineConfig::validate() const {
   if (!(depth_rate_hz > 0)) throw std::invalid_argument("pipeline.depth_rate_hz must be positive");
 }
 
+const submap::Submap& MapBuildResult::single() const {
+  if (submaps.size() != 1)
+    throw std::logic_error(fmt::format("MapBuildResult: a map of {} submaps has no single map; use its submaps", submaps.size()));
+  return submaps.submap(0);
+}
+
 MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts,
                         const SemanticConfig& sem) {
   const bool gt_ids = opts.segmenter == "gt", no_ids = opts.segmenter == "none";
   const bool tracked = !gt_ids && !no_ids;
+  const bool anchored = bool(opts.pose_source);
   // Settings first, before any model loads.
   const PipelineConfig& pipe = sem.pipeline;
   pipe.validate();
+  opts.submap.validate();
   const bool online = pipe.mode == "online";
   if (online && !tracked)
     throw std::invalid_argument("pipeline.mode=online runs the networks in their own thread: it needs a segmenter other than gt or none");
+  if (online && anchored)
+    throw std::invalid_argument("pipeline.mode=online replays recorded poses: use pipeline.mode=sequential with SLAM poses");
+  if (anchored && opts.dense_baseline)
+    throw std::invalid_argument("the dense per-voxel baseline is built on a monolithic map: use dataset or file poses");
   if (gt_ids && !ds.hasInstances())
     throw std::invalid_argument(fmt::format("segmenter 'gt' needs a dataset with instance images ({} has none)", ds.format()));
   const auto gt = dataset::openGroundTruth(ds);
@@ -73,8 +85,12 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
   if (encoder->dim() > 0 && no_ids)
     throw std::invalid_argument("an image encoder needs segments: choose a segmenter other than 'none'");
   MapBuildResult r;
-  r.map = map::OccupancyMap(cfg);
-  r.segments = features::SegmentTable(encoder->dim(), sem.fusion);
+  submap::SubmapConfig submap_cfg = opts.submap;
+  if (!anchored) submap_cfg.enabled = false;  // no keyframes to anchor submaps to: one map in W
+  r.submaps = submap::SubmapManager(submap_cfg, cfg, encoder->dim(), sem.fusion);
+  r.keyframe_anchored = anchored;
+  if (!anchored)  // the monolithic map exists from the start, anchored at W, even with no frame
+    r.submaps.addSubmap(0, Transform::Identity(), map::OccupancyMap(cfg), features::SegmentTable(encoder->dim(), sem.fusion));
   r.segmenter = opts.segmenter;
   r.encoder = opts.encoder;
   if (opts.dense_baseline) {
@@ -100,37 +116,50 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
                                             ds.root().string()));
   auto& T = r.timing_ms;
   const int geometry_every = std::max(1, sem.fusion.geometry_every);
-  // Step 5: depth, colour (unless disabled) and ids (or none) into the map, timed under `key`.
-  auto integrateFrame = [&](const cv::Mat& depth, const cv::Mat& colour, const cv::Mat* frame_ids, const Transform& T_KC,
+  // Where a frame goes: its pose, keyframe and keyframe pose (monolithic: keyframe 0 at W).
+  struct Placement {
+    Transform T_WC = Transform::Identity();
+    std::uint64_t keyframe_id = 0;
+    Transform T_WK = Transform::Identity();
+  };
+  auto submapInput = [&](const cv::Mat& depth, const cv::Mat* colour, const cv::Mat* frame_ids, const Placement& p) {
+    return submap::SubmapInput::registered(depth, opts.colour ? colour : nullptr, frame_ids, ds.camera(), p.T_WC, p.keyframe_id,
+                                           p.T_WK);
+  };
+  // Step 5: depth, colour (unless disabled) and ids (or none) into the submap the rule picks,
+  // timed under `key`.
+  auto integrateFrame = [&](const cv::Mat& depth, const cv::Mat& colour, const cv::Mat* frame_ids, const Placement& p,
                             const char* key) {
     Stopwatch sw;
-    r.stats.push_back(r.map.integrate(
-        map::IntegrationInput::registered(depth, opts.colour ? &colour : nullptr, frame_ids, ds.camera(), T_KC)));
+    const auto in = submapInput(depth, &colour, frame_ids, p);
+    auto fr = r.submaps.select(in);  // a no-op when the frame was selected for its id lookup
+    r.submaps.integrateSelected(in, fr);
+    r.stats.push_back(fr.stats);
     T[key].push_back(sw.lap());
-    r.last_T_KC = T_KC;
+    r.last_T_WC = p.T_WC;
     ++r.frames;
   };
 
   // Steps 3-5 for a frame whose masks (and features) are ready: track against the ids looked
   // up before, fuse, integrate depth, colour and ids.
-  auto integrateSemantic = [&](const cv::Mat& depth, const cv::Mat& colour, const Transform& T_KC, const cv::Mat& looked_up,
+  auto integrateSemantic = [&](const cv::Mat& depth, const cv::Mat& colour, const Placement& p, const cv::Mat& looked_up,
                                const segments::MaskSet& frame_masks, const features::PatchFeatures& frame_patches,
                                std::size_t i) {
     Stopwatch sw;
-    const auto ts = tracker.track(frame_masks, depth, looked_up, r.segments.nextId(), ids);
+    const auto ts = tracker.track(frame_masks, depth, looked_up, r.submaps.nextSegmentId(), ids);
     T["track"].push_back(sw.lap());
     r.masks += std::size_t(ts.masks_kept);
     r.new_ids += std::size_t(ts.new_ids);
-    r.segments.fuse(ids, frame_patches, int(i));  // with dim 0: pixel counts only
+    r.submaps.fuseSegments(ids, frame_patches, int(i));  // with dim 0: pixel counts only
     T["fuse"].push_back(sw.lap());
-    integrateFrame(depth, colour, &ids, T_KC, "integrate");
+    integrateFrame(depth, colour, &ids, p, "integrate");
     sw.lap();
     if ((r.frames_semantic + 1) % std::size_t(geometry_every) == 0) {
-      r.segments.updateGeometry(r.map);
+      r.submaps.updateSegmentGeometry();
       T["geometry"].push_back(sw.lap());
     }
     if (r.dense) {
-      r.dense->fuse(depth, ds.camera(), T_KC, frame_patches, r.map);
+      r.dense->fuse(depth, ds.camera(), p.T_WC, frame_patches, r.submaps.submap(0).map);
       T["dense_fuse"].push_back(sw.lap());
     }
     ++r.frames_semantic;
@@ -149,7 +178,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     T["segment"].push_back(job.segment_ms);
     if (encoder->dim() > 0) T["encode"].push_back(job.encode_ms);
     T["inference_latency"].push_back((seconds() - job.submitted_s) * 1e3);
-    integrateSemantic(job.depth, job.colour, job.T_KC, job.map_ids, job.masks, job.patches, job.index);
+    integrateSemantic(job.depth, job.colour, Placement{job.T_KC}, job.map_ids, job.masks, job.patches, job.index);
     worker->release();
   };
 
@@ -164,7 +193,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       if (k + 1 < total && seconds() >= arrival(k + 1)) {
         collect(false);
         if (const auto T = opts.poses.empty() ? ds.pose(i) : (i < opts.poses.size() ? opts.poses[i] : std::nullopt)) {
-          r.poses_T_KC.push_back(*T);
+          r.poses_T_WC.push_back(*T);
           ++r.frames_not_integrated;
         } else {
           ++r.skipped_no_pose;
@@ -177,33 +206,47 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
       }
     }
     ds.load(i, frame);
-    if (!opts.poses.empty()) frame.T_WC = i < opts.poses.size() ? opts.poses[i] : std::nullopt;
+    Placement place;
+    if (anchored) {
+      FramePose fp = opts.pose_source(i, frame);
+      if (!fp.updated.empty()) {
+        // The SLAM moved keyframes: their submaps move with them before this frame goes in.
+        r.submaps.updateKeyframePoses(fp.updated);
+        ++r.pose_updates;
+      }
+      frame.T_WC = fp.T_WC;
+      place.keyframe_id = fp.keyframe_id;
+      place.T_WK = fp.T_WK;
+    } else if (!opts.poses.empty()) {
+      frame.T_WC = i < opts.poses.size() ? opts.poses[i] : std::nullopt;
+    }
     if (!frame.T_WC) {
       ++r.skipped_no_pose;
+      if (opts.progress) bar.update(k + 1);
       continue;
     }
-    const Transform& T_KC = *frame.T_WC;
-    r.poses_T_KC.push_back(T_KC);
-    down_sum += T_KC.linear().col(1);  // camera y points down in OpenCV axes
+    place.T_WC = *frame.T_WC;
+    r.poses_T_WC.push_back(place.T_WC);
+    down_sum += place.T_WC.linear().col(1);  // camera y points down in OpenCV axes
     if (online) {
       collect(false);
       if (worker->idle()) {
         // Hand the newest frame to the networks, with the map's ids as they are now.
         InferenceWorker::Job& job = worker->slot();
         Stopwatch sw;
-        r.map.lookupSegments(frame.depth, ds.camera(), T_KC, job.map_ids);
+        r.submaps.lookupSegments(frame.depth, ds.camera(), place.T_WC, job.map_ids);
         T["render_ids"].push_back(sw.lap());
         frame.colour.copyTo(job.colour);
         frame.depth.copyTo(job.depth);
         job.has_labels = need_labels;
         if (need_labels) gt->load(i, job.labels);
         job.index = i;
-        job.T_KC = T_KC;
+        job.T_KC = place.T_WC;  // monolithic: K = W
         job.submitted_s = seconds();
         worker->submit();
       } else if (seconds() - last_depth_only_s >= 1.0 / pipe.depth_rate_hz) {
         // The networks are busy: geometry (and colour) goes in without segments.
-        integrateFrame(frame.depth, frame.colour, nullptr, T_KC, "integrate_depth_only");
+        integrateFrame(frame.depth, frame.colour, nullptr, place, "integrate_depth_only");
         last_depth_only_s = seconds();
         ++r.frames_depth_only;
       } else {
@@ -215,7 +258,9 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     if (need_labels) gt->load(i, labels);
     if (tracked) {
       Stopwatch sw;
-      r.map.lookupSegments(frame.depth, ds.camera(), T_KC, map_ids);
+      // The submap this frame goes into is chosen first: its ids are the ones tracked against.
+      r.submaps.select(submapInput(frame.depth, nullptr, nullptr, place));
+      r.submaps.lookupSegments(frame.depth, ds.camera(), place.T_WC, map_ids);
       T["render_ids"].push_back(sw.lap());
       segments::SegmenterInput sin{&frame.colour, &frame.depth, need_labels ? &labels : nullptr, i};
       segmenter->segment(sin, masks);
@@ -225,13 +270,13 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
         encoder->encode(ein, patches);
         T["encode"].push_back(sw.lap());
       }
-      integrateSemantic(frame.depth, frame.colour, T_KC, map_ids, masks, patches, i);
+      integrateSemantic(frame.depth, frame.colour, place, map_ids, masks, patches, i);
     } else {
       if (gt_ids) ids = ds.loadInstances(i);
-      integrateFrame(frame.depth, frame.colour, gt_ids ? &ids : nullptr, T_KC, "integrate");
+      integrateFrame(frame.depth, frame.colour, gt_ids ? &ids : nullptr, place, "integrate");
       if (r.dense) {
         Stopwatch sw;
-        r.dense->fuse(frame.depth, ds.camera(), T_KC, patches, r.map);
+        r.dense->fuse(frame.depth, ds.camera(), place.T_WC, patches, r.submaps.submap(0).map);
         T["dense_fuse"].push_back(sw.lap());
       }
       if (gt_ids) ++r.frames_semantic;
@@ -241,14 +286,10 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
   collect(true);  // the last frame the networks took
   worker.reset();
   if (opts.progress) bar.finish();
-  if (gt_ids) {
-    // The dataset's instance ids are the segments: a table of ids (no features).
-    r.map.forEachOccupiedCell([&](const Vec3&, double, const map::VoxelData& d) {
-      if (d.segment != map::kNoId && d.segment != map::kNotMapped) r.segments.insert(d.segment, 0);
-    });
-  }
-  r.segments.updateGeometry(r.map);
-  if (down_sum.norm() > 0) r.up_K = -down_sum.normalized();
+  // The dataset's instance ids are the segments: a table of ids (no features) per submap.
+  if (gt_ids) r.submaps.insertMapSegments();
+  r.submaps.updateSegmentGeometry(true);
+  if (down_sum.norm() > 0) r.up_W = -down_sum.normalized();
   return r;
 }
 
@@ -265,14 +306,20 @@ cv::Vec3b idColour(std::uint32_t id) {
 }
 }  // namespace
 
-MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out) {
+MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out,
+                           const nlohmann::json& extra) {
   std::filesystem::create_directories(out);
-  const auto& cfg = r.map.config();
-  r.map.save(out / "map.famap");
-  r.segments.save(out / "segments.fasegs");
-  const auto mesh = map::extractMesh(r.map);
+  const auto& cfg = r.submaps.mapConfig();
+  const bool as_submaps = r.keyframe_anchored;
+  if (as_submaps) {
+    r.submaps.save(out);
+  } else {
+    r.map().save(out / "map.famap");
+    r.segments().save(out / "segments.fasegs");
+  }
+  const auto mesh = r.submaps.mesh();
   map::writeMeshPly(mesh, out / "mesh.ply");
-  viz::writeMeshOverviewPng(mesh, r.up_K, out / "mesh.png");
+  viz::writeMeshOverviewPng(mesh, r.up_W, out / "mesh.png");
   MapOutputs o;
   o.mesh_vertices = mesh.vertices_K.size();
   o.mesh_triangles = mesh.triangles.size();
@@ -280,7 +327,7 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   if (r.frames) {
     map::RenderOutput view;
     const auto t0 = std::chrono::steady_clock::now();
-    r.map.render(ds.camera(), r.last_T_KC, view);
+    r.submaps.render(ds.camera(), r.last_T_WC, view);
     o.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     cv::Mat d8, dcol, seg(view.segments.size(), CV_8UC3, cv::Scalar(0, 0, 0)), both;
     view.depth.convertTo(d8, CV_8U, 255.0 / cfg.far_plane);
@@ -299,6 +346,9 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   j["format"] = ds.format();
   j["segmenter"] = r.segmenter;
   j["encoder"] = r.encoder;
+  j["layout"] = as_submaps ? "submaps" : "monolithic";
+  j["submaps"] = r.submaps.size();
+  j["submap_pose_updates"] = r.pose_updates;
   j["frames_integrated"] = r.frames;
   j["frames_without_pose"] = r.skipped_no_pose;
   j["frames_semantic"] = r.frames_semantic;
@@ -312,40 +362,68 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   j["integrate_ms_median"] = o.integrate_ms_median;
   for (const auto& [stage, ms] : r.timing_ms) j["timing_ms"][stage]["median"] = median(ms);
   j["render_ms"] = o.render_ms;
-  j["blocks"] = r.map.blockCount();
-  j["nodes"] = r.map.nodeCount();
-  j["map_bytes"] = r.map.memoryBytes();
-  j["segments"] = r.segments.size();
-  j["segment_table_bytes"] = r.segments.memoryBytes();
+  j["blocks"] = r.submaps.blockCount();
+  if (!as_submaps) j["nodes"] = r.map().nodeCount();
+  j["map_bytes"] = r.submaps.mapBytes();
+  j["segments"] = r.submaps.segmentCount();
+  j["segment_table_bytes"] = r.submaps.segmentBytes();
   j["mesh_vertices"] = o.mesh_vertices;
   j["mesh_triangles"] = o.mesh_triangles;
-  j["up_K"] = {r.up_K.x(), r.up_K.y(), r.up_K.z()};
-  const Transform& T = r.last_T_KC;
-  j["last_T_KC"] = std::vector<double>(T.matrix().data(), T.matrix().data() + 16);  // column-major 4x4
+  j["up_W"] = {r.up_W.x(), r.up_W.y(), r.up_W.z()};
+  const Transform& T = r.last_T_WC;
+  j["last_T_WC"] = std::vector<double>(T.matrix().data(), T.matrix().data() + 16);  // column-major 4x4
+  if (extra.is_object()) j.update(extra);
   writeFileAtomic(out / "map.json", j.dump(2) + "\n");
   return o;
 }
 
+namespace {
+/// A column-major 4x4 from JSON, or nullopt when the key is absent. Throws fa::InputError.
+std::optional<Mat4> matrixFrom(const nlohmann::json& j, const char* key, const std::filesystem::path& file) {
+  if (!j.contains(key)) return std::nullopt;
+  const auto& a = j[key];
+  if (!a.is_array() || a.size() != 16) throw InputError(file, fmt::format("{} must list 16 numbers", key));
+  Mat4 M;
+  for (int k = 0; k < 16; ++k) {
+    if (!a[std::size_t(k)].is_number()) throw InputError(file, fmt::format("{} holds a non-number", key));
+    M.data()[k] = a[std::size_t(k)].get<double>();
+  }
+  if (!M.allFinite()) throw InputError(file, fmt::format("{} is not finite", key));
+  return M;
+}
+}  // namespace
+
 LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file) {
   namespace fs = std::filesystem;
   const fs::path dir = fs::is_directory(dir_or_file) ? dir_or_file : dir_or_file.parent_path();
-  const fs::path map_file = fs::is_directory(dir_or_file) ? dir / "map.famap" : dir_or_file;
   LoadedMap out;
-  out.map = map::OccupancyMap::load(map_file);
-  out.segments = features::SegmentTable::load(dir / "segments.fasegs");
+  if (fs::is_directory(dir_or_file) && fs::exists(dir / "submaps.json")) {
+    out.submaps = submap::SubmapManager::load(dir);
+  } else {
+    const fs::path map_file = fs::is_directory(dir_or_file) ? dir / "map.famap" : dir_or_file;
+    auto map = map::OccupancyMap::load(map_file);
+    // A map without its table (e.g. a map.famap copied alone) is a map without segments.
+    auto table = fs::exists(dir / "segments.fasegs") ? features::SegmentTable::load(dir / "segments.fasegs") : features::SegmentTable();
+    submap::SubmapConfig mono;
+    mono.enabled = false;
+    out.submaps = submap::SubmapManager(mono, map.config(), table.dim(), table.config());
+    out.submaps.addSubmap(0, Transform::Identity(), std::move(map), std::move(table));
+  }
   const fs::path info = dir / "map.json";
   if (fs::exists(info)) {
     std::ifstream in(info);
     const auto j = nlohmann::json::parse(in, nullptr, false);
-    if (j.is_discarded()) throw InputError(info, "not valid JSON");
-    if (j.contains("up_K") && j["up_K"].size() == 3)
-      out.up_K = Vec3(j["up_K"][0].get<double>(), j["up_K"][1].get<double>(), j["up_K"][2].get<double>());
+    if (j.is_discarded() || !j.is_object()) throw InputError(info, "not valid JSON");
+    // up_K / last_T_KC: the names before maps had submaps (K = W then).
+    for (const char* key : {"up_W", "up_K"})
+      if (j.contains(key) && j[key].is_array() && j[key].size() == 3) {
+        out.up_W = Vec3(j[key][0].get<double>(), j[key][1].get<double>(), j[key][2].get<double>());
+        break;
+      }
     out.encoder = j.value("encoder", "");
-    if (j.contains("last_T_KC") && j["last_T_KC"].size() == 16) {
-      Mat4 M;
-      for (int k = 0; k < 16; ++k) M.data()[k] = j["last_T_KC"][std::size_t(k)].get<double>();
-      out.last_T_KC = fromMatrix(M);
-    }
+    if (auto M = matrixFrom(j, "last_T_WC", info)) out.last_T_WC = fromMatrix(*M);
+    else if (auto M2 = matrixFrom(j, "last_T_KC", info)) out.last_T_WC = fromMatrix(*M2);
+    out.S_gt_W = matrixFrom(j, "S_gt_W", info);
   }
   return out;
 }

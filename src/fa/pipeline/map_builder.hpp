@@ -5,16 +5,25 @@
 //   2. class-agnostic masks E_t from the segmenter
 //   3. segment tracking in image space: R_t + E_t -> the per-pixel id image K_t
 //   4. dense features F_t from the image encoder, fused per segment (equation (1))
-//   5. depth + colour + K_t integrated into the occupancy submap (anchored at the world
-//      origin, K = W)
+//   5. depth + colour + K_t integrated into the occupancy submap
+// Poses: the dataset's (or a trajectory file's) give one monolithic submap anchored at the
+// world origin (K = W). A pose source (MapBuildOptions::pose_source, e.g. the live SLAM of
+// fa map --poses slam) gives each frame its keyframe: frames go into submaps anchored to
+// keyframes (fa::submap::SubmapManager, new-submap rule submap.*), ids are looked up in and
+// features fused into the active submap, and every keyframe pose the SLAM publishes moves its
+// submap before the next frame is integrated.
 // Segmenter "gt" skips 1-3 and integrates the dataset's instance ids as K_t; "none" maps
 // geometry only.
+#include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
 #include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "fa/dataset/dataset.hpp"
 #include "fa/features/clip_encoder.hpp"
@@ -26,6 +35,7 @@
 #include "fa/segments/graph_segmenter.hpp"
 #include "fa/segments/sim_segmenter.hpp"
 #include "fa/segments/tracker.hpp"
+#include "fa/submap/submap_manager.hpp"
 
 namespace fa::pipeline {
 
@@ -62,6 +72,17 @@ struct SemanticConfig {
   PipelineConfig pipeline;
 };
 
+/// Where a frame goes, from a pose source: its camera pose, its keyframe and that keyframe's
+/// current pose, and the keyframe poses an optimisation changed while the frame was processed.
+struct FramePose {
+  std::optional<Transform> T_WC;  ///< nullopt: no pose (e.g. tracking lost): the frame is left out
+  std::uint64_t keyframe_id = 0;
+  Transform T_WK = Transform::Identity();
+  std::map<std::uint64_t, Transform> updated;  ///< applied to the submaps before the frame is integrated
+};
+/// Called once per used frame, in order, with the dataset index and the loaded frame.
+using PoseSource = std::function<FramePose(std::size_t index, const RgbdFrame& frame)>;
+
 struct MapBuildOptions {
   std::size_t max_frames = 0;  ///< 0 = every frame
   std::size_t every = 1;       ///< use every n-th frame
@@ -74,11 +95,21 @@ struct MapBuildOptions {
   /// Camera poses T_WC per dataset frame replacing the dataset's (empty: the dataset's);
   /// nullopt leaves a frame out (no pose, e.g. SLAM tracking lost).
   std::vector<std::optional<Transform>> poses;
+  /// Per-frame poses with keyframes (sequential mode only; replaces `poses` and the
+  /// dataset's): the map is a set of submaps anchored to the keyframes.
+  PoseSource pose_source;
+  submap::SubmapConfig submap;  ///< the new-submap rule used with a pose source
 };
 
 struct MapBuildResult {
-  map::OccupancyMap map;
-  features::SegmentTable segments;
+  /// The map: with dataset or file poses one submap anchored at W (K = W, keyframe 0); with a
+  /// pose source the submaps anchored to its keyframes, each with its segment table.
+  submap::SubmapManager submaps;
+  bool keyframe_anchored = false;  ///< built from a pose source (saved as a set of submaps)
+  /// The single map and segment table of a monolithic build (throws std::logic_error for a
+  /// build with several submaps).
+  const map::OccupancyMap& map() const { return single().map; }
+  const features::SegmentTable& segments() const { return single().segments; }
   std::unique_ptr<features::DenseFeatureMap> dense;  ///< with MapBuildOptions::dense_baseline
   std::string segmenter, encoder;
   std::size_t frames = 0, skipped_no_pose = 0;  ///< frames integrated; frames without a pose
@@ -93,10 +124,14 @@ struct MapBuildResult {
   /// inference_latency (submission to result) and integrate_depth_only.
   std::map<std::string, std::vector<double>> timing_ms;
   std::size_t masks = 0, new_ids = 0;        ///< totals over the sequence
-  Vec3 up_K = Vec3::UnitZ();                 ///< world up in K, estimated from the camera poses
-  Transform last_T_KC = Transform::Identity();  ///< pose of the last integrated frame (online: the last one
+  std::size_t pose_updates = 0;              ///< frames whose pose source moved keyframes (submaps moved)
+  Vec3 up_W = Vec3::UnitZ();                 ///< world up in W, estimated from the camera poses
+  Transform last_T_WC = Transform::Identity();  ///< pose of the last integrated frame (online: the last one
                                                 ///< integrated, which may be older than the last depth-only one)
-  std::vector<Transform> poses_T_KC;         ///< the pose of every frame that has one, in order
+  std::vector<Transform> poses_T_WC;         ///< the pose of every frame that has one, in order (as integrated)
+
+ private:
+  const submap::Submap& single() const;
 };
 
 /// Throws fa::InputError (naming the file) on unreadable frames, std::invalid_argument for
@@ -109,22 +144,28 @@ struct MapOutputs {
   std::size_t mesh_vertices = 0, mesh_triangles = 0;
 };
 
-/// Writes what a user looks at after mapping, into `out` (created): map.famap (the map),
-/// segments.fasegs (the segment table), mesh.ply (marching cubes with colour and segment
-/// ids), mesh.png (a picture of the mesh), render.png (the map ray-cast from the last mapped
-/// pose: colour | depth | segments) and map.json.
-MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out);
+/// Writes what a user looks at after mapping, into `out` (created): the map (monolithic:
+/// map.famap, the octree, and segments.fasegs, its segment table; submaps: submaps.json and
+/// submaps/NNN.famap, NNN.fasegs, see fa/submap/submap_manager.hpp), mesh.ply (marching cubes
+/// of every submap at its pose, with colour and segment ids), mesh.png (a picture of the
+/// mesh), render.png (the map ray-cast from the last mapped pose: colour | depth | segments)
+/// and map.json, with `extra` merged into it (e.g. the SLAM's costs, the alignment to the
+/// ground truth "S_gt_W").
+MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out,
+                           const nlohmann::json& extra = {});
 
-/// A saved map folder: the octree, the segment table and map.json's up direction.
+/// A saved map folder: its submaps (one for a monolithic map), map.json's up direction and,
+/// for a SLAM map of a dataset with ground truth, the Sim(3) from W to the ground truth.
 struct LoadedMap {
-  map::OccupancyMap map;
-  features::SegmentTable segments;
-  Vec3 up_K = Vec3::UnitZ();
+  submap::SubmapManager submaps;
+  Vec3 up_W = Vec3::UnitZ();
   std::string encoder;  ///< the encoder the features came from
-  std::optional<Transform> last_T_KC;
+  std::optional<Transform> last_T_WC;
+  std::optional<Eigen::Matrix4d> S_gt_W;  ///< point_gt = S_gt_W point_W (scale included)
 };
-/// Loads map.famap, segments.fasegs and map.json from a folder written by writeMapOutputs
-/// (or map.famap itself, with the others beside it). Throws fa::InputError naming the file.
+/// Loads a folder written by writeMapOutputs (submaps.json, or map.famap and
+/// segments.fasegs, with map.json), or a map.famap file itself (with the others beside it if
+/// there). Throws fa::InputError naming the file.
 LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file);
 
 /// Median of a list (0 for an empty list).

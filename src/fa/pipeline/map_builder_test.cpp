@@ -60,14 +60,14 @@ TEST(Pipeline, OnlineModeIntegratesDepthWhileTheNetworksRun) {
   const std::size_t n = ds->size();
   std::printf("online: %zu frames in %.2f s: %zu with segments, %zu depth only, %zu not integrated\n", n, wall_s,
               r.frames_semantic, r.frames_depth_only, r.frames_not_integrated);
-  EXPECT_EQ(r.poses_T_KC.size(), n);
+  EXPECT_EQ(r.poses_T_WC.size(), n);
   EXPECT_EQ(r.frames_semantic + r.frames_depth_only + r.frames_not_integrated, n);
   EXPECT_EQ(r.frames, r.frames_semantic + r.frames_depth_only);
   EXPECT_GE(r.frames_semantic, 2u);
   EXPECT_LE(r.frames_semantic, std::size_t(wall_s * 1000 / 150) + 1);  // at most one per latency
   EXPECT_GE(r.frames_depth_only, 1u);
   EXPECT_LE(double(r.frames_depth_only), wall_s * 3 + 1);
-  EXPECT_GT(r.segments.size(), 0u);
+  EXPECT_GT(r.segments().size(), 0u);
   EXPECT_EQ(r.timing_ms.at("inference_latency").size(), r.frames_semantic);
   EXPECT_GE(median(r.timing_ms.at("inference_latency")), 150.0);
   // Sequential mode: every frame through every stage.

@@ -46,35 +46,19 @@ eval::SegmentedPoints mapPoints(const submap::SubmapManager& maps, const Eigen::
   return out;
 }
 
-/// The Sim(3) that maps the estimated trajectory onto the ground truth (Umeyama), fitted to
-/// each camera's centre and the tips of its three axes (1 m long): positions alone leave the
-/// rotation free about a straight path; the axes pin it.
-Eigen::Matrix4d alignWithAxes(const std::vector<Transform>& est, const std::vector<Transform>& gt) {
-  Eigen::Matrix3Xd P(3, 4 * est.size()), Q(3, 4 * est.size());
-  for (std::size_t i = 0; i < est.size(); ++i)
-    for (int k = 0; k < 4; ++k) {
-      const Vec3 offset = k == 0 ? Vec3::Zero() : Vec3(Vec3::Unit(k - 1));
-      P.col(Eigen::Index(4 * i + std::size_t(k))) = est[i] * offset;
-      Q.col(Eigen::Index(4 * i + std::size_t(k))) = gt[i] * offset;
-    }
-  return Eigen::umeyama(P, Q, true);
-}
-
 }  // namespace
 
 SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::MapConfig& map_cfg,
-                                       const submap::SubmapConfig& submap_cfg, const slam::OdometryConfig& odometry,
-                                       const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt,
-                                       const slam::BundleAdjustmentConfig& ba) {
+                                       const submap::SubmapConfig& submap_cfg, const SlamSettings& slam_cfg,
+                                       const SubmapAblationOptions& opt) {
   if (!ds.hasInstances()) throw InputError(ds.root(), "the submap ablation needs instance images (a synthetic scene)");
-  if (odometry.input != "rgbd") throw std::invalid_argument("the submap ablation runs the SLAM on the dataset's depth: slam.input must be rgbd");
   const auto gt = dataset::openGroundTruth(ds);
   if (!gt) throw InputError(ds.root(), "the submap ablation needs ground-truth labels (a synthetic scene)");
   const eval::LabelledPoints gt_points = eval::syntheticGroundTruth(ds.root());
   submap::SubmapConfig with = submap_cfg, without = submap_cfg, reference = submap_cfg;
   with.enabled = true, without.enabled = false, reference.enabled = false;
   submap::SubmapManager submaps(with, map_cfg), monolithic(without, map_cfg), truth(reference, map_cfg);
-  slam::RgbdSlam slam(odometry, loop, ds.camera(), ba);
+  DatasetSlam slam(ds, slam_cfg);  // the dataset's depth, or stereo depth with slam.input=stereo
   SubmapAblationResult r;
   r.frames = opt.max_frames ? std::min(opt.max_frames, ds.size()) : ds.size();
   eval::Trajectory gt_traj;
@@ -83,7 +67,7 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
   for (std::size_t i = 0; i < r.frames; ++i) {
     ds.load(i, f);
     if (!f.T_WC) throw InputError(ds.root(), fmt::format("frame {} has no ground-truth pose", i));
-    const slam::SlamResult s = slam.track(f.colour, f.depth);
+    const slam::SlamResult s = slam.track(i, f);
     gt_traj.T_WC.push_back(*f.T_WC);
     const cv::Mat ids = ds.loadInstances(i);
     if (s.odometry.tracked) {
@@ -100,13 +84,13 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
     if (opt.progress) bar.update(i + 1);
   }
   if (opt.progress) bar.finish();
-  r.keyframes = slam.keyframes();
-  r.loops = slam.loops().size();
+  r.keyframes = slam.slam().keyframes();
+  r.loops = slam.slam().loops().size();
   r.submaps = submaps.size();
   eval::Trajectory est;
-  est.T_WC = slam.trajectory();
+  est.T_WC = slam.slam().trajectory();
   r.slam = eval::evaluateTrajectory(est, gt_traj);
-  const Eigen::Matrix4d S_gt_W = alignWithAxes(est.T_WC, gt_traj.T_WC);
+  const Eigen::Matrix4d S_gt_W = eval::alignSim3WithAxes(est.T_WC, gt_traj.T_WC);
   const auto& tables = gt->tables();
   const int classes = int(tables.class_names.size());
   const eval::FeatureMatrix class_text = eval::FeatureMatrix::Identity(classes, classes);

@@ -27,7 +27,7 @@
 #include "fa/eval/semantic_eval.hpp"
 #include "fa/eval/trajectory_eval.hpp"
 #include "fa/map/map_config.hpp"
-#include "fa/slam/rgbd_slam.hpp"
+#include "fa/pipeline/dataset_slam.hpp"
 #include "fa/submap/submap_config.hpp"
 
 namespace fa::pipeline {
@@ -51,8 +51,7 @@ struct SubmapAblationResult {
 /// Needs a dataset with poses, instance images and labelled ground-truth points (a synthetic
 /// scene). Throws fa::InputError / std::invalid_argument otherwise.
 SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::MapConfig& map_cfg,
-                                       const submap::SubmapConfig& submap_cfg, const slam::OdometryConfig& odometry,
-                                       const slam::LoopClosureConfig& loop, const SubmapAblationOptions& opt = {},
-                                       const slam::BundleAdjustmentConfig& ba = {});
+                                       const submap::SubmapConfig& submap_cfg, const SlamSettings& slam = {},
+                                       const SubmapAblationOptions& opt = {});
 
 }  // namespace fa::pipeline

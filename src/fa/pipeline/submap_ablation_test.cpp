@@ -22,7 +22,7 @@ TEST(SubmapAblation, BuildsBothMapsFromOneSlamRunAndScoresThem) {
   sub.min_frames = 5, sub.max_keyframes = 3;  // short sequence: split it
   SubmapAblationOptions opt;
   opt.progress = false;
-  const auto r = runSubmapAblation(*ds, map::MapConfig{}, sub, slam::OdometryConfig{}, slam::LoopClosureConfig{}, opt);
+  const auto r = runSubmapAblation(*ds, map::MapConfig{}, sub, SlamSettings{}, opt);
   std::printf("%s", r.toMarkdown().c_str());
   EXPECT_EQ(r.frames, 30u);
   EXPECT_EQ(r.tracked, 30u);
@@ -44,7 +44,7 @@ TEST(SubmapAblation, NeedsGroundTruthInstances) {
   dataset::test::TempDir dir("ablation_replica");
   dataset::test::makeTinyReplica(dir / "r");
   const auto ds = dataset::openDataset(dir / "r");
-  EXPECT_THROW(runSubmapAblation(*ds, map::MapConfig{}, submap::SubmapConfig{}, slam::OdometryConfig{}, slam::LoopClosureConfig{}),
+  EXPECT_THROW(runSubmapAblation(*ds, map::MapConfig{}, submap::SubmapConfig{}),
                std::exception);
 }
 

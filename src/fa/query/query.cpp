@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <stdexcept>
+#include <utility>
 
 #include <opencv2/imgproc.hpp>
 
@@ -58,28 +60,138 @@ std::vector<Hit> topK(const features::SegmentTable& table, const std::vector<flo
   return hits;
 }
 
-map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& table, const std::vector<float>& activation) {
-  map::Mesh out = mesh;
+namespace {
+
+/// The heat-map range: from the median activation of the segments with voxels (dark) to the
+/// best one (red); nullopt when no segment has an activation.
+std::optional<std::pair<float, float>> heatRange(const std::vector<const features::SegmentTable*>& tables,
+                                                 const std::vector<const std::vector<float>*>& acts) {
   std::vector<float> valid;
-  for (std::size_t r = 0; r < activation.size(); ++r)
-    if (activation[r] > -1.f && table.segments()[r].voxels > 0) valid.push_back(activation[r]);
-  if (valid.empty()) return out;
+  for (std::size_t t = 0; t < tables.size(); ++t)
+    for (std::size_t r = 0; r < acts[t]->size(); ++r)
+      if ((*acts[t])[r] > -1.f && tables[t]->segments()[r].voxels > 0) valid.push_back((*acts[t])[r]);
+  if (valid.empty()) return std::nullopt;
   std::sort(valid.begin(), valid.end());
-  const float lo = valid[valid.size() / 2], hi = valid.back();
+  return std::make_pair(valid[valid.size() / 2], valid.back());
+}
+
+/// Colours the mesh's vertices by their segment's activation within range (grey: no segment).
+void colourByActivation(map::Mesh& mesh, const features::SegmentTable& table, const std::vector<float>& activation,
+                        std::pair<float, float> range) {
+  const auto [lo, hi] = range;
   cv::Mat lut(1, 256, CV_8UC1), colours;
   for (int i = 0; i < 256; ++i) lut.at<std::uint8_t>(0, i) = std::uint8_t(i);
   cv::applyColorMap(lut, colours, cv::COLORMAP_TURBO);
-  for (std::size_t i = 0; i < out.vertices_K.size(); ++i) {
-    const int r = table.row(out.segments[i]);
+  for (std::size_t i = 0; i < mesh.vertices_K.size(); ++i) {
+    const int r = table.row(mesh.segments[i]);
     if (r < 0 || activation[std::size_t(r)] <= -1.f) {
-      out.colours[i] = {110, 110, 110};
+      mesh.colours[i] = {110, 110, 110};
       continue;
     }
     const float a = std::clamp((activation[std::size_t(r)] - lo) / std::max(1e-6f, hi - lo), 0.f, 1.f);
     const cv::Vec3b c = colours.at<cv::Vec3b>(0, int(std::lround(a * 255)));  // BGR
-    out.colours[i] = {c[2], c[1], c[0]};
+    mesh.colours[i] = {c[2], c[1], c[0]};
+  }
+}
+
+Eigen::AlignedBox3d transformBox(const Eigen::AlignedBox3d& box_K, const Transform& T_WK, double pad) {
+  Eigen::AlignedBox3d out;
+  if (box_K.isEmpty()) return out;
+  Eigen::AlignedBox3d padded(box_K.min() - Vec3::Constant(pad), box_K.max() + Vec3::Constant(pad));
+  for (int c = 0; c < 8; ++c) out.extend(T_WK * padded.corner(Eigen::AlignedBox3d::CornerType(c)));
+  return out;
+}
+
+double iou(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
+  if (a.isEmpty() || b.isEmpty()) return 0;
+  const Eigen::AlignedBox3d i = a.intersection(b);
+  if (i.isEmpty()) return 0;
+  const double vi = i.volume(), vu = a.volume() + b.volume() - vi;
+  return vu > 0 ? vi / vu : 0;
+}
+
+}  // namespace
+
+map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& table, const std::vector<float>& activation) {
+  map::Mesh out = mesh;
+  if (const auto range = heatRange({&table}, {&activation})) colourByActivation(out, table, activation, *range);
+  return out;
+}
+
+void QueryConfig::validate() const {
+  if (!(merge_iou > 0 && merge_iou <= 1)) throw std::invalid_argument("query.merge_iou must be in (0, 1]");
+  if (min_voxels < 1) throw std::invalid_argument("query.min_voxels must be >= 1");
+}
+
+std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps, const std::vector<float>& query) {
+  std::vector<std::vector<float>> out;
+  for (std::size_t i = 0; i < submaps.size(); ++i) out.push_back(activations(submaps.submap(i).segments, query));
+  return out;
+}
+
+// Greedy 3-D non-maximum suppression across submaps (the paper's planner does a 3-D NMS over
+// segment cubes, "since objects can be ... represented in several submaps"): segments best
+// first; one whose box overlaps an accepted hit of another submap with IoU >= merge_iou is
+// merged into it. Segments of the same submap are never merged (they are distinct, possibly
+// finer, segments: the oversegmentation the queries rely on).
+std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& act,
+                                     std::size_t k, const QueryConfig& cfg) {
+  cfg.validate();
+  if (act.size() != submaps.size()) throw std::invalid_argument("searchSubmaps: one activation list per submap needed");
+  const double pad = 0.5 * submaps.mapConfig().voxel_size;  // boxes bound voxel centres: pad them to voxel faces
+  std::vector<SubmapHit> candidates;
+  for (std::size_t i = 0; i < submaps.size(); ++i) {
+    const auto& s = submaps.submap(i);
+    for (const Hit& h : topK(s.segments, act[i], s.segments.size(), std::uint32_t(cfg.min_voxels))) {
+      SubmapHit c;
+      c.submap = i;
+      c.hit = h;
+      c.centroid_W = s.T_WK * h.segment.centroid_K;
+      c.box_W = transformBox(h.segment.box_K, s.T_WK, pad);
+      candidates.push_back(std::move(c));
+    }
+  }
+  std::stable_sort(candidates.begin(), candidates.end(), [](const SubmapHit& a, const SubmapHit& b) {
+    return a.hit.score > b.hit.score || (a.hit.score == b.hit.score && a.submap < b.submap);
+  });
+  std::vector<SubmapHit> out;
+  for (auto& c : candidates) {
+    bool merged = false;
+    for (auto& h : out) {
+      if (h.submap == c.submap) continue;
+      bool other_submap_member = false;  // at most one segment per submap in a merged hit
+      for (const auto& [sm, id] : h.merged) other_submap_member = other_submap_member || sm == c.submap;
+      if (other_submap_member || iou(h.box_W, c.box_W) < cfg.merge_iou) continue;
+      h.merged.emplace_back(c.submap, c.hit.segment.id);
+      merged = true;
+      break;
+    }
+    if (!merged) {
+      if (out.size() == k) continue;  // further candidates may still merge into an accepted hit
+      out.push_back(std::move(c));
+    }
   }
   return out;
+}
+
+map::Mesh activationMesh(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& act) {
+  if (act.size() != submaps.size()) throw std::invalid_argument("activationMesh: one activation list per submap needed");
+  std::vector<const features::SegmentTable*> tables;
+  std::vector<const std::vector<float>*> acts;
+  for (std::size_t i = 0; i < submaps.size(); ++i) tables.push_back(&submaps.submap(i).segments), acts.push_back(&act[i]);
+  const auto range = heatRange(tables, acts);
+  map::Mesh merged;
+  for (std::size_t i = 0; i < submaps.size(); ++i) {
+    const auto& s = submaps.submap(i);
+    map::Mesh m = map::extractMesh(s.map);
+    if (range) colourByActivation(m, s.segments, act[i], *range);
+    const int offset = int(merged.vertices_K.size());
+    for (const Eigen::Vector3f& p_K : m.vertices_K) merged.vertices_K.push_back((s.T_WK * p_K.cast<double>()).cast<float>());
+    for (const Eigen::Vector3i& t : m.triangles) merged.triangles.push_back(t + Eigen::Vector3i::Constant(offset));
+    merged.colours.insert(merged.colours.end(), m.colours.begin(), m.colours.end());
+    merged.segments.insert(merged.segments.end(), m.segments.begin(), m.segments.end());
+  }
+  return merged;
 }
 
 }  // namespace fa::query

@@ -6,11 +6,13 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "fa/features/encoder.hpp"
 #include "fa/features/segment_table.hpp"
 #include "fa/map/mesher.hpp"
+#include "fa/submap/submap_manager.hpp"
 
 namespace fa::query {
 
@@ -35,5 +37,43 @@ std::vector<Hit> topK(const features::SegmentTable& table, const std::vector<flo
 /// The mesh recoloured by activation: a heat colour map (turbo) from the median activation
 /// (dark) to the best one (red) on vertices of segments, grey elsewhere.
 map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& table, const std::vector<float>& activation);
+
+// ---- maps of submaps -------------------------------------------------------------------
+
+/// Tunables of the queries over submaps.
+struct QueryConfig {
+  /// A segment whose box (in W) overlaps a better hit of another submap with at least this
+  /// IoU is the same object seen from that submap: it is merged into the hit.
+  double merge_iou = 0.25;
+  int min_voxels = 1;  ///< segments with fewer occupied voxels are not listed
+
+  template <class V>
+  void visit(V&& v) {
+    v("merge_iou", merge_iou, "", "3-D NMS: a segment overlapping a better hit of another submap this much (IoU of boxes) is merged into it");
+    v("min_voxels", min_voxels, "voxels", "segments with fewer occupied voxels are not listed");
+  }
+  void validate() const;
+};
+
+/// One hit of a query over submaps: a segment of one submap, placed in W.
+struct SubmapHit {
+  std::size_t submap = 0;  ///< the submap's index (creation order)
+  Hit hit;                 ///< row and segment in that submap's table (centroid_K, box_K in its frame)
+  Vec3 centroid_W = Vec3::Zero();
+  Eigen::AlignedBox3d box_W;  ///< the segment's box (voxel faces) in W
+  /// (submap, segment id) of the lower-scoring segments of other submaps merged into this hit
+  std::vector<std::pair<std::size_t, std::uint32_t>> merged;
+};
+
+/// activations() of every submap's table, in submap order.
+std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps, const std::vector<float>& query);
+
+/// The k best hits over all submaps, best first, after a 3-D non-maximum suppression across
+/// submaps (see query.cpp).
+std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& activation,
+                                     std::size_t k, const QueryConfig& cfg = {});
+
+/// The merged mesh of all submaps (in W) coloured by activation, one heat range for all.
+map::Mesh activationMesh(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& activation);
 
 }  // namespace fa::query

@@ -67,8 +67,11 @@ bool mayBeVisible(const Eigen::AlignedBox3d& box_K, const Transform& T_CK, const
 
 }  // namespace
 
-SubmapManager::SubmapManager(const SubmapConfig& cfg, const map::MapConfig& map_cfg) : cfg_(cfg), map_cfg_(map_cfg) {
+SubmapManager::SubmapManager(const SubmapConfig& cfg, const map::MapConfig& map_cfg, int feature_dim,
+                             const features::FusionConfig& fusion)
+    : cfg_(cfg), map_cfg_(map_cfg), feature_dim_(feature_dim), fusion_(fusion) {
   cfg_.validate();
+  if (feature_dim_ < 0) throw std::invalid_argument("SubmapManager: negative feature dimension");
   map::OccupancyMap probe(map_cfg_);  // validates the map configuration now, not on the first frame
 }
 
@@ -81,19 +84,38 @@ const Submap* SubmapManager::findByKeyframe(std::uint64_t keyframe_id) const {
   return it == by_keyframe_.end() ? nullptr : submaps_[it->second].get();
 }
 
-Submap& SubmapManager::startSubmap(const SubmapInput& in, StartReason reason, double overlap) {
-  auto s = std::make_unique<Submap>(map_cfg_);
+Submap& SubmapManager::startSubmap(std::uint64_t keyframe_id, const Transform& T_WK, StartReason reason, double overlap) {
+  auto s = std::make_unique<Submap>(map_cfg_, feature_dim_, fusion_);
   s->id = submaps_.size();
-  s->keyframe_id = in.keyframe_id;
-  s->T_WK = in.T_WK;
-  s->T_KW = in.T_WK.inverse();
+  s->keyframe_id = keyframe_id;
+  s->T_WK = T_WK;
+  s->T_KW = T_WK.inverse();
   s->reason = reason;
   s->start_overlap = overlap;
-  by_keyframe_.emplace(in.keyframe_id, submaps_.size());
+  by_keyframe_.emplace(keyframe_id, submaps_.size());
   submaps_.push_back(std::move(s));
   bounds_.emplace_back();
-  last_keyframe_id_ = in.keyframe_id;
+  last_keyframe_id_ = keyframe_id;
   return *submaps_.back();
+}
+
+const Submap& SubmapManager::addSubmap(std::uint64_t keyframe_id, const Transform& T_WK, map::OccupancyMap&& map,
+                                       features::SegmentTable&& segments) {
+  const auto& mc = map.config();
+  if (mc.voxel_size != map_cfg_.voxel_size || mc.map_size != map_cfg_.map_size)
+    throw std::invalid_argument(fmt::format("SubmapManager::addSubmap: the map's voxel {} m / grid {} differ from the manager's {} m / {}",
+                                            mc.voxel_size, mc.map_size, map_cfg_.voxel_size, map_cfg_.map_size));
+  if (segments.dim() != feature_dim_)
+    throw std::invalid_argument(fmt::format("SubmapManager::addSubmap: segment features of dimension {}, the manager's are {}",
+                                            segments.dim(), feature_dim_));
+  if (by_keyframe_.contains(keyframe_id))
+    throw std::invalid_argument(fmt::format("SubmapManager::addSubmap: keyframe {} already anchors a submap", keyframe_id));
+  Submap& s = startSubmap(keyframe_id, T_WK, submaps_.empty() ? StartReason::First : StartReason::Keyframes,
+                          std::numeric_limits<double>::quiet_NaN());
+  s.map = std::move(map);
+  s.segments = std::move(segments);
+  for (const auto& info : s.segments.segments()) next_segment_id_ = std::max(next_segment_id_, info.id + 1);
+  return s;
 }
 
 double SubmapManager::overlap(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const {
@@ -140,11 +162,11 @@ double SubmapManager::overlapWith(const Submap& s, const cv::Mat& depth, const P
 // submap. Differences from the reference, on purpose: the overlap is taken with the active
 // submap (the reference uses the submap before it, and none while there is only one), and
 // only at the measured points (see overlapWith).
-FrameResult SubmapManager::integrate(const SubmapInput& in) {
+FrameResult SubmapManager::select(const SubmapInput& in) {
   in.frame.validate("SubmapManager::integrate");  // before any submap is started: a rejected frame changes nothing
   FrameResult r;
   if (submaps_.empty()) {
-    startSubmap(in, StartReason::First, std::numeric_limits<double>::quiet_NaN());
+    startSubmap(in.keyframe_id, in.T_WK, StartReason::First, std::numeric_limits<double>::quiet_NaN());
     r.started = true;
     r.reason = StartReason::First;
   } else {
@@ -162,10 +184,17 @@ FrameResult SubmapManager::integrate(const SubmapInput& in) {
       if ((low_overlap || many_keyframes) && act.frames > std::size_t(cfg_.min_frames)) {
         r.started = true;
         r.reason = low_overlap ? StartReason::Overlap : StartReason::Keyframes;
-        startSubmap(in, r.reason, r.overlap);
+        startSubmap(in.keyframe_id, in.T_WK, r.reason, r.overlap);
       }
     }
   }
+  r.submap_id = submaps_.back()->id;
+  r.anchor_id = submaps_.back()->keyframe_id;
+  return r;
+}
+
+void SubmapManager::integrateSelected(const SubmapInput& in, FrameResult& r) {
+  if (submaps_.empty()) throw std::logic_error("SubmapManager::integrateSelected before select");
   Submap& act = *submaps_.back();
   map::IntegrationInput mi = in.frame;
   mi.T_KC = act.T_KW * in.T_WC;  // T_KC = T_WK^-1 T_WC
@@ -174,7 +203,66 @@ FrameResult SubmapManager::integrate(const SubmapInput& in) {
   if (r.stats.blocks_allocated > 0) bounds_.back().dirty = true;
   r.submap_id = act.id;
   r.anchor_id = act.keyframe_id;
+}
+
+FrameResult SubmapManager::integrate(const SubmapInput& in) {
+  FrameResult r = select(in);
+  integrateSelected(in, r);
   return r;
+}
+
+void SubmapManager::lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC, cv::Mat& ids) const {
+  checkDepth(&depth, cam, "SubmapManager::lookupSegments");
+  if (submaps_.empty()) {
+    ids.create(depth.rows, depth.cols, CV_32SC1);
+    ids.setTo(cv::Scalar(double(std::int32_t(map::kNotMapped))));
+    return;
+  }
+  const Submap& act = *submaps_.back();
+  act.map.lookupSegments(depth, cam, act.T_KW * T_WC, ids);
+}
+
+features::FusionStats SubmapManager::fuseSegments(const cv::Mat& ids, const features::PatchFeatures& F, int frame) {
+  if (submaps_.empty()) throw std::logic_error("SubmapManager::fuseSegments before the first submap");
+  return submaps_.back()->segments.fuse(ids, F, frame);
+}
+
+void SubmapManager::updateSegmentGeometry(bool all) {
+  for (std::size_t i = all ? 0 : (submaps_.empty() ? 0 : submaps_.size() - 1); i < submaps_.size(); ++i)
+    submaps_[i]->segments.updateGeometry(submaps_[i]->map);
+}
+
+void SubmapManager::insertMapSegments() {
+  for (auto& s : submaps_)
+    s->map.forEachOccupiedCell([&](const Vec3&, double, const map::VoxelData& d) {
+      if (d.segment != map::kNoId && d.segment != map::kNotMapped) s->segments.insert(d.segment, 0);
+    });
+}
+
+std::size_t SubmapManager::blockCount() const {
+  std::size_t n = 0;
+  for (const auto& s : submaps_) n += s->map.blockCount();
+  return n;
+}
+std::size_t SubmapManager::mapBytes() const {
+  std::size_t n = 0;
+  for (const auto& s : submaps_) n += s->map.memoryBytes();
+  return n;
+}
+std::size_t SubmapManager::segmentCount() const {
+  std::size_t n = 0;
+  for (const auto& s : submaps_) n += s->segments.size();
+  return n;
+}
+std::size_t SubmapManager::segmentBytes() const {
+  std::size_t n = 0;
+  for (const auto& s : submaps_) n += s->segments.memoryBytes();
+  return n;
+}
+std::size_t SubmapManager::featureBytes() const {
+  std::size_t n = 0;
+  for (const auto& s : submaps_) n += s->segments.featureBytes();
+  return n;
 }
 
 // Every published state that anchors a submap sets that submap's T_WK; submaps are rigid and

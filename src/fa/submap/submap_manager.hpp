@@ -17,14 +17,25 @@
 //
 // Queries (state, render, mesh) combine every submap at its current pose, in W.
 //
-// Not in scope yet: saving and loading the set of submaps (each OccupancyMap can be saved on
-// its own; the poses and anchors would need a small index file).
+// Segments: every submap has its own segment table (fa::features::SegmentTable, centroids and
+// boxes in K). Ids come from one counter shared by all submaps (nextSegmentId), so an id names
+// one segment of one submap; tracking runs against the active submap only (a new submap's
+// lookup is all "not mapped", so its segments are new: reference-notes.md, "The released
+// FindAnything code"). The same object seen from two submaps is two segments; queries merge
+// them in 3-D (fa/query/query.hpp, searchSubmaps).
+//
+// Files (save / load): DIR/submaps.json, the index (format tag, version, the submap config,
+// the id counter, and per submap its anchor keyframe, T_WK, counters and file names), and
+// per submap DIR/submaps/NNN.famap (fa::map::OccupancyMap) and NNN.fasegs (its segment
+// table). Every file is written atomically and the index last, so an interrupted save leaves
+// the previous index and the files it names readable.
 //
 // Thread safety: integrate() and updateKeyframePoses() are exclusive (no other call
 // meanwhile). The other const queries may run concurrently with each other, except render(),
 // which reuses member scratch images and therefore must not run concurrently with itself.
 #include <cstddef>
 #include <cstdint>
+#include <filesystem>
 #include <limits>
 #include <map>
 #include <memory>
@@ -38,6 +49,7 @@
 #include "fa/core/transform.hpp"
 #include "fa/map/map_config.hpp"
 #include "fa/map/mesher.hpp"
+#include "fa/features/segment_table.hpp"
 #include "fa/map/occupancy_map.hpp"
 #include "fa/submap/submap_config.hpp"
 
@@ -83,6 +95,7 @@ struct Submap {
   Transform T_WK = Transform::Identity();  ///< current pose of the anchor keyframe
   Transform T_KW = Transform::Identity();  ///< T_WK^-1, kept with it
   map::OccupancyMap map;           ///< point_K, poses T_KC
+  features::SegmentTable segments; ///< the segments fused into this submap (centroids, boxes in K)
   std::size_t frames = 0;          ///< frames integrated
   std::size_t keyframes = 0;       ///< keyframes seen after the anchor while this submap was active
   StartReason reason = StartReason::First;
@@ -90,7 +103,8 @@ struct Submap {
   /// first submap).
   double start_overlap = std::numeric_limits<double>::quiet_NaN();
 
-  explicit Submap(const map::MapConfig& cfg) : map(cfg) {}
+  Submap(const map::MapConfig& cfg, int feature_dim, const features::FusionConfig& fusion)
+      : map(cfg), segments(feature_dim, fusion) {}
 };
 
 /// What integrate() did with a frame.
@@ -110,7 +124,9 @@ struct FrameResult {
 class SubmapManager {
  public:
   /// Throws std::invalid_argument for a bad SubmapConfig (submap.*) or MapConfig (map.*).
-  explicit SubmapManager(const SubmapConfig& cfg = {}, const map::MapConfig& map_cfg = {});
+  /// feature_dim and fusion configure every submap's segment table (0: no features).
+  explicit SubmapManager(const SubmapConfig& cfg = {}, const map::MapConfig& map_cfg = {}, int feature_dim = 0,
+                         const features::FusionConfig& fusion = {});
   ~SubmapManager();
   SubmapManager(SubmapManager&&) noexcept;
   SubmapManager& operator=(SubmapManager&&) noexcept;
@@ -125,8 +141,58 @@ class SubmapManager {
   /// with T_KC = T_WK^-1 T_WC. The first frame starts the first submap. Throws
   /// std::invalid_argument, before changing anything, for a missing depth image or an image
   /// whose type or size does not fit (depth CV_32FC1, colour CV_8UC3, ids CV_32SC1, each the
-  /// size of its camera).
+  /// size of its camera). The same as select(in) followed by integrateSelected(in, result).
   FrameResult integrate(const SubmapInput& in);
+  /// The first half of integrate(): validates the frame and applies the new-submap rule, so
+  /// that the frame's segment ids can be looked up in, and its features fused into, the
+  /// submap it will go into (lookupSegments, fuseSegments) before integrateSelected(). The
+  /// rule counts each keyframe once, so selecting a frame twice changes nothing more.
+  FrameResult select(const SubmapInput& in);
+  /// The second half: integrates the frame selected by select() (with its result) into the
+  /// active submap, with T_KC = T_WK^-1 T_WC.
+  void integrateSelected(const SubmapInput& in, FrameResult& r);
+
+  // ---- segments of the active submap ------------------------------------------------
+  /// The first unused segment id of all submaps (ids start at 1); tracking increments it.
+  std::uint32_t& nextSegmentId() { return next_segment_id_; }
+  std::uint32_t nextSegmentId() const { return next_segment_id_; }
+  /// Per pixel, the segment id of the active submap at the measured point
+  /// (fa::map::OccupancyMap::lookupSegments with T_KC = T_WK^-1 T_WC); all "not mapped"
+  /// before the first submap.
+  void lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC, cv::Mat& ids) const;
+  /// Equation (1) into the active submap's segment table (SegmentTable::fuse). Throws
+  /// std::logic_error before the first submap.
+  features::FusionStats fuseSegments(const cv::Mat& ids, const features::PatchFeatures& F, int frame);
+  /// Refreshes voxel counts, centroids and boxes of the active submap's segments from its
+  /// map (all submaps' with all = true).
+  void updateSegmentGeometry(bool all = false);
+  /// Adds every id held by an occupied cell of each submap to that submap's table (the
+  /// dataset's instance ids used as segments: a table of ids without features).
+  void insertMapSegments();
+  /// Feature dimension of the segment tables (0: none).
+  int featureDim() const { return feature_dim_; }
+
+  /// Appends a finished submap, e.g. one read from disk (it becomes the active one). The
+  /// map's voxel size and grid must equal the manager's map config and the table's dimension
+  /// the manager's; throws std::invalid_argument otherwise, or for a keyframe id that already
+  /// anchors a submap.
+  const Submap& addSubmap(std::uint64_t keyframe_id, const Transform& T_WK, map::OccupancyMap&& map,
+                          features::SegmentTable&& segments);
+
+  // ---- files --------------------------------------------------------------------------
+  /// Writes DIR/submaps.json and DIR/submaps/NNN.famap, NNN.fasegs (see the top of this
+  /// file). Throws fa::InputError naming the file that could not be written.
+  void save(const std::filesystem::path& dir) const;
+  /// Reads a folder written by save(). Throws fa::InputError naming the file for a missing,
+  /// truncated or foreign file, or an index that does not match its files.
+  static SubmapManager load(const std::filesystem::path& dir);
+
+  // ---- totals -------------------------------------------------------------------------
+  std::size_t blockCount() const;
+  std::size_t mapBytes() const;      ///< occupancy maps
+  std::size_t segmentCount() const;  ///< rows of all segment tables
+  std::size_t segmentBytes() const;  ///< segment tables
+  std::size_t featureBytes() const;  ///< of those, the mean features
   /// The same for depth with colour and ids registered to it.
   FrameResult integrate(const cv::Mat& depth, const cv::Mat* colour, const cv::Mat* segments, const PinholeCamera& cam,
                         const Transform& T_WC, std::uint64_t keyframe_id, const Transform& T_WK) {
@@ -170,11 +236,14 @@ class SubmapManager {
   const Submap* active() const { return submaps_.empty() ? nullptr : submaps_.back().get(); }
 
  private:
-  Submap& startSubmap(const SubmapInput& in, StartReason reason, double overlap);
+  Submap& startSubmap(std::uint64_t keyframe_id, const Transform& T_WK, StartReason reason, double overlap);
   double overlapWith(const Submap& s, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const;
 
   SubmapConfig cfg_;
   map::MapConfig map_cfg_;
+  int feature_dim_ = 0;
+  features::FusionConfig fusion_;
+  std::uint32_t next_segment_id_ = 1;
   std::vector<std::unique_ptr<Submap>> submaps_;               // creation order; the last is active
   std::unordered_map<std::uint64_t, std::size_t> by_keyframe_;  // anchor keyframe id -> index
   std::uint64_t last_keyframe_id_ = 0;                         // latest keyframe seen by the active submap

@@ -1,0 +1,89 @@
+#include "fa/pipeline/dataset_slam.hpp"
+
+#include <chrono>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+#include "fa/core/error.hpp"
+#include "fa/dataset/synthetic.hpp"
+#include "fa/pipeline/map_builder.hpp"
+
+namespace fa::pipeline {
+namespace {
+double mean(const std::vector<double>& v) {
+  double sum = 0;
+  for (double x : v) sum += x;
+  return v.empty() ? 0.0 : sum / double(v.size());
+}
+}  // namespace
+
+DatasetSlam::DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s)
+    : ds_(ds), slam_(s.odometry, s.loop, ds.camera(), s.ba), input_(s.odometry.input) {
+  if (input_ == "stereo") {
+    synthetic_ = dynamic_cast<const dataset::SyntheticDataset*>(&ds);
+    if (!synthetic_ || !synthetic_->hasStereo())
+      throw InputError(ds.root(), "slam.input=stereo needs a sequence with right images (fa sim with sim.stereo=true)");
+    stereo_ = std::make_unique<slam::StereoDepth>(s.stereo, ds.camera(), synthetic_->stereoBaseline());
+  }
+}
+
+DatasetSlam::~DatasetSlam() = default;
+
+slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
+  slam::SlamResult r;
+  try {
+    if (stereo_) {
+      const cv::Mat right = synthetic_->loadRight(index);
+      const auto t0 = std::chrono::steady_clock::now();
+      stereo_->compute(frame.colour, right, stereo_depth_);
+      stats_.stereo_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
+    r = slam_.track(frame.colour, stereo_ ? stereo_depth_ : frame.depth);
+  } catch (const std::invalid_argument& e) {
+    throw InputError(ds_.root(), fmt::format("frame {}: {}", index, e.what()));
+  }
+  SlamStats& st = stats_;
+  st.frontend_ms.push_back(r.frontend_ms), st.backend_ms.push_back(r.backend_ms);
+  if (r.odometry.keyframe) st.keyframe_backend_ms.push_back(r.backend_ms), st.ba_ms.push_back(r.ba_ms);
+  if (r.loop_closed) st.optimise_ms.push_back(r.optimise_ms);
+  st.matches.push_back(r.odometry.matches), st.inliers.push_back(r.odometry.inliers);
+  if (!r.odometry.tracked) st.lost_frames.push_back(index);
+  ++st.frames;
+  st.keyframes = slam_.keyframes();
+  st.loops = slam_.loops().size();
+  return r;
+}
+
+std::string SlamStats::summary() const {
+  return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}\n"
+                     "  per frame (1 thread): frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}",
+                     frames, keyframes, loops, lost_frames.size(),
+                     lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), median(frontend_ms),
+                     mean(backend_ms), median(keyframe_backend_ms),
+                     stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)));
+}
+
+nlohmann::json SlamStats::toJson(bool lists) const {
+  nlohmann::json j;
+  j["frames"] = frames;
+  j["keyframes"] = keyframes;
+  j["loop_closures"] = loops;
+  j["frames_lost"] = lost_frames.size();
+  j["lost_frames"] = lost_frames;
+  j["frontend_ms_median"] = median(frontend_ms);
+  j["backend_ms_mean"] = mean(backend_ms);
+  j["backend_ms_median_per_keyframe"] = median(keyframe_backend_ms);
+  j["ba_ms_median_per_keyframe"] = median(ba_ms);
+  if (!stereo_ms.empty()) j["stereo_depth_ms_median"] = median(stereo_ms);
+  if (lists) {
+    j["frontend_ms"] = frontend_ms;
+    j["backend_ms"] = backend_ms;
+    j["optimise_ms"] = optimise_ms;
+    j["matches"] = matches;
+    j["inliers"] = inliers;
+  }
+  return j;
+}
+
+}  // namespace fa::pipeline

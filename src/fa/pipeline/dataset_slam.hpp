@@ -1,0 +1,78 @@
+#pragma once
+// The SLAM run over a dataset's frames, shared by `fa slam`, `fa map --poses slam|slam-final`
+// and `fa bench submaps`: picks the SLAM's depth input (the dataset's depth images, or depth
+// from the simulator's rectified stereo pair with slam.input=stereo), runs
+// fa::slam::RgbdSlam on each frame, and keeps the per-frame costs the paper's table reports
+// (frontend, backend) with the lost frames and loop closures.
+#include <cstddef>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "fa/core/frame.hpp"
+#include "fa/dataset/dataset.hpp"
+#include "fa/slam/rgbd_odometry.hpp"
+#include "fa/slam/rgbd_slam.hpp"
+#include "fa/slam/stereo_depth.hpp"
+
+namespace fa::dataset {
+class SyntheticDataset;
+}
+
+namespace fa::pipeline {
+
+/// The configuration sections the SLAM reads (slam.*, loop.*, ba.*, stereo.*).
+struct SlamSettings {
+  slam::OdometryConfig odometry;
+  slam::LoopClosureConfig loop;
+  slam::BundleAdjustmentConfig ba;
+  slam::StereoDepthConfig stereo;
+};
+
+/// Per-frame costs and outcomes of a run, in frame order.
+struct SlamStats {
+  std::vector<double> frontend_ms, backend_ms, stereo_ms;
+  std::vector<double> keyframe_backend_ms;  ///< backend_ms of the keyframes
+  std::vector<double> ba_ms;                ///< local bundle adjustment per keyframe
+  std::vector<double> optimise_ms;          ///< pose-graph optimisations (loop closures)
+  std::vector<int> matches, inliers;
+  std::vector<std::size_t> lost_frames;     ///< dataset indices of the frames tracking lost
+  std::size_t frames = 0, keyframes = 0, loops = 0;
+
+  /// "tracked N frames ...: K keyframes, L loop closures, ..." and the per-frame costs.
+  std::string summary() const;
+  /// Medians and means of the above (per-frame lists included when `lists`).
+  nlohmann::json toJson(bool lists) const;
+};
+
+class DatasetSlam {
+ public:
+  /// Throws fa::InputError when slam.input=stereo and the dataset has no right images, and
+  /// std::invalid_argument for bad settings.
+  DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s);
+  ~DatasetSlam();
+
+  /// Tracks frame `index` of the dataset (its colour and depth in `frame`, loaded by the
+  /// caller; frames in order). With stereo input the right image is read and the SLAM runs
+  /// on the stereo depth. Throws fa::InputError naming the dataset for a frame the SLAM
+  /// rejects.
+  slam::SlamResult track(std::size_t index, const RgbdFrame& frame);
+
+  const slam::RgbdSlam& slam() const { return slam_; }
+  const SlamStats& stats() const { return stats_; }
+  const std::string& input() const { return input_; }
+
+ private:
+  const dataset::Dataset& ds_;
+  slam::RgbdSlam slam_;
+  std::unique_ptr<slam::StereoDepth> stereo_;
+  const dataset::SyntheticDataset* synthetic_ = nullptr;
+  cv::Mat stereo_depth_;
+  std::string input_;
+  SlamStats stats_;
+};
+
+}  // namespace fa::pipeline
