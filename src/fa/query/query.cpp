@@ -63,7 +63,8 @@ std::vector<Hit> topK(const features::SegmentTable& table, const std::vector<flo
 namespace {
 
 /// The heat-map range: from the median activation of the segments with voxels (dark) to the
-/// best one (red); nullopt when no segment has an activation.
+/// best one (red), from the lowest where the median is the best; nullopt when no segment has
+/// an activation.
 std::optional<std::pair<float, float>> heatRange(const std::vector<const features::SegmentTable*>& tables,
                                                  const std::vector<const std::vector<float>*>& acts) {
   std::vector<float> valid;
@@ -72,7 +73,9 @@ std::optional<std::pair<float, float>> heatRange(const std::vector<const feature
       if ((*acts[t])[r] > -1.f && tables[t]->segments()[r].voxels > 0) valid.push_back((*acts[t])[r]);
   if (valid.empty()) return std::nullopt;
   std::sort(valid.begin(), valid.end());
-  return std::make_pair(valid[valid.size() / 2], valid.back());
+  // With half the segments or more at the best value the median range is empty: use the lowest.
+  const float median = valid[valid.size() / 2];
+  return std::make_pair(valid.back() - median > 1e-6f ? median : valid.front(), valid.back());
 }
 
 /// Colours the mesh's vertices by their segment's activation within range (grey: no segment).
@@ -102,12 +105,13 @@ Eigen::AlignedBox3d transformBox(const Eigen::AlignedBox3d& box_K, const Transfo
   return out;
 }
 
-double iou(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
+/// Volume of the intersection over the volume of the smaller box.
+double overlapOfSmaller(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
   if (a.isEmpty() || b.isEmpty()) return 0;
   const Eigen::AlignedBox3d i = a.intersection(b);
   if (i.isEmpty()) return 0;
-  const double vi = i.volume(), vu = a.volume() + b.volume() - vi;
-  return vu > 0 ? vi / vu : 0;
+  const double smaller = std::min(a.volume(), b.volume());
+  return smaller > 0 ? i.volume() / smaller : 0;
 }
 
 }  // namespace
@@ -119,7 +123,7 @@ map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& ta
 }
 
 void QueryConfig::validate() const {
-  if (!(merge_iou > 0 && merge_iou <= 1)) throw std::invalid_argument("query.merge_iou must be in (0, 1]");
+  if (!(merge_overlap > 0 && merge_overlap <= 1)) throw std::invalid_argument("query.merge_overlap must be in (0, 1]");
   if (min_voxels < 1) throw std::invalid_argument("query.min_voxels must be >= 1");
 }
 
@@ -129,11 +133,13 @@ std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps
   return out;
 }
 
-// Greedy 3-D non-maximum suppression across submaps (the paper's planner does a 3-D NMS over
-// segment cubes, "since objects can be ... represented in several submaps"): segments best
-// first; one whose box overlaps an accepted hit of another submap with IoU >= merge_iou is
-// merged into it. Segments of the same submap are never merged (they are distinct, possibly
-// finer, segments: the oversegmentation the queries rely on).
+// Greedy 3-D non-maximum suppression (the paper's planner does a 3-D NMS over segment cubes,
+// "since objects can be either over-segmented or represented in several submaps"): segments
+// best first; one whose box (in W) overlaps an accepted hit by at least merge_overlap of the
+// smaller box's volume is merged into it, from whichever submap. The smaller box, not the
+// union: a part of an object (the oversegmentation), or a partial view of it from another
+// submap, lies mostly inside the object's box however small it is; so the list shows places,
+// each once.
 std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& act,
                                      std::size_t k, const QueryConfig& cfg) {
   cfg.validate();
@@ -158,10 +164,7 @@ std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const
   for (auto& c : candidates) {
     bool merged = false;
     for (auto& h : out) {
-      if (h.submap == c.submap) continue;
-      bool other_submap_member = false;  // at most one segment per submap in a merged hit
-      for (const auto& [sm, id] : h.merged) other_submap_member = other_submap_member || sm == c.submap;
-      if (other_submap_member || iou(h.box_W, c.box_W) < cfg.merge_iou) continue;
+      if (overlapOfSmaller(h.box_W, c.box_W) < cfg.merge_overlap) continue;
       h.merged.emplace_back(c.submap, c.hit.segment.id);
       merged = true;
       break;

@@ -42,14 +42,15 @@ map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& ta
 
 /// Tunables of the queries over submaps.
 struct QueryConfig {
-  /// A segment whose box (in W) overlaps a better hit of another submap with at least this
-  /// IoU is the same object seen from that submap: it is merged into the hit.
-  double merge_iou = 0.25;
+  /// A segment whose box (in W) lies at least this fraction inside a better hit's box (or
+  /// holds that fraction of it: the smaller box's volume counts) is the same object, seen
+  /// from another submap or a part of it: it is merged into the hit.
+  double merge_overlap = 0.5;
   int min_voxels = 1;  ///< segments with fewer occupied voxels are not listed
 
   template <class V>
   void visit(V&& v) {
-    v("merge_iou", merge_iou, "", "3-D NMS: a segment overlapping a better hit of another submap this much (IoU of boxes) is merged into it");
+    v("merge_overlap", merge_overlap, "", "3-D NMS: a segment whose box overlaps a better hit's by this fraction of the smaller box is merged into it");
     v("min_voxels", min_voxels, "voxels", "segments with fewer occupied voxels are not listed");
   }
   void validate() const;
@@ -61,15 +62,15 @@ struct SubmapHit {
   Hit hit;                 ///< row and segment in that submap's table (centroid_K, box_K in its frame)
   Vec3 centroid_W = Vec3::Zero();
   Eigen::AlignedBox3d box_W;  ///< the segment's box (voxel faces) in W
-  /// (submap, segment id) of the lower-scoring segments of other submaps merged into this hit
+  /// (submap, segment id) of the lower-scoring segments merged into this hit
   std::vector<std::pair<std::size_t, std::uint32_t>> merged;
 };
 
 /// activations() of every submap's table, in submap order.
 std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps, const std::vector<float>& query);
 
-/// The k best hits over all submaps, best first, after a 3-D non-maximum suppression across
-/// submaps (see query.cpp).
+/// The k best hits over all submaps, best first, after a 3-D non-maximum suppression (see
+/// query.cpp).
 std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& activation,
                                      std::size_t k, const QueryConfig& cfg = {});
 

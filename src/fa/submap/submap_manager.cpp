@@ -224,7 +224,10 @@ void SubmapManager::lookupSegments(const cv::Mat& depth, const PinholeCamera& ca
 
 features::FusionStats SubmapManager::fuseSegments(const cv::Mat& ids, const features::PatchFeatures& F, int frame) {
   if (submaps_.empty()) throw std::logic_error("SubmapManager::fuseSegments before the first submap");
-  return submaps_.back()->segments.fuse(ids, F, frame);
+  auto& table = submaps_.back()->segments;
+  const auto stats = table.fuse(ids, F, frame);
+  next_segment_id_ = std::max(next_segment_id_, table.nextId());  // an id fused here is taken in every submap
+  return stats;
 }
 
 void SubmapManager::updateSegmentGeometry(bool all) {
@@ -237,6 +240,7 @@ void SubmapManager::insertMapSegments() {
     s->map.forEachOccupiedCell([&](const Vec3&, double, const map::VoxelData& d) {
       if (d.segment != map::kNoId && d.segment != map::kNotMapped) s->segments.insert(d.segment, 0);
     });
+  for (const auto& s : submaps_) next_segment_id_ = std::max(next_segment_id_, s->segments.nextId());
 }
 
 std::size_t SubmapManager::blockCount() const {

@@ -153,7 +153,8 @@ class SubmapManager {
   void integrateSelected(const SubmapInput& in, FrameResult& r);
 
   // ---- segments of the active submap ------------------------------------------------
-  /// The first unused segment id of all submaps (ids start at 1); tracking increments it.
+  /// The first unused segment id of all submaps (ids start at 1); tracking increments it, and
+  /// fusing or inserting an id at or above it moves it past that id.
   std::uint32_t& nextSegmentId() { return next_segment_id_; }
   std::uint32_t nextSegmentId() const { return next_segment_id_; }
   /// Per pixel, the segment id of the active submap at the measured point
