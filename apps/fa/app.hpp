@@ -30,6 +30,7 @@ struct Settings {
   slam::LoopClosureConfig loop;
   slam::BundleAdjustmentConfig ba;
   slam::StereoDepthConfig stereo;
+  slam::ImuConfig imu;
   submap::SubmapConfig submap;
   query::QueryConfig query;
   ConfigSchema schema;
@@ -50,6 +51,7 @@ struct Settings {
     schema.section("loop", loop);
     schema.section("ba", ba);
     schema.section("stereo", stereo);
+    schema.section("imu", imu);
     schema.section("submap", submap);
     schema.section("query", query);
   }
@@ -69,7 +71,7 @@ void addConfigOptions(CLI::App* cmd, ConfigOptions& opts);
 /// unless quiet. Throws fa::InputError on a bad file or key.
 void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& preset);
 /// The SLAM's sections of the settings.
-inline pipeline::SlamSettings slamSettings(const Settings& s) { return {s.slam, s.loop, s.ba, s.stereo}; }
+inline pipeline::SlamSettings slamSettings(const Settings& s) { return {s.slam, s.loop, s.ba, s.stereo, s.imu}; }
 
 /// The folder of the shipped YAML presets (config/ of the source tree).
 std::filesystem::path configDir();

@@ -19,7 +19,11 @@ double mean(const std::vector<double>& v) {
 }  // namespace
 
 DatasetSlam::DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s)
-    : ds_(ds), slam_(s.odometry, s.loop, ds.camera(), s.ba), input_(s.odometry.input) {
+    : ds_(ds), slam_(s.odometry, s.loop, ds.camera(), s.ba, s.imu), input_(s.odometry.input) {
+  if (const auto* syn = dynamic_cast<const dataset::SyntheticDataset*>(&ds); syn && s.imu.enabled && !syn->imu().empty()) {
+    imu_ = &syn->imu();
+    slam_.setImuExtrinsics(syn->T_SC());
+  }
   if (input_ == "stereo") {
     synthetic_ = dynamic_cast<const dataset::SyntheticDataset*>(&ds);
     if (!synthetic_ || !synthetic_->hasStereo())
@@ -39,7 +43,14 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
       stereo_->compute(frame.colour, right, stereo_depth_);
       stats_.stereo_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     }
-    r = slam_.track(frame.colour, stereo_ ? stereo_depth_ : frame.depth);
+    if (imu_) {
+      // The IMU samples up to this frame's time, then the frame with its time.
+      const double t = ds_.timestamp(index);
+      while (next_imu_ < imu_->size() && (*imu_)[next_imu_].timestamp <= t) slam_.addImu((*imu_)[next_imu_++]);
+      r = slam_.track(frame.colour, stereo_ ? stereo_depth_ : frame.depth, t);
+    } else {
+      r = slam_.track(frame.colour, stereo_ ? stereo_depth_ : frame.depth);
+    }
   } catch (const std::invalid_argument& e) {
     throw InputError(ds_.root(), fmt::format("frame {}: {}", index, e.what()));
   }
@@ -52,16 +63,21 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
   ++st.frames;
   st.keyframes = slam_.keyframes();
   st.loops = slam_.loops().size();
+  st.gyro_factors = slam_.gyroFactors();
+  st.gyro_bias = slam_.gyroBias();
   return r;
 }
 
 std::string SlamStats::summary() const {
   return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}\n"
-                     "  per frame (1 thread): frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}",
+                     "  per frame (1 thread): frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",
                      frames, keyframes, loops, lost_frames.size(),
                      lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), median(frontend_ms),
                      mean(backend_ms), median(keyframe_backend_ms),
-                     stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)));
+                     stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)),
+                     gyro_factors ? fmt::format("\n  IMU: {} gyroscope factors, bias estimate ({:.5f}, {:.5f}, {:.5f}) rad/s", gyro_factors,
+                                                gyro_bias.x(), gyro_bias.y(), gyro_bias.z())
+                                  : "");
 }
 
 nlohmann::json SlamStats::toJson(bool lists) const {
@@ -75,6 +91,8 @@ nlohmann::json SlamStats::toJson(bool lists) const {
   j["backend_ms_mean"] = mean(backend_ms);
   j["backend_ms_median_per_keyframe"] = median(keyframe_backend_ms);
   j["ba_ms_median_per_keyframe"] = median(ba_ms);
+  j["gyro_factors"] = gyro_factors;
+  j["gyro_bias"] = {gyro_bias.x(), gyro_bias.y(), gyro_bias.z()};
   if (!stereo_ms.empty()) j["stereo_depth_ms_median"] = median(stereo_ms);
   if (lists) {
     j["frontend_ms"] = frontend_ms;

@@ -2,7 +2,8 @@
 // The SLAM run over a dataset's frames, shared by `fa slam`, `fa map --poses slam|slam-final`
 // and `fa bench submaps`: picks the SLAM's depth input (the dataset's depth images, or depth
 // from the simulator's rectified stereo pair with slam.input=stereo), runs
-// fa::slam::RgbdSlam on each frame, and keeps the per-frame costs the paper's table reports
+// fa::slam::RgbdSlam on each frame (with the dataset's IMU samples up to the frame's time when
+// it has them and imu.enabled), and keeps the per-frame costs the paper's table reports
 // (frontend, backend) with the lost frames and loop closures.
 #include <cstddef>
 #include <memory>
@@ -24,12 +25,13 @@ class SyntheticDataset;
 
 namespace fa::pipeline {
 
-/// The configuration sections the SLAM reads (slam.*, loop.*, ba.*, stereo.*).
+/// The configuration sections the SLAM reads (slam.*, loop.*, ba.*, stereo.*, imu.*).
 struct SlamSettings {
   slam::OdometryConfig odometry;
   slam::LoopClosureConfig loop;
   slam::BundleAdjustmentConfig ba;
   slam::StereoDepthConfig stereo;
+  slam::ImuConfig imu;
 };
 
 /// Per-frame costs and outcomes of a run, in frame order.
@@ -41,6 +43,8 @@ struct SlamStats {
   std::vector<int> matches, inliers;
   std::vector<std::size_t> lost_frames;     ///< dataset indices of the frames tracking lost
   std::size_t frames = 0, keyframes = 0, loops = 0;
+  std::size_t gyro_factors = 0;           ///< gyroscope factors used (0: no IMU)
+  Vec3 gyro_bias = Vec3::Zero();          ///< final gyroscope bias estimate, rad/s
 
   /// "tracked N frames ...: K keyframes, L loop closures, ..." and the per-frame costs.
   std::string summary() const;
@@ -64,6 +68,8 @@ class DatasetSlam {
   const slam::RgbdSlam& slam() const { return slam_; }
   const SlamStats& stats() const { return stats_; }
   const std::string& input() const { return input_; }
+  /// The SLAM reads the dataset's IMU (gyroscope factors).
+  bool usesImu() const { return imu_ != nullptr; }
 
  private:
   const dataset::Dataset& ds_;
@@ -71,6 +77,8 @@ class DatasetSlam {
   std::unique_ptr<slam::StereoDepth> stereo_;
   const dataset::SyntheticDataset* synthetic_ = nullptr;
   cv::Mat stereo_depth_;
+  const std::vector<ImuSample>* imu_ = nullptr;  // the dataset's samples, when used
+  std::size_t next_imu_ = 0;
   std::string input_;
   SlamStats stats_;
 };

@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include <ceres/ceres.h>
+#include <ceres/rotation.h>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
@@ -35,7 +36,54 @@ void BundleAdjustmentConfig::validate() const {
   if (!(pixel_sigma > 0 && depth_sigma > 0 && huber > 0)) throw std::invalid_argument("ba.pixel_sigma, depth_sigma, huber must be positive");
 }
 
+void ImuConfig::validate() const {
+  if (!(gyr_noise > 0)) throw std::invalid_argument("imu.gyr_noise must be positive");
+  if (!(gyr_bias_prior > 0)) throw std::invalid_argument("imu.gyr_bias_prior must be positive");
+  if (!(min_sigma > 0)) throw std::invalid_argument("imu.min_sigma must be positive");
+}
+
 namespace {
+
+// The gyroscope factor (Forster et al. 2017, equation (45), rotation residual): between
+// keyframes i and j with camera rotations R_WC (the bundle adjustment's quaternions) and the
+// window's gyroscope bias b,
+//   r = Log( (dR_ij Exp(J_bg (b - b_lin)))^T  R_SC R_WCi^T R_WCj R_SC^T ) / sigma.
+struct GyroError {
+  Eigen::Quaterniond q_meas;  // dR_ij at the linearisation bias, S_i <- S_j
+  Mat3 J_bg;
+  Vec3 b_lin;
+  Eigen::Quaterniond q_SC;
+  double weight;
+
+  template <class T>
+  bool operator()(const T* qi, const T* qj, const T* bg, T* r) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> Qi(qi), Qj(qj);  // Eigen storage (x, y, z, w): EigenQuaternionManifold
+    const Eigen::Matrix<T, 3, 1> db = J_bg.cast<T>() * (Eigen::Map<const Eigen::Matrix<T, 3, 1>>(bg) - b_lin.cast<T>());
+    const T aa[3] = {db[0], db[1], db[2]};
+    T qc[4];  // (w, x, y, z)
+    ceres::AngleAxisToQuaternion(aa, qc);
+    const Eigen::Quaternion<T> corr(qc[0], qc[1], qc[2], qc[3]);
+    const Eigen::Quaternion<T> q_SCt = q_SC.cast<T>();
+    const Eigen::Quaternion<T> predicted = q_SCt * Qi.conjugate() * Qj * q_SCt.conjugate();
+    const Eigen::Quaternion<T> err = (q_meas.cast<T>() * corr).conjugate() * predicted;
+    const T e[4] = {err.w(), err.x(), err.y(), err.z()};
+    T aa_err[3];
+    ceres::QuaternionToAngleAxis(e, aa_err);
+    for (int k = 0; k < 3; ++k) r[k] = T(weight) * aa_err[k];
+    return true;
+  }
+};
+
+// Prior on the window's gyroscope bias: (b - b_prev) / sigma.
+struct BiasPrior {
+  Vec3 b_prev;
+  double weight;
+  template <class T>
+  bool operator()(const T* bg, T* r) const {
+    for (int k = 0; k < 3; ++k) r[k] = T(weight) * (bg[k] - T(b_prev[k]));
+    return true;
+  }
+};
 
 /// One observation of a landmark X_W by keyframe K (pose T_WK as quaternion and translation):
 /// the pixel and the depth of its keyframe point, against X_W projected into K.
@@ -61,10 +109,11 @@ struct ReprojectionDepthError {
 }  // namespace
 
 RgbdSlam::RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam,
-                   const BundleAdjustmentConfig& ba)
-    : ba_(ba), cfg_(loop), cam_(cam), odometry_(odometry, cam) {
+                   const BundleAdjustmentConfig& ba, const ImuConfig& imu)
+    : ba_(ba), imu_cfg_(imu), cfg_(loop), cam_(cam), odometry_(odometry, cam) {
   cfg_.validate();
   ba_.validate();
+  imu_cfg_.validate();
   K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
 }
 
@@ -163,6 +212,26 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
     }
   }
   if (residuals == 0) return moved;
+  // Gyroscope factors between consecutive keyframes of the window, one bias for the window.
+  double bg[3] = {gyr_bias_.x(), gyr_bias_.y(), gyr_bias_.z()};
+  int gyro = 0;
+  const Eigen::Quaterniond q_SC(R_SC_);
+  for (std::size_t k = 1; k < window_.size(); ++k) {
+    const auto link = gyro_link_.find(window_[k]);
+    if (link == gyro_link_.end() || link->second.t0 != keyframe_time_.at(window_[k - 1])) continue;
+    Pose& pi = poses.at(window_[k - 1]);
+    Pose& pj = poses.at(window_[k]);
+    if (!problem.HasParameterBlock(pi.q) || !problem.HasParameterBlock(pj.q)) continue;
+    const GyroPreintegration& g = link->second;
+    const double sigma = std::max(imu_cfg_.min_sigma, imu_cfg_.gyr_noise * std::sqrt(g.dt()));
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<GyroError, 3, 4, 4, 3>(
+                                 new GyroError{Eigen::Quaterniond(g.dR), g.J_bg, g.bias, q_SC, 1 / sigma}),
+                             nullptr, pi.q, pj.q, bg);
+    ++gyro;
+  }
+  if (gyro > 0)
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BiasPrior, 3, 3>(new BiasPrior{gyr_bias_, 1 / imu_cfg_.gyr_bias_prior}),
+                             nullptr, bg);
   for (auto& [id, p] : poses) {
     if (!problem.HasParameterBlock(p.q)) continue;
     problem.SetManifold(p.q, &quaternion);
@@ -177,6 +246,7 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   ceres::Solver::Summary summary;
   ceres::Solve(so, &problem, &summary);
   if (!summary.IsSolutionUsable()) return moved;
+  if (gyro > 0) gyr_bias_ = Vec3(bg[0], bg[1], bg[2]), gyro_factors_ += std::size_t(gyro);
   for (auto& [id, p] : poses) {
     if (id == window_.front() || !problem.HasParameterBlock(p.q)) continue;
     const Transform T = fromParameters(p.q, p.t);
@@ -186,6 +256,20 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   for (std::size_t k = 1; k < window_.size(); ++k)
     graph_.setOdometryMeasurement(window_[k - 1], window_[k], graph_.pose(window_[k - 1]).inverse() * graph_.pose(window_[k]));
   return moved;
+}
+
+void RgbdSlam::addImu(const ImuSample& s) {
+  if (!imu_cfg_.enabled) return;
+  if (!imu_.empty() && s.timestamp < imu_.back().timestamp)
+    throw std::invalid_argument("RgbdSlam::addImu: IMU samples out of time order");
+  imu_.push_back(s);
+}
+
+SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth, double timestamp) {
+  frame_time_ = timestamp;
+  SlamResult r = track(colour, depth);
+  frame_time_ = -1;
+  return r;
 }
 
 SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
@@ -205,6 +289,19 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       const double scale = out.odometry.tracked ? 1.0 : cfg_.lost_sigma_scale;
       e.sigma_t = cfg_.odom_sigma_t * scale, e.sigma_r = cfg_.odom_sigma_r * scale;
       graph_.addEdge(e);
+    }
+    // 1a. With IMU samples and a time for this keyframe and the previous: the gyroscope's
+    // rotation between them (at the current bias estimate), for the bundle adjustment.
+    if (frame_time_ >= 0) {
+      keyframe_time_[kf] = frame_time_;
+      const auto prev = keyframe_time_.find(previous_id_);
+      if (has_previous_ && out.odometry.tracked && prev != keyframe_time_.end() && !imu_.empty() &&
+          imu_.front().timestamp <= prev->second && imu_.back().timestamp >= frame_time_ - 0.05) {
+        gyro_link_[kf] = preintegrateGyro(imu_, prev->second, frame_time_, gyr_bias_);
+      }
+      // Keep the samples from just before this keyframe on (the next link starts here).
+      const auto keep = std::upper_bound(imu_.begin(), imu_.end(), frame_time_, [](double t, const ImuSample& s) { return t < s.timestamp; });
+      if (keep - imu_.begin() > 1) imu_.erase(imu_.begin(), keep - 1);
     }
     Keyframe& k = keyframes_[kf];
     k.id = kf;

@@ -25,11 +25,18 @@
 // window is held fixed; the refined poses and the window's odometry edges go back to the
 // pose graph, and the moved keyframes are published like an optimisation's.
 //
-// Not here: IMU factors, relocalisation after a loss.
+// With IMU data (addImu, and track() given the frame's timestamp), the window also holds one
+// gyroscope factor per pair of consecutive keyframes: the preintegrated rotation of the IMU
+// (imu_preintegration.hpp) against the relative rotation of the two keyframes, with a
+// gyroscope bias shared by the window (a prior ties it to the previous window's estimate).
+// The accelerometer is not used yet (no velocity, gravity or scale states).
+//
+// Not here: accelerometer factors, relocalisation after a loss.
 #include <cstdint>
 #include <map>
 #include <vector>
 
+#include "fa/slam/imu_preintegration.hpp"
 #include "fa/slam/keyframe_database.hpp"
 #include "fa/slam/pose_graph.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
@@ -101,6 +108,23 @@ struct BundleAdjustmentConfig {
   void validate() const;
 };
 
+/// The gyroscope factors of the bundle adjustment (used when IMU samples are given).
+struct ImuConfig {
+  bool enabled = true;           ///< use the dataset's IMU samples when it has them
+  double gyr_noise = 1.7e-4;     ///< rad/s/sqrt(Hz), gyroscope white noise density
+  double gyr_bias_prior = 1e-3;  ///< rad/s, sigma of the window's gyroscope bias around the previous estimate
+  double min_sigma = 2e-4;       ///< rad, floor of a factor's rotation sigma (unmodelled timing and extrinsic errors)
+
+  template <class V>
+  void visit(V&& v) {
+    v("enabled", enabled, "", "gyroscope factors in the bundle adjustment when the dataset has IMU samples");
+    v("gyr_noise", gyr_noise, "rad/s/sqrt(Hz)", "gyroscope white noise density");
+    v("gyr_bias_prior", gyr_bias_prior, "rad/s", "sigma of the window's gyroscope bias around the previous estimate");
+    v("min_sigma", min_sigma, "rad", "floor of a gyroscope factor's rotation sigma");
+  }
+  void validate() const;
+};
+
 struct LoopClosure {
   std::uint64_t from = 0, to = 0;  ///< the old keyframe and the new one
   int matches = 0, inliers = 0;
@@ -124,9 +148,21 @@ struct SlamResult {
 class RgbdSlam {
  public:
   RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam,
-           const BundleAdjustmentConfig& ba = {});
+           const BundleAdjustmentConfig& ba = {}, const ImuConfig& imu = {});
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   SlamResult track(const cv::Mat& colour, const cv::Mat& depth);
+  /// The same for a frame taken at `timestamp` (s, the IMU's clock): with IMU samples given
+  /// up to that time, a new keyframe gets a gyroscope factor to the previous one.
+  SlamResult track(const cv::Mat& colour, const cv::Mat& depth, double timestamp);
+
+  /// The IMU's pose relative to the camera (p_S = T_SC p_C); only its rotation is used.
+  void setImuExtrinsics(const Transform& T_SC) { R_SC_ = T_SC.linear(); }
+  /// One IMU sample (in time order). Ignored when imu.enabled is false.
+  void addImu(const ImuSample& s);
+  /// The current gyroscope bias estimate (rad/s; zero without IMU).
+  const Vec3& gyroBias() const { return gyr_bias_; }
+  /// Gyroscope factors used by the bundle adjustments so far.
+  std::size_t gyroFactors() const { return gyro_factors_; }
 
   /// Every frame so far: its keyframe's current pose times its T_KC.
   std::vector<Transform> trajectory() const;
@@ -148,6 +184,15 @@ class RgbdSlam {
   std::map<std::uint64_t, Transform> bundleAdjust();
 
   BundleAdjustmentConfig ba_;
+  ImuConfig imu_cfg_;
+  std::vector<ImuSample> imu_;             // samples since a little before the previous keyframe
+  Mat3 R_SC_ = Mat3::Identity();
+  Vec3 gyr_bias_ = Vec3::Zero();
+  std::size_t gyro_factors_ = 0;
+  double frame_time_ = -1;                 // timestamp of the frame being tracked (< 0: none)
+  std::map<std::uint64_t, double> keyframe_time_;
+  /// Per keyframe: the gyroscope preintegration from the previous keyframe (when both have times).
+  std::map<std::uint64_t, GyroPreintegration> gyro_link_;
   std::vector<std::uint64_t> window_;  // the newest keyframes, oldest first
   /// Per keyframe, per point: its landmark (a scene point tracked over keyframes), -1 = none.
   std::map<std::uint64_t, std::vector<int>> landmark_of_;

@@ -304,6 +304,7 @@ void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map:
   // they live in blocks), padded by one block edge for the zero crossing interpolated just in
   // front of the hit cell.
   const double block_edge = map::kBlockSize * map_cfg_.voxel_size, pad = block_edge;
+  const float tol = float(4 * map_cfg_.voxel_size);  // a scale-2 cell: surfaces this close are the same surface
   bool first = true;
   for (std::size_t i = 0; i < submaps_.size(); ++i) {
     const Submap& s = *submaps_[i];
@@ -343,7 +344,20 @@ void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map:
       auto* co = out.colour.ptr<cv::Vec3b>(v);
       auto* io = out.segments.ptr<std::int32_t>(v);
       for (int u = 0; u < cam.width; ++u) {
-        if (!(zs[u] > 0) || (zo[u] > 0 && zo[u] <= zs[u])) continue;  // the older submap wins a tie
+        if (!(zs[u] > 0)) continue;
+        if (zo[u] > 0) {
+          // The nearest surface wins (the older submap on a tie), except that a surface
+          // without colour or id (a cell only ever seen from afar, at a coarse scale) loses to
+          // one with data less than `tol` behind it, and wins over such one only when nearer
+          // by more than `tol`.
+          const bool out_data = io[u] != std::int32_t(map::kNoId) || co[u] != cv::Vec3b(0, 0, 0);
+          const bool s_data = is[u] != std::int32_t(map::kNoId) || cs[u] != cv::Vec3b(0, 0, 0);
+          const bool nearer = zs[u] < zo[u];
+          const bool take = out_data == s_data ? nearer
+                            : s_data           ? zs[u] < zo[u] + tol
+                                               : zs[u] < zo[u] - tol;
+          if (!take) continue;
+        }
         zo[u] = zs[u], no[u] = ns[u], co[u] = cs[u], io[u] = is[u];
       }
     }

@@ -218,7 +218,8 @@ class SubmapManager {
   map::Occupancy state(const Vec3& point_W, int scale = 0) const;
   /// Ray-casts every submap that could be in view (its allocated blocks, padded, meet the
   /// camera's frustum) from T_KC = T_WK^-1 T_WC and keeps per pixel the nearest surface
-  /// (the older submap on a tie). Depth is along C's optical axis, so comparable across
+  /// (the older submap on a tie), preferring within 4 voxels a surface with colour or a
+  /// segment id over one without (a cell another submap saw only from afar). Depth is along C's optical axis, so comparable across
   /// submaps; normals (in C) are those of the submap that won the pixel (computed from its own
   /// rendered depth; across a seam that avoids a normal made of two submaps' depths).
   void render(const PinholeCamera& cam, const Transform& T_WC, map::RenderOutput& out) const;

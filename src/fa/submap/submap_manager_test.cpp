@@ -469,7 +469,17 @@ TEST(SubmapQueries, RenderKeepsTheNearestSurfaceOfAllSubmaps) {
       for (int v = 0; v < cam.height; ++v)
         for (int u = 0; u < cam.width; ++u) {
           const float z = one.depth.at<float>(v, u), ze = expected.depth.at<float>(v, u);
-          if (!(z > 0) || (ze > 0 && ze <= z)) continue;
+          if (!(z > 0)) continue;
+          if (ze > 0) {
+            // Nearest wins; within 4 voxels a surface with colour or id beats one without.
+            auto data = [&](const map::RenderOutput& r) {
+              return r.segments.at<std::int32_t>(v, u) != std::int32_t(map::kNoId) || r.colour.at<cv::Vec3b>(v, u) != cv::Vec3b(0, 0, 0);
+            };
+            const float tol = float(4 * m.mapConfig().voxel_size);
+            const bool de = data(expected), d1 = data(one);
+            const bool take = de == d1 ? z < ze : (d1 ? z < ze + tol : z < ze - tol);
+            if (!take) continue;
+          }
           expected.depth.at<float>(v, u) = z;
           expected.normals.at<cv::Vec3f>(v, u) = one.normals.at<cv::Vec3f>(v, u);
           expected.colour.at<cv::Vec3b>(v, u) = one.colour.at<cv::Vec3b>(v, u);
