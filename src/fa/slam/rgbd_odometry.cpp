@@ -73,7 +73,9 @@ void RgbdOdometry::correctKeyframePose(const Transform& T_WK) {
   T_WC_prev_ = correction * T_WC_prev_;
 }
 
-OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) {
+OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) { return track(colour, depth, nullptr); }
+
+OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr) {
   const auto t0 = std::chrono::steady_clock::now();
   if (colour.type() != CV_8UC3 || depth.type() != CV_32FC1 || colour.size() != depth.size() || depth.cols != cam_.width ||
       depth.rows != cam_.height)
@@ -85,7 +87,7 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) 
   OdometryResult r;
   auto finish = [&] {
     T_prev_curr_ = T_WC_prev_.inverse() * r.T_WC;
-    if (!r.tracked) T_prev_curr_ = Transform::Identity();  // no velocity through a loss
+    if (!r.tracked && !R_prev_curr) T_prev_curr_ = Transform::Identity();  // no velocity through a loss, unless dead reckoning
     T_WC_prev_ = r.T_WC;
     r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return r;
@@ -96,7 +98,8 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) 
     r.keyframe = true, r.keyframe_id = keyframe_id_;
     return finish();
   }
-  const Transform T_WC_pred = T_WC_prev_ * T_prev_curr_;  // constant velocity
+  Transform T_WC_pred = T_WC_prev_ * T_prev_curr_;  // constant velocity
+  if (R_prev_curr) T_WC_pred.linear() = T_WC_prev_.linear() * *R_prev_curr;  // the gyroscope's rotation
   object_.clear(), image_.clear(), match_keypoint_.clear(), match_point_.clear();
   if (!kf_descriptors_.empty() && !descriptors_.empty()) {
     knn_.clear();  // knnMatch appends

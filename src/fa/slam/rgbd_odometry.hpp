@@ -35,7 +35,7 @@ struct OdometryConfig {
   double ransac_px = 3.0;         ///< px, PnP RANSAC inlier reprojection error
   int ransac_iterations = 300;    ///< PnP RANSAC iterations
   int min_inliers = 25;           ///< fewer inliers: tracking lost
-  double keyframe_overlap = 0.55; ///< new keyframe when inliers / keyframe points drop below this
+  double keyframe_overlap = 0.3;  ///< new keyframe when inliers / keyframe points drop below this (0.55 gave a keyframe almost every frame at 10 fps)
   double min_depth = 0.3;         ///< m, nearest keypoint depth used
   double max_depth = 6.0;         ///< m, farthest keypoint depth used
 
@@ -69,6 +69,12 @@ class RgbdOdometry {
   RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam);
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   OdometryResult track(const cv::Mat& colour, const cv::Mat& depth);
+  /// The same with the camera's rotation since the previous frame measured by a gyroscope
+  /// (R_prev_curr: C_prev <- C_curr): the motion prediction takes its rotation from it instead
+  /// of the constant-velocity model, and keeps the translation velocity through a loss, so
+  /// that a keyframe started after a loss (a textureless wall, a fast turn) is posed by
+  /// dead reckoning, not frozen at the last tracked pose.
+  OdometryResult track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr);
   std::uint64_t keyframes() const { return next_keyframe_id_; }
 
   // The current keyframe, for the backend (loop detection): its id, pose estimate, and its

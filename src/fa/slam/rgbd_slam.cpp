@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
+#include <optional>
 #include <stdexcept>
 
 #include <ceres/ceres.h>
@@ -274,11 +275,33 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth, double t
 
 SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
   SlamResult out;
-  out.odometry = odometry_.track(colour, depth);
+  // With the gyroscope covering the time since the previous frame: its rotation predicts the
+  // frontend's motion (and poses frames through a tracking loss).
+  std::optional<Mat3> R_prev_curr;
+  if (frame_time_ >= 0 && previous_frame_time_ >= 0 && !imu_.empty() && imu_.front().timestamp <= previous_frame_time_ &&
+      imu_.back().timestamp >= frame_time_ - 0.05) {
+    const Mat3 dR_S = preintegrateGyro(imu_, previous_frame_time_, frame_time_, gyr_bias_).dR;
+    R_prev_curr = R_SC_.transpose() * dR_S * R_SC_;  // C_prev <- C_curr
+  }
+  previous_frame_time_ = frame_time_;
+  out.odometry = odometry_.track(colour, depth, R_prev_curr ? &*R_prev_curr : nullptr);
   out.frontend_ms = out.odometry.ms;
   const auto t0 = std::chrono::steady_clock::now();
   const std::uint64_t kf = odometry_.keyframeId();
   if (out.odometry.keyframe) {
+    // 0. With IMU samples and a time for this keyframe and the previous: the gyroscope's
+    // rotation between them (at the current bias estimate), for the bundle adjustment.
+    if (frame_time_ >= 0) {
+      keyframe_time_[kf] = frame_time_;
+      const auto prev = keyframe_time_.find(previous_id_);
+      if (has_previous_ && prev != keyframe_time_.end() && !imu_.empty() &&
+          imu_.front().timestamp <= prev->second && imu_.back().timestamp >= frame_time_ - 0.05) {
+        gyro_link_[kf] = preintegrateGyro(imu_, prev->second, frame_time_, gyr_bias_);
+      }
+      // Keep the samples from just before this keyframe on (the next link starts here).
+      const auto keep = std::upper_bound(imu_.begin(), imu_.end(), frame_time_, [](double t, const ImuSample& s) { return t < s.timestamp; });
+      if (keep - imu_.begin() > 1) imu_.erase(imu_.begin(), keep - 1);
+    }
     // 1. The node and its odometry edge.
     const Transform T_WK = odometry_.keyframePose();
     graph_.addNode(kf, T_WK);
@@ -288,20 +311,10 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       e.T_from_to = previous_T_WK_.inverse() * T_WK;
       const double scale = out.odometry.tracked ? 1.0 : cfg_.lost_sigma_scale;
       e.sigma_t = cfg_.odom_sigma_t * scale, e.sigma_r = cfg_.odom_sigma_r * scale;
+      // After a loss the frontend dead-reckoned this keyframe's rotation with the gyroscope:
+      // the rotation keeps a normal sigma, only the translation is weak.
+      if (!out.odometry.tracked && gyro_link_.contains(kf)) e.sigma_r = cfg_.odom_sigma_r;
       graph_.addEdge(e);
-    }
-    // 1a. With IMU samples and a time for this keyframe and the previous: the gyroscope's
-    // rotation between them (at the current bias estimate), for the bundle adjustment.
-    if (frame_time_ >= 0) {
-      keyframe_time_[kf] = frame_time_;
-      const auto prev = keyframe_time_.find(previous_id_);
-      if (has_previous_ && out.odometry.tracked && prev != keyframe_time_.end() && !imu_.empty() &&
-          imu_.front().timestamp <= prev->second && imu_.back().timestamp >= frame_time_ - 0.05) {
-        gyro_link_[kf] = preintegrateGyro(imu_, prev->second, frame_time_, gyr_bias_);
-      }
-      // Keep the samples from just before this keyframe on (the next link starts here).
-      const auto keep = std::upper_bound(imu_.begin(), imu_.end(), frame_time_, [](double t, const ImuSample& s) { return t < s.timestamp; });
-      if (keep - imu_.begin() > 1) imu_.erase(imu_.begin(), keep - 1);
     }
     Keyframe& k = keyframes_[kf];
     k.id = kf;

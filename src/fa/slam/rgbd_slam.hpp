@@ -190,6 +190,7 @@ class RgbdSlam {
   Vec3 gyr_bias_ = Vec3::Zero();
   std::size_t gyro_factors_ = 0;
   double frame_time_ = -1;                 // timestamp of the frame being tracked (< 0: none)
+  double previous_frame_time_ = -1;        // timestamp of the previous frame (< 0: none)
   std::map<std::uint64_t, double> keyframe_time_;
   /// Per keyframe: the gyroscope preintegration from the previous keyframe (when both have times).
   std::map<std::uint64_t, GyroPreintegration> gyro_link_;

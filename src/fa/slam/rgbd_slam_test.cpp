@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "fa/dataset/dataset.hpp"
+#include "fa/dataset/synthetic.hpp"
 #include "fa/dataset/test_util.hpp"
 #include "fa/eval/trajectory_eval.hpp"
 #include "fa/sim/test_scene.hpp"
@@ -66,6 +67,59 @@ const dataset::Dataset& handheldSequence() {
   return *ds;
 }
 
+// The way out with the sequence's IMU (gyroscope factors, dead reckoning through a loss)
+// or without, and with frames blanked to a uniform grey (no features: tracking is lost).
+eval::TrajectoryErrors runWithBlankedFrames(const dataset::SyntheticDataset& ds, bool imu, std::size_t blank_from,
+                                            std::size_t blank_to, std::size_t* lost, std::size_t* factors) {
+  RgbdSlam slam(OdometryConfig{}, LoopClosureConfig{}, ds.camera());
+  slam.setImuExtrinsics(ds.T_SC());
+  eval::Trajectory gt;
+  RgbdFrame f;
+  std::size_t next = 0;
+  *lost = 0;
+  for (std::size_t i = 0; i < ds.size(); ++i) {
+    ds.load(i, f);
+    if (i >= blank_from && i < blank_to) f.colour.setTo(cv::Scalar(128, 128, 128));
+    const double t = ds.timestamp(i);
+    if (imu)
+      while (next < ds.imu().size() && ds.imu()[next].timestamp <= t) slam.addImu(ds.imu()[next++]);
+    const SlamResult r = imu ? slam.track(f.colour, f.depth, t) : slam.track(f.colour, f.depth);
+    *lost += !r.odometry.tracked;
+    gt.T_WC.push_back(*ds.pose(i));
+  }
+  *factors = slam.gyroFactors();
+  eval::Trajectory est;
+  est.T_WC = slam.trajectory();
+  return eval::evaluateTrajectory(est, gt);
+}
+
+// The gyroscope: its factors keep the way out at least as accurate, and through a loss of a
+// fifth of a second its dead reckoning keeps the rotation, so the trajectory after the loss
+// stays near the truth.
+TEST(RgbdSlam, GyroscopeFactorsAndDeadReckoningThroughALoss) {
+  const auto& ds = dynamic_cast<const dataset::SyntheticDataset&>(handheldSequence());
+  ASSERT_FALSE(ds.imu().empty());
+  std::size_t lost = 0, factors = 0;
+  const auto with = runWithBlankedFrames(ds, true, 0, 0, &lost, &factors);
+  EXPECT_EQ(lost, 0u);
+  EXPECT_GT(factors, 10u);
+  const auto without = runWithBlankedFrames(ds, false, 0, 0, &lost, &factors);
+  EXPECT_EQ(factors, 0u);
+  const auto lost_with = runWithBlankedFrames(ds, true, 15, 21, &lost, &factors);
+  // The blank frames are reported lost, and the first frame after them too (its keyframe, a
+  // blank one, has no features to match).
+  EXPECT_GE(lost, 6u);
+  EXPECT_LE(lost, 7u);
+  const auto lost_without = runWithBlankedFrames(ds, false, 15, 21, &lost, &factors);
+  EXPECT_GE(lost, 6u);
+  std::printf("way out, %zu frames, path %.2f m: ATE with the gyroscope %.4f m, without %.4f m; with 6 blank frames %.4f m, "
+              "without the gyroscope %.4f m\n",
+              ds.size(), with.path_length_m, with.ate_rmse_m, without.ate_rmse_m, lost_with.ate_rmse_m, lost_without.ate_rmse_m);
+  EXPECT_LT(with.ate_rmse_m, 1.1 * without.ate_rmse_m);
+  EXPECT_LT(lost_with.ate_rmse_m, 0.7 * lost_without.ate_rmse_m);
+  EXPECT_LT(lost_with.ate_rmse_m, 0.05 * with.path_length_m);
+}
+
 TEST(RgbdSlam, LoopClosureOnTheWayBackReducesTheError) {
   const auto* ds = &handheldSequence();
   const SlamRun with = runThereAndBack(*ds, ds->size(), true), without = runThereAndBack(*ds, ds->size(), false);
@@ -111,6 +165,12 @@ TEST(RgbdSlam, RejectsBadSettings) {
   BundleAdjustmentConfig bad_ba;
   bad_ba.window = 1;
   EXPECT_THROW(RgbdSlam(OdometryConfig{}, LoopClosureConfig{}, cam, bad_ba), std::invalid_argument);
+  ImuConfig bad_imu;
+  bad_imu.gyr_noise = 0;
+  EXPECT_THROW(RgbdSlam(OdometryConfig{}, LoopClosureConfig{}, cam, {}, bad_imu), std::invalid_argument);
+  RgbdSlam ok(OdometryConfig{}, LoopClosureConfig{}, cam);
+  ok.addImu({1.0, Vec3::Zero(), Vec3::Zero()});
+  EXPECT_THROW(ok.addImu({0.5, Vec3::Zero(), Vec3::Zero()}), std::invalid_argument) << "samples out of time order";
 }
 
 }  // namespace
