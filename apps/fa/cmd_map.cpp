@@ -162,12 +162,17 @@ void runMap(Settings& s, const MapOptions& o) {
     if (est.size() >= 3) {
       const Eigen::Matrix4d S = eval::alignSim3WithAxes(est, gt);
       extra["S_gt_W"] = std::vector<double>(S.data(), S.data() + 16);  // column-major 4x4
+      extra["S_gt_W_scale"] = std::cbrt(S.topLeftCorner<3, 3>().determinant());
       eval::Trajectory e, g;
       e.T_WC = est, g.T_WC = gt;
       const auto err = eval::evaluateTrajectory(e, g);
       extra["slam"]["ate_rmse_m"] = err.ate_rmse_m;
       extra["slam"]["path_length_m"] = err.path_length_m;
     }
+  }
+  if (!slam) {  // a trajectory of an earlier SLAM run into this folder does not belong to this map
+    std::error_code ec;
+    std::filesystem::remove(std::filesystem::path(o.out) / "trajectory.txt", ec);
   }
   const auto o2 = pipeline::writeMapOutputs(r, *ds, o.out, extra);
   const bool as_submaps = r.keyframe_anchored;
@@ -184,8 +189,9 @@ void runMap(Settings& s, const MapOptions& o) {
   if (slam) {
     std::printf("  slam (input %s): %s\n", s.slam.input.c_str(), slam->stats().summary().c_str());
     if (extra["slam"].contains("ate_rmse_m"))
-      std::printf("  slam ATE %.3f m over %.1f m against the dataset's poses; %zu submap pose updates\n",
-                  extra["slam"]["ate_rmse_m"].get<double>(), extra["slam"]["path_length_m"].get<double>(), r.pose_updates);
+      std::printf("  slam ATE %.3f m over %.1f m against the dataset's poses (Sim(3) to them: scale %.4f); %zu frames moved submaps\n",
+                  extra["slam"]["ate_rmse_m"].get<double>(), extra["slam"]["path_length_m"].get<double>(),
+                  extra["S_gt_W_scale"].get<double>(), r.pose_updates);
   }
   if (s.semantic.pipeline.mode == "online")
     std::printf("%s", fmt::format("  online: {} frames with segments (median latency {:.0f} ms), {} depth only, {} not integrated\n",

@@ -70,7 +70,7 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
 
 std::string SlamStats::summary() const {
   return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}\n"
-                     "  per frame (1 thread): frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",
+                     "  per frame: frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",
                      frames, keyframes, loops, lost_frames.size(),
                      lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), median(frontend_ms),
                      mean(backend_ms), median(keyframe_backend_ms),

@@ -311,11 +311,17 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   std::filesystem::create_directories(out);
   const auto& cfg = r.submaps.mapConfig();
   const bool as_submaps = r.keyframe_anchored;
+  // The other layout's files of an earlier run into this folder would be read instead (or
+  // beside) this map: removed once this map is written.
+  std::error_code ec;
   if (as_submaps) {
     r.submaps.save(out);
+    for (const char* f : {"map.famap", "segments.fasegs"}) std::filesystem::remove(out / f, ec);
   } else {
     r.map().save(out / "map.famap");
     r.segments().save(out / "segments.fasegs");
+    std::filesystem::remove(out / "submaps.json", ec);
+    std::filesystem::remove_all(out / "submaps", ec);
   }
   const auto mesh = r.submaps.mesh();
   map::writeMeshPly(mesh, out / "mesh.ply");
@@ -397,29 +403,43 @@ LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file) {
   namespace fs = std::filesystem;
   const fs::path dir = fs::is_directory(dir_or_file) ? dir_or_file : dir_or_file.parent_path();
   LoadedMap out;
-  if (fs::is_directory(dir_or_file) && fs::exists(dir / "submaps.json")) {
+  const bool folder = fs::is_directory(dir_or_file);
+  // map.json names the layout; without it (or without the field), the files present decide.
+  std::string layout;
+  const fs::path info = dir / "map.json";
+  nlohmann::json j;
+  if (fs::exists(info)) {
+    std::ifstream in(info);
+    j = nlohmann::json::parse(in, nullptr, false);
+    if (j.is_discarded() || !j.is_object()) throw InputError(info, "not valid JSON");
+    if (j.contains("layout") && j["layout"].is_string()) layout = j["layout"].get<std::string>();
+  }
+  if (layout.empty()) layout = folder && fs::exists(dir / "submaps.json") ? "submaps" : "monolithic";
+  if (folder && layout == "submaps") {
     out.submaps = submap::SubmapManager::load(dir);
   } else {
-    const fs::path map_file = fs::is_directory(dir_or_file) ? dir / "map.famap" : dir_or_file;
+    const fs::path map_file = folder ? dir / "map.famap" : dir_or_file;
     auto map = map::OccupancyMap::load(map_file);
-    // A map without its table (e.g. a map.famap copied alone) is a map without segments.
-    auto table = fs::exists(dir / "segments.fasegs") ? features::SegmentTable::load(dir / "segments.fasegs") : features::SegmentTable();
+    // A map.famap named alone may come without its table (a map without segments); a map
+    // folder must have it.
+    const fs::path seg_file = dir / "segments.fasegs";
+    if (folder && !fs::exists(seg_file)) throw InputError(seg_file, "missing: the map folder's segment table");
+    auto table = fs::exists(seg_file) ? features::SegmentTable::load(seg_file) : features::SegmentTable();
     submap::SubmapConfig mono;
     mono.enabled = false;
     out.submaps = submap::SubmapManager(mono, map.config(), table.dim(), table.config());
     out.submaps.addSubmap(0, Transform::Identity(), std::move(map), std::move(table));
   }
-  const fs::path info = dir / "map.json";
-  if (fs::exists(info)) {
-    std::ifstream in(info);
-    const auto j = nlohmann::json::parse(in, nullptr, false);
-    if (j.is_discarded() || !j.is_object()) throw InputError(info, "not valid JSON");
+  if (j.is_object()) {
     // up_K / last_T_KC: the names before maps had submaps (K = W then).
     for (const char* key : {"up_W", "up_K"})
       if (j.contains(key) && j[key].is_array() && j[key].size() == 3) {
+        for (int k = 0; k < 3; ++k)
+          if (!j[key][std::size_t(k)].is_number()) throw InputError(info, fmt::format("{} holds a non-number", key));
         out.up_W = Vec3(j[key][0].get<double>(), j[key][1].get<double>(), j[key][2].get<double>());
         break;
       }
+    if (j.contains("encoder") && !j["encoder"].is_string()) throw InputError(info, "encoder must be a string");
     out.encoder = j.value("encoder", "");
     if (auto M = matrixFrom(j, "last_T_WC", info)) out.last_T_WC = fromMatrix(*M);
     else if (auto M2 = matrixFrom(j, "last_T_KC", info)) out.last_T_WC = fromMatrix(*M2);

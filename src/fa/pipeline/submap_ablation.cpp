@@ -70,17 +70,19 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
     const slam::SlamResult s = slam.track(i, f);
     gt_traj.T_WC.push_back(*f.T_WC);
     const cv::Mat ids = ds.loadInstances(i);
+    // The keyframes this frame's optimisation moved move their submaps first, so that the
+    // frame goes into its submap at that submap's current pose (as fa map --poses slam does).
+    if (!s.updated.empty()) {
+      ++r.optimisations;
+      submaps.updateKeyframePoses(s.updated);
+      monolithic.updateKeyframePoses(s.updated);
+    }
     if (s.odometry.tracked) {
       ++r.tracked;
       submaps.integrate(f.depth, &f.colour, &ids, ds.camera(), s.T_WC, s.keyframe_id, s.T_WK);
       monolithic.integrate(f.depth, &f.colour, &ids, ds.camera(), s.T_WC, s.keyframe_id, s.T_WK);
     }
     truth.integrate(f.depth, &f.colour, &ids, ds.camera(), *f.T_WC, 0, Transform::Identity());
-    if (!s.updated.empty()) {
-      ++r.optimisations;
-      submaps.updateKeyframePoses(s.updated);
-      monolithic.updateKeyframePoses(s.updated);
-    }
     if (opt.progress) bar.update(i + 1);
   }
   if (opt.progress) bar.finish();

@@ -105,7 +105,7 @@ TEST(SubmapMapping, FaMapWithLiveSlamWritesAQueryableSetOfSubmaps) {
   const auto r = runFa("map -q " + quoted(dir / "scene") + " --out " + quoted(dir / "map") +
                        " --poses slam --set submap.min_frames=8 --set submap.max_keyframes=3");
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  for (const char* f : {"submaps.json", "submaps/000.famap", "submaps/000.fasegs", "trajectory.txt", "mesh.ply", "render.png"})
+  for (const char* f : {"submaps.json", "submaps/g1_000.famap", "submaps/g1_000.fasegs", "trajectory.txt", "mesh.ply", "render.png"})
     EXPECT_TRUE(std::filesystem::exists(dir / "map" / f)) << f;
   std::ifstream in(dir / "map" / "map.json");
   const auto j = nlohmann::json::parse(in);
@@ -127,10 +127,10 @@ TEST(SubmapMapping, FaMapWithLiveSlamWritesAQueryableSetOfSubmaps) {
   ASSERT_EQ(mesh.exit_code, 0) << mesh.err;
   EXPECT_EQ(std::filesystem::file_size(dir / "again.ply"), std::filesystem::file_size(dir / "map" / "mesh.ply"));
   // A damaged set is refused by name, with a non-zero exit.
-  std::filesystem::remove(dir / "map" / "submaps" / "000.fasegs");
+  std::filesystem::remove(dir / "map" / "submaps" / "g1_000.fasegs");
   const auto bad = runFa("query -q " + quoted(dir / "map") + " \"wall\"");
   EXPECT_NE(bad.exit_code, 0);
-  EXPECT_NE(bad.err.find("000.fasegs"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("g1_000.fasegs"), std::string::npos) << bad.err;
 }
 
 }  // namespace

@@ -105,13 +105,15 @@ Eigen::AlignedBox3d transformBox(const Eigen::AlignedBox3d& box_K, const Transfo
   return out;
 }
 
-/// Volume of the intersection over the volume of the smaller box.
-double overlapOfSmaller(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
+/// Volume of the intersection over the volume of the smaller box; 0 when the smaller box is
+/// less than min_ratio of the larger one's volume (an object on a floor, not a part of it).
+double overlapOfSmaller(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b, double min_ratio) {
   if (a.isEmpty() || b.isEmpty()) return 0;
   const Eigen::AlignedBox3d i = a.intersection(b);
   if (i.isEmpty()) return 0;
-  const double smaller = std::min(a.volume(), b.volume());
-  return smaller > 0 ? i.volume() / smaller : 0;
+  const double smaller = std::min(a.volume(), b.volume()), larger = std::max(a.volume(), b.volume());
+  if (!(smaller > 0) || smaller < min_ratio * larger) return 0;
+  return i.volume() / smaller;
 }
 
 }  // namespace
@@ -124,6 +126,7 @@ map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& ta
 
 void QueryConfig::validate() const {
   if (!(merge_overlap > 0 && merge_overlap <= 1)) throw std::invalid_argument("query.merge_overlap must be in (0, 1]");
+  if (!(merge_volume_ratio >= 0 && merge_volume_ratio <= 1)) throw std::invalid_argument("query.merge_volume_ratio must be in [0, 1]");
   if (min_voxels < 1) throw std::invalid_argument("query.min_voxels must be >= 1");
 }
 
@@ -136,14 +139,18 @@ std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps
 // Greedy 3-D non-maximum suppression (the paper's planner does a 3-D NMS over segment cubes,
 // "since objects can be either over-segmented or represented in several submaps"): segments
 // best first; one whose box (in W) overlaps an accepted hit by at least merge_overlap of the
-// smaller box's volume is merged into it, from whichever submap. The smaller box, not the
-// union: a part of an object (the oversegmentation), or a partial view of it from another
-// submap, lies mostly inside the object's box however small it is; so the list shows places,
-// each once.
+// smaller box's volume is merged into it, from whichever submap, when the smaller box holds
+// at least merge_volume_ratio of the larger one's volume. The smaller box, not the union: a
+// part of an object (the oversegmentation), or a partial view of it from another submap,
+// lies mostly inside the object's box; the volume ratio keeps a small object standing on a
+// large segment (a book on the floor) a hit of its own. So the list shows places, each once.
 std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& act,
                                      std::size_t k, const QueryConfig& cfg) {
   cfg.validate();
   if (act.size() != submaps.size()) throw std::invalid_argument("searchSubmaps: one activation list per submap needed");
+  for (std::size_t i = 0; i < act.size(); ++i)
+    if (act[i].size() != submaps.submap(i).segments.size())
+      throw std::invalid_argument("searchSubmaps: an activation list differs in length from its submap's table");
   const double pad = 0.5 * submaps.mapConfig().voxel_size;  // boxes bound voxel centres: pad them to voxel faces
   std::vector<SubmapHit> candidates;
   for (std::size_t i = 0; i < submaps.size(); ++i) {
@@ -164,7 +171,7 @@ std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const
   for (auto& c : candidates) {
     bool merged = false;
     for (auto& h : out) {
-      if (overlapOfSmaller(h.box_W, c.box_W) < cfg.merge_overlap) continue;
+      if (overlapOfSmaller(h.box_W, c.box_W, cfg.merge_volume_ratio) < cfg.merge_overlap) continue;
       h.merged.emplace_back(c.submap, c.hit.segment.id);
       merged = true;
       break;

@@ -46,11 +46,15 @@ struct QueryConfig {
   /// holds that fraction of it: the smaller box's volume counts) is the same object, seen
   /// from another submap or a part of it: it is merged into the hit.
   double merge_overlap = 0.5;
+  /// ... provided the smaller box holds at least this fraction of the larger one's volume
+  /// (a small object on a large segment is not a part of it).
+  double merge_volume_ratio = 0.1;
   int min_voxels = 1;  ///< segments with fewer occupied voxels are not listed
 
   template <class V>
   void visit(V&& v) {
     v("merge_overlap", merge_overlap, "", "3-D NMS: a segment whose box overlaps a better hit's by this fraction of the smaller box is merged into it");
+    v("merge_volume_ratio", merge_volume_ratio, "", "3-D NMS: merge only when the smaller box holds at least this fraction of the larger one's volume");
     v("min_voxels", min_voxels, "voxels", "segments with fewer occupied voxels are not listed");
   }
   void validate() const;

@@ -11,6 +11,9 @@
 // velocities, gravity and an initialisation the backend does not have yet.
 #include <vector>
 
+#include <Eigen/Geometry>
+#include <ceres/rotation.h>
+
 #include "fa/core/frame.hpp"
 #include "fa/core/transform.hpp"
 
@@ -37,5 +40,35 @@ struct GyroPreintegration {
 /// intervals clipped to [t0, t1]. `samples` sorted by time; those outside the interval are ignored except the
 /// last one before t0 (its rate holds at t0). An interval without any sample gives dR = I.
 GyroPreintegration preintegrateGyro(const std::vector<ImuSample>& samples, double t0, double t1, const Vec3& b_g);
+
+/// The gyroscope factor (Forster et al. 2017, equation (45), rotation residual): between
+/// keyframes i and j with camera rotations R_WC (the bundle adjustment's quaternions) and the
+/// window's gyroscope bias b,
+///   r = Log( (dR_ij Exp(J_bg (b - b_lin)))^T  R_SC R_WCi^T R_WCj R_SC^T ) / sigma.
+struct GyroError {
+  Eigen::Quaterniond q_meas;  // dR_ij at the linearisation bias, S_i <- S_j
+  Mat3 J_bg;
+  Vec3 b_lin;
+  Eigen::Quaterniond q_SC;
+  double weight;
+
+  template <class T>
+  bool operator()(const T* qi, const T* qj, const T* bg, T* r) const {
+    const Eigen::Map<const Eigen::Quaternion<T>> Qi(qi), Qj(qj);  // Eigen storage (x, y, z, w): EigenQuaternionManifold
+    const Eigen::Matrix<T, 3, 1> db = J_bg.cast<T>() * (Eigen::Map<const Eigen::Matrix<T, 3, 1>>(bg) - b_lin.cast<T>());
+    const T aa[3] = {db[0], db[1], db[2]};
+    T qc[4];  // (w, x, y, z)
+    ceres::AngleAxisToQuaternion(aa, qc);
+    const Eigen::Quaternion<T> corr(qc[0], qc[1], qc[2], qc[3]);
+    const Eigen::Quaternion<T> q_SCt = q_SC.cast<T>();
+    const Eigen::Quaternion<T> predicted = q_SCt * Qi.conjugate() * Qj * q_SCt.conjugate();
+    const Eigen::Quaternion<T> err = (q_meas.cast<T>() * corr).conjugate() * predicted;
+    const T e[4] = {err.w(), err.x(), err.y(), err.z()};
+    T aa_err[3];
+    ceres::QuaternionToAngleAxis(e, aa_err);
+    for (int k = 0; k < 3; ++k) r[k] = T(weight) * aa_err[k];
+    return true;
+  }
+};
 
 }  // namespace fa::slam

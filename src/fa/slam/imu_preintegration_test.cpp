@@ -87,6 +87,36 @@ TEST(GyroPreintegration, FactorModelVanishesAtTheTruth) {
   }
   std::printf("factor error at the truth over 0.1 s: %.2e rad (%.2e rad with the bias ignored)\n", worst, worst_zero_bias);
   EXPECT_LT(worst, 2e-4);
+  EXPECT_GT(worst_zero_bias, worst) << "the true bias explains part of the measured rotation";
+}
+
+// The bundle adjustment's functor itself, on the parameters as the solver stores them
+// (quaternions x, y, z, w): zero at the truth, the bias change absorbed by its Jacobian, and
+// a wrong relative rotation seen at its size.
+TEST(GyroPreintegration, FactorResidualOnSolverParameters) {
+  sim::test::SimSequence seq(64, 48);
+  const auto samples = sim::simulateImu(*seq.traj, seq.cfg, 0.0, 5.0, false, 1);
+  const Mat3 R_SC = sim::Trajectory::T_SC().linear();
+  const double t = 2.0;
+  const Vec3 b_lin(0.01, -0.02, 0.005);  // integrated at a wrong bias, evaluated at the true (zero) one
+  const auto p = preintegrateGyro(samples, t, t + 0.2, b_lin);
+  const GyroError f{Eigen::Quaterniond(p.dR), p.J_bg, p.bias, Eigen::Quaterniond(R_SC), 1.0};
+  auto residual = [&](const Mat3& R_WCi, const Mat3& R_WCj, const Vec3& b) {
+    const Eigen::Quaterniond qi(R_WCi), qj(R_WCj);
+    const double xi[4] = {qi.x(), qi.y(), qi.z(), qi.w()}, xj[4] = {qj.x(), qj.y(), qj.z(), qj.w()};
+    double r[3];
+    f(xi, xj, b.data(), r);
+    return Vec3(r[0], r[1], r[2]).norm();
+  };
+  const Mat3 R_WCi = seq.traj->T_WC(t).linear(), R_WCj = seq.traj->T_WC(t + 0.2).linear();
+  const double at_truth = residual(R_WCi, R_WCj, Vec3::Zero());
+  const double at_wrong_bias = residual(R_WCi, R_WCj, b_lin);
+  const double turned = residual(R_WCi, R_WCj * expSO3(Vec3(0, 0.01, 0)), Vec3::Zero());
+  std::printf("residual at the truth %.2e rad, at the integration bias %.2e, with 0.01 rad more turn %.2e\n", at_truth,
+              at_wrong_bias, turned);
+  EXPECT_LT(at_truth, 1e-4);             // the first-order bias correction
+  EXPECT_GT(at_wrong_bias, 10 * at_truth);  // the wrong bias shows
+  EXPECT_NEAR(turned, 0.01, 2e-4);       // a wrong rotation shows at its size
 }
 
 }  // namespace

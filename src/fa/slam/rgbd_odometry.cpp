@@ -20,6 +20,7 @@ void OdometryConfig::validate() const {
   if (ransac_iterations < 1) throw std::invalid_argument("slam.ransac_iterations must be positive");
   if (min_inliers < 6) throw std::invalid_argument("slam.min_inliers must be at least 6 (PnP)");
   if (!(keyframe_overlap > 0 && keyframe_overlap < 1)) throw std::invalid_argument("slam.keyframe_overlap must be in (0, 1)");
+  if (max_dead_reckoning < 0) throw std::invalid_argument("slam.max_dead_reckoning must be >= 0");
   if (!(min_depth > 0 && max_depth > min_depth)) throw std::invalid_argument("slam.min_depth / max_depth must satisfy 0 < min < max");
 }
 
@@ -87,7 +88,9 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, 
   OdometryResult r;
   auto finish = [&] {
     T_prev_curr_ = T_WC_prev_.inverse() * r.T_WC;
-    if (!r.tracked && !R_prev_curr) T_prev_curr_ = Transform::Identity();  // no velocity through a loss, unless dead reckoning
+    lost_streak_ = r.tracked ? 0 : lost_streak_ + 1;
+    // No velocity through a loss, unless dead reckoning with a gyroscope, and then not for long.
+    if (!r.tracked && (!R_prev_curr || lost_streak_ > cfg_.max_dead_reckoning)) T_prev_curr_ = Transform::Identity();
     T_WC_prev_ = r.T_WC;
     r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return r;

@@ -35,6 +35,7 @@ struct OdometryConfig {
   double ransac_px = 3.0;         ///< px, PnP RANSAC inlier reprojection error
   int ransac_iterations = 300;    ///< PnP RANSAC iterations
   int min_inliers = 25;           ///< fewer inliers: tracking lost
+  int max_dead_reckoning = 20;   ///< frames: a loss keeps the last velocity (with a gyroscope) this long
   double keyframe_overlap = 0.3;  ///< new keyframe when inliers / keyframe points drop below this (0.55 gave a keyframe almost every frame at 10 fps)
   double min_depth = 0.3;         ///< m, nearest keypoint depth used
   double max_depth = 6.0;         ///< m, farthest keypoint depth used
@@ -48,6 +49,7 @@ struct OdometryConfig {
     v("ransac_px", ransac_px, "px", "PnP RANSAC inlier reprojection error");
     v("ransac_iterations", ransac_iterations, "", "PnP RANSAC iterations");
     v("min_inliers", min_inliers, "", "fewer PnP inliers: tracking lost");
+    v("max_dead_reckoning", max_dead_reckoning, "frames", "with a gyroscope, lost frames keep the last velocity this many frames");
     v("keyframe_overlap", keyframe_overlap, "", "inlier fraction of the keyframe's points below which a new keyframe starts");
     v("min_depth", min_depth, "m", "nearest keypoint depth used");
     v("max_depth", max_depth, "m", "farthest keypoint depth used");
@@ -70,10 +72,12 @@ class RgbdOdometry {
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   OdometryResult track(const cv::Mat& colour, const cv::Mat& depth);
   /// The same with the camera's rotation since the previous frame measured by a gyroscope
-  /// (R_prev_curr: C_prev <- C_curr): the motion prediction takes its rotation from it instead
-  /// of the constant-velocity model, and keeps the translation velocity through a loss, so
-  /// that a keyframe started after a loss (a textureless wall, a fast turn) is posed by
-  /// dead reckoning, not frozen at the last tracked pose.
+  /// (R_prev_curr: C_prev <- C_curr). It matters for lost frames (PnP starts from no guess):
+  /// their pose, and that of the keyframe started after a loss (a textureless wall, a fast
+  /// turn), is dead-reckoned, the rotation by the gyroscope and the translation at the last
+  /// velocity for at most max_dead_reckoning frames (then it stops: without the
+  /// accelerometer nothing says the camera still moves), instead of being frozen at the last
+  /// tracked pose.
   OdometryResult track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr);
   std::uint64_t keyframes() const { return next_keyframe_id_; }
 
@@ -120,6 +124,7 @@ class RgbdOdometry {
   std::vector<std::uint8_t> linked_;  // scratch: previous points already linked
   std::size_t kf_points_prev_ = 0;
   std::uint64_t linked_keyframe_id_ = 0;
+  int lost_streak_ = 0;  // consecutive lost frames
 };
 
 }  // namespace fa::slam

@@ -45,36 +45,6 @@ void ImuConfig::validate() const {
 
 namespace {
 
-// The gyroscope factor (Forster et al. 2017, equation (45), rotation residual): between
-// keyframes i and j with camera rotations R_WC (the bundle adjustment's quaternions) and the
-// window's gyroscope bias b,
-//   r = Log( (dR_ij Exp(J_bg (b - b_lin)))^T  R_SC R_WCi^T R_WCj R_SC^T ) / sigma.
-struct GyroError {
-  Eigen::Quaterniond q_meas;  // dR_ij at the linearisation bias, S_i <- S_j
-  Mat3 J_bg;
-  Vec3 b_lin;
-  Eigen::Quaterniond q_SC;
-  double weight;
-
-  template <class T>
-  bool operator()(const T* qi, const T* qj, const T* bg, T* r) const {
-    const Eigen::Map<const Eigen::Quaternion<T>> Qi(qi), Qj(qj);  // Eigen storage (x, y, z, w): EigenQuaternionManifold
-    const Eigen::Matrix<T, 3, 1> db = J_bg.cast<T>() * (Eigen::Map<const Eigen::Matrix<T, 3, 1>>(bg) - b_lin.cast<T>());
-    const T aa[3] = {db[0], db[1], db[2]};
-    T qc[4];  // (w, x, y, z)
-    ceres::AngleAxisToQuaternion(aa, qc);
-    const Eigen::Quaternion<T> corr(qc[0], qc[1], qc[2], qc[3]);
-    const Eigen::Quaternion<T> q_SCt = q_SC.cast<T>();
-    const Eigen::Quaternion<T> predicted = q_SCt * Qi.conjugate() * Qj * q_SCt.conjugate();
-    const Eigen::Quaternion<T> err = (q_meas.cast<T>() * corr).conjugate() * predicted;
-    const T e[4] = {err.w(), err.x(), err.y(), err.z()};
-    T aa_err[3];
-    ceres::QuaternionToAngleAxis(e, aa_err);
-    for (int k = 0; k < 3; ++k) r[k] = T(weight) * aa_err[k];
-    return true;
-  }
-};
-
 // Prior on the window's gyroscope bias: (b - b_prev) / sigma.
 struct BiasPrior {
   Vec3 b_prev;
@@ -219,7 +189,8 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   const Eigen::Quaterniond q_SC(R_SC_);
   for (std::size_t k = 1; k < window_.size(); ++k) {
     const auto link = gyro_link_.find(window_[k]);
-    if (link == gyro_link_.end() || link->second.t0 != keyframe_time_.at(window_[k - 1])) continue;
+    const auto t_prev = keyframe_time_.find(window_[k - 1]);
+    if (link == gyro_link_.end() || t_prev == keyframe_time_.end() || link->second.t0 != t_prev->second) continue;
     Pose& pi = poses.at(window_[k - 1]);
     Pose& pj = poses.at(window_[k]);
     if (!problem.HasParameterBlock(pi.q) || !problem.HasParameterBlock(pj.q)) continue;
@@ -267,10 +238,12 @@ void RgbdSlam::addImu(const ImuSample& s) {
 }
 
 SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth, double timestamp) {
+  struct Reset {  // the time belongs to this frame only, also when tracking throws
+    double& t;
+    ~Reset() { t = -1; }
+  } reset{frame_time_};
   frame_time_ = timestamp;
-  SlamResult r = track(colour, depth);
-  frame_time_ = -1;
-  return r;
+  return track(colour, depth);
 }
 
 SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {

@@ -1,11 +1,13 @@
 // Segment tables per submap, and the set of submaps on disk: a saved set loads with the same
-// submaps, poses, maps and tables; bad files are named and refused; nothing is lost on an
-// interrupted save.
+// submaps, poses, maps and tables; a new save writes a new generation of files and removes
+// the old ones only after its index is in place; bad files are named and refused.
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <string>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "fa/core/error.hpp"
 #include "fa/dataset/test_util.hpp"
@@ -120,12 +122,19 @@ TEST(SubmapFiles, SaveLoadKeepsSubmapsPosesMapsAndTables) {
   for (double x = -0.5; x < 3; x += 0.21)
     for (double y = -1; y < 1; y += 0.17)
       for (double z = -0.1; z < 0.8; z += 0.13) ASSERT_EQ(l.state(Vec3(x, y, z)), m.state(Vec3(x, y, z)));
-  // Saving a smaller set over it: the index names only its files, the others are removed.
+  // Saving a smaller set over it: new files of a new generation, the index names only them,
+  // and the older generation's files are gone.
+  EXPECT_TRUE(std::filesystem::exists(dir / "submaps" / "g1_001.famap"));
   SubmapManager one(SubmapConfig{}, m.mapConfig(), 2);
   test::feedWithFeatures(one, s, map::test::testPoses(s)[0], 5, Transform::Identity(), 0);
   one.save(dir);
   EXPECT_EQ(SubmapManager::load(dir).size(), 1u);
-  EXPECT_FALSE(std::filesystem::exists(dir / "submaps" / "001.famap"));
+  std::size_t files = 0;
+  for (const auto& f : std::filesystem::directory_iterator(dir / "submaps")) {
+    ++files;
+    EXPECT_EQ(f.path().filename().string().rfind("g2_000.", 0), 0u) << f.path();
+  }
+  EXPECT_EQ(files, 2u);
 }
 
 // Every bad folder is refused with fa::InputError naming the bad file.
@@ -154,15 +163,38 @@ TEST(SubmapFiles, RefusesMissingTruncatedAndForeignFiles) {
   expectRefused("truncated index", "submaps.json");
   writeIndex("{\"format\": \"something-else\", \"version\": 1}");
   expectRefused("foreign index", "submaps.json");
-  std::string bad_pose = index;
-  bad_pose.replace(bad_pose.find("\"T_WK\": [") + 9, 1, "7");  // a rotation entry of 7
-  writeIndex(bad_pose);
-  expectRefused("not rigid", "submaps.json");
+  auto edited = [&](const std::function<void(nlohmann::json&)>& edit) {
+    auto j = nlohmann::json::parse(index);
+    edit(j);
+    return j.dump(2);
+  };
+  auto expectRefusedWith = [&](const std::string& what, const std::function<void(nlohmann::json&)>& edit, const std::string& message) {
+    writeIndex(edited(edit));
+    try {
+      SubmapManager::load(dir);
+      ADD_FAILURE() << what << ": loaded";
+    } catch (const InputError& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find("submaps.json"), std::string::npos) << what << ": " << m;
+      EXPECT_NE(m.find(message), std::string::npos) << what << ": " << m;
+    }
+  };
+  expectRefusedWith("not rigid", [](nlohmann::json& j) { j["submaps"][1]["T_WK"][0] = 7.0; }, "not a rigid transform");
+  expectRefusedWith("a reflection", [](nlohmann::json& j) {
+    for (int k : {0, 1, 2}) j["submaps"][1]["T_WK"][std::size_t(k)] = -j["submaps"][1]["T_WK"][std::size_t(k)].get<double>();
+  }, "not a rigid transform");
+  expectRefusedWith("wrong type", [](nlohmann::json& j) { j["version"] = "one"; }, "version has the wrong type");
+  expectRefusedWith("bad config", [](nlohmann::json& j) { j["config"]["overlap_ratio"] = 5.0; }, "submap.overlap_ratio");
+  expectRefusedWith("outside the folder", [](nlohmann::json& j) { j["submaps"][0]["map"] = "../elsewhere.famap"; }, "leaves the map folder");
+  expectRefusedWith("same keyframe twice", [](nlohmann::json& j) { j["submaps"][1]["keyframe_id"] = j["submaps"][0]["keyframe_id"]; },
+                    "anchors an earlier submap");
   writeIndex(index);
-  std::filesystem::resize_file(dir / "submaps" / "001.famap", 100);
-  expectRefused("truncated map", "001.famap");
-  std::filesystem::remove(dir / "submaps" / "001.famap");
-  expectRefused("missing map", "001.famap");
+  EXPECT_EQ(SubmapManager::load(dir).size(), 2u);
+  const std::string second = nlohmann::json::parse(index)["submaps"][1]["map"];
+  std::filesystem::resize_file(dir / second, 100);
+  expectRefused("truncated map", second);
+  std::filesystem::remove(dir / second);
+  expectRefused("missing map", second);
 }
 
 }  // namespace

@@ -18,20 +18,24 @@
 // Queries (state, render, mesh) combine every submap at its current pose, in W.
 //
 // Segments: every submap has its own segment table (fa::features::SegmentTable, centroids and
-// boxes in K). Ids come from one counter shared by all submaps (nextSegmentId), so an id names
-// one segment of one submap; tracking runs against the active submap only (a new submap's
+// boxes in K). Tracked ids come from one counter shared by all submaps (nextSegmentId), so a
+// tracked id names one segment of one submap (ids given from outside, e.g. a dataset's
+// instance ids, may repeat across submaps: a segment is (submap, id)); tracking runs against
+// the active submap only (a new submap's
 // lookup is all "not mapped", so its segments are new: reference-notes.md, "The released
 // FindAnything code"). The same object seen from two submaps is two segments; queries merge
 // them in 3-D (fa/query/query.hpp, searchSubmaps).
 //
-// Files (save / load): DIR/submaps.json, the index (format tag, version, the submap config,
-// the id counter, and per submap its anchor keyframe, T_WK, counters and file names), and
-// per submap DIR/submaps/NNN.famap (fa::map::OccupancyMap) and NNN.fasegs (its segment
-// table). Every file is written atomically and the index last, so an interrupted save leaves
-// the previous index and the files it names readable.
+// Files (save / load): DIR/submaps.json, the index (format tag, version, generation, the
+// submap config, the id counter, and per submap its anchor keyframe, T_WK, counters and file
+// names), and per submap DIR/submaps/gG_NNN.famap (fa::map::OccupancyMap) and gG_NNN.fasegs
+// (its segment table), G the save's generation. A save writes new files only, then the index
+// (atomically), then removes the older generation's files: an interrupted save leaves the
+// previous set whole.
 //
-// Thread safety: integrate() and updateKeyframePoses() are exclusive (no other call
-// meanwhile). The other const queries may run concurrently with each other, except render(),
+// Thread safety: integrate(), select(), integrateSelected(), fuseSegments(),
+// updateSegmentGeometry(), insertMapSegments(), addSubmap() and updateKeyframePoses() are
+// exclusive (no other call meanwhile). The other const queries may run concurrently with each other, except render(),
 // which reuses member scratch images and therefore must not run concurrently with itself.
 #include <cstddef>
 #include <cstdint>
