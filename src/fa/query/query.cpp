@@ -105,15 +105,15 @@ Eigen::AlignedBox3d transformBox(const Eigen::AlignedBox3d& box_K, const Transfo
   return out;
 }
 
-/// Volume of the intersection over the volume of the smaller box; 0 when the smaller box is
-/// less than min_ratio of the larger one's volume (an object on a floor, not a part of it).
-double overlapOfSmaller(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b, double min_ratio) {
-  if (a.isEmpty() || b.isEmpty()) return 0;
+/// Volume of the intersection over the volume of the smaller box, and the smaller box's
+/// volume over the larger one's.
+std::pair<double, double> overlapOfSmaller(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
+  if (a.isEmpty() || b.isEmpty()) return {0, 0};
   const Eigen::AlignedBox3d i = a.intersection(b);
-  if (i.isEmpty()) return 0;
+  if (i.isEmpty()) return {0, 0};
   const double smaller = std::min(a.volume(), b.volume()), larger = std::max(a.volume(), b.volume());
-  if (!(smaller > 0) || smaller < min_ratio * larger) return 0;
-  return i.volume() / smaller;
+  if (!(smaller > 0)) return {0, 0};
+  return {i.volume() / smaller, smaller / larger};
 }
 
 }  // namespace
@@ -127,6 +127,7 @@ map::Mesh activationMesh(const map::Mesh& mesh, const features::SegmentTable& ta
 void QueryConfig::validate() const {
   if (!(merge_overlap > 0 && merge_overlap <= 1)) throw std::invalid_argument("query.merge_overlap must be in (0, 1]");
   if (!(merge_volume_ratio >= 0 && merge_volume_ratio <= 1)) throw std::invalid_argument("query.merge_volume_ratio must be in [0, 1]");
+  if (!(merge_score_gap >= 0)) throw std::invalid_argument("query.merge_score_gap must be >= 0");
   if (min_voxels < 1) throw std::invalid_argument("query.min_voxels must be >= 1");
 }
 
@@ -139,11 +140,13 @@ std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps
 // Greedy 3-D non-maximum suppression (the paper's planner does a 3-D NMS over segment cubes,
 // "since objects can be either over-segmented or represented in several submaps"): segments
 // best first; one whose box (in W) overlaps an accepted hit by at least merge_overlap of the
-// smaller box's volume is merged into it, from whichever submap, when the smaller box holds
-// at least merge_volume_ratio of the larger one's volume. The smaller box, not the union: a
-// part of an object (the oversegmentation), or a partial view of it from another submap,
-// lies mostly inside the object's box; the volume ratio keeps a small object standing on a
-// large segment (a book on the floor) a hit of its own. So the list shows places, each once.
+// smaller box's volume is merged into it, from whichever submap, when the two are alike in
+// size (the smaller box holds at least merge_volume_ratio of the larger one's volume) or in
+// score (within merge_score_gap). The smaller box, not the union: a part of an object (the
+// oversegmentation), or a partial view of it from another submap, lies mostly inside the
+// object's box and scores like it; a small object on a large segment (a book on the floor)
+// differs in size and in score, and stays a hit of its own. So the list shows places, each
+// once.
 std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& act,
                                      std::size_t k, const QueryConfig& cfg) {
   cfg.validate();
@@ -171,7 +174,9 @@ std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const
   for (auto& c : candidates) {
     bool merged = false;
     for (auto& h : out) {
-      if (overlapOfSmaller(h.box_W, c.box_W, cfg.merge_volume_ratio) < cfg.merge_overlap) continue;
+      const auto [overlap, ratio] = overlapOfSmaller(h.box_W, c.box_W);
+      if (overlap < cfg.merge_overlap) continue;
+      if (ratio < cfg.merge_volume_ratio && h.hit.score - c.hit.score > cfg.merge_score_gap) continue;
       h.merged.emplace_back(c.submap, c.hit.segment.id);
       merged = true;
       break;

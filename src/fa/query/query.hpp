@@ -46,15 +46,19 @@ struct QueryConfig {
   /// holds that fraction of it: the smaller box's volume counts) is the same object, seen
   /// from another submap or a part of it: it is merged into the hit.
   double merge_overlap = 0.5;
-  /// ... provided the smaller box holds at least this fraction of the larger one's volume
-  /// (a small object on a large segment is not a part of it).
+  /// ... provided the two are alike: the smaller box holds at least this fraction of the
+  /// larger one's volume, or
   double merge_volume_ratio = 0.1;
-  int min_voxels = 1;  ///< segments with fewer occupied voxels are not listed
+  /// ... its score is within this of the hit's (a part scores like its object; a small
+  /// object on a large segment does not).
+  double merge_score_gap = 0.05;
+  int min_voxels = 3;  ///< segments with fewer occupied voxels are not listed (specks)
 
   template <class V>
   void visit(V&& v) {
     v("merge_overlap", merge_overlap, "", "3-D NMS: a segment whose box overlaps a better hit's by this fraction of the smaller box is merged into it");
-    v("merge_volume_ratio", merge_volume_ratio, "", "3-D NMS: merge only when the smaller box holds at least this fraction of the larger one's volume");
+    v("merge_volume_ratio", merge_volume_ratio, "", "3-D NMS: merge when the smaller box holds at least this fraction of the larger one's volume, or");
+    v("merge_score_gap", merge_score_gap, "", "3-D NMS: ... when its score is within this of the better hit's");
     v("min_voxels", min_voxels, "voxels", "segments with fewer occupied voxels are not listed");
   }
   void validate() const;
