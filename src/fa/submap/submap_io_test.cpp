@@ -20,12 +20,7 @@ using map::test::AnalyticScene;
 using map::test::lookAt;
 using map::test::testCamera;
 
-bool sameBits(const cv::Mat& a, const cv::Mat& b) {
-  if (a.size() != b.size() || a.type() != b.type()) return false;
-  for (int v = 0; v < a.rows; ++v)
-    if (std::memcmp(a.ptr(v), b.ptr(v), a.cols * a.elemSize()) != 0) return false;
-  return true;
-}
+using test::sameBits;
 
 TEST(SubmapSegments, EachSubmapKeepsItsOwnTableAndIdsAreShared) {
   const AnalyticScene s;

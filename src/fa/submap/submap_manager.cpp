@@ -243,31 +243,11 @@ void SubmapManager::insertMapSegments() {
   for (const auto& s : submaps_) next_segment_id_ = std::max(next_segment_id_, s->segments.nextId());
 }
 
-std::size_t SubmapManager::blockCount() const {
-  std::size_t n = 0;
-  for (const auto& s : submaps_) n += s->map.blockCount();
-  return n;
-}
-std::size_t SubmapManager::mapBytes() const {
-  std::size_t n = 0;
-  for (const auto& s : submaps_) n += s->map.memoryBytes();
-  return n;
-}
-std::size_t SubmapManager::segmentCount() const {
-  std::size_t n = 0;
-  for (const auto& s : submaps_) n += s->segments.size();
-  return n;
-}
-std::size_t SubmapManager::segmentBytes() const {
-  std::size_t n = 0;
-  for (const auto& s : submaps_) n += s->segments.memoryBytes();
-  return n;
-}
-std::size_t SubmapManager::featureBytes() const {
-  std::size_t n = 0;
-  for (const auto& s : submaps_) n += s->segments.featureBytes();
-  return n;
-}
+std::size_t SubmapManager::blockCount() const { return sumOver([](const Submap& s) { return s.map.blockCount(); }); }
+std::size_t SubmapManager::mapBytes() const { return sumOver([](const Submap& s) { return s.map.memoryBytes(); }); }
+std::size_t SubmapManager::segmentCount() const { return sumOver([](const Submap& s) { return s.segments.size(); }); }
+std::size_t SubmapManager::segmentBytes() const { return sumOver([](const Submap& s) { return s.segments.memoryBytes(); }); }
+std::size_t SubmapManager::featureBytes() const { return sumOver([](const Submap& s) { return s.segments.featureBytes(); }); }
 
 // Every published state that anchors a submap sets that submap's T_WK; submaps are rigid and
 // never re-integrated (reference-notes.md "Submaps and SLAM").

@@ -244,6 +244,12 @@ class SubmapManager {
  private:
   Submap& startSubmap(std::uint64_t keyframe_id, const Transform& T_WK, StartReason reason, double overlap);
   double overlapWith(const Submap& s, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const;
+  template <class F>
+  std::size_t sumOver(F&& f) const {
+    std::size_t n = 0;
+    for (const auto& s : submaps_) n += f(*s);
+    return n;
+  }
 
   SubmapConfig cfg_;
   map::MapConfig map_cfg_;

@@ -16,6 +16,7 @@
 
 #include "fa/core/config.hpp"
 #include "fa/map/map_test_util.hpp"
+#include "fa/submap/submap_test_util.hpp"
 #include "fa/sim/building.hpp"
 #include "fa/sim/renderer.hpp"
 #include "fa/sim/trajectory.hpp"
@@ -29,12 +30,7 @@ using map::test::AnalyticScene;
 using map::test::lookAt;
 using map::test::testCamera;
 
-bool sameBits(const cv::Mat& a, const cv::Mat& b) {
-  if (a.size() != b.size() || a.type() != b.type()) return false;
-  for (int v = 0; v < a.rows; ++v)
-    if (std::memcmp(a.ptr(v), b.ptr(v), a.cols * a.elemSize()) != 0) return false;
-  return true;
-}
+using test::sameBits;
 
 bool sameRender(const map::RenderOutput& a, const map::RenderOutput& b) {
   return sameBits(a.depth, b.depth) && sameBits(a.normals, b.normals) && sameBits(a.colour, b.colour) &&

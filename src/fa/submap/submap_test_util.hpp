@@ -1,11 +1,20 @@
 #pragma once
 // Test helpers: submaps of the analytic floor-and-box scene with segment features.
 #include <cstdint>
+#include <cstring>
 
 #include "fa/map/map_test_util.hpp"
 #include "fa/submap/submap_manager.hpp"
 
 namespace fa::submap::test {
+
+/// Two images with the same size, type and bytes.
+inline bool sameBits(const cv::Mat& a, const cv::Mat& b) {
+  if (a.size() != b.size() || a.type() != b.type()) return false;
+  for (int v = 0; v < a.rows; ++v)
+    if (std::memcmp(a.ptr(v), b.ptr(v), a.cols * a.elemSize()) != 0) return false;
+  return true;
+}
 
 /// A full-resolution "patch grid" (one cell per pixel, dimension 2): the floor's pixels get
 /// (1, 0), the box's (0, 1), so a segment's fused feature names its surface.
