@@ -99,10 +99,9 @@ void runMap(Settings& s, const MapOptions& o) {
   const bool live_slam = o.poses == "slam", final_slam = o.poses == "slam-final";
   std::unique_ptr<pipeline::DatasetSlam> slam;
   std::vector<std::size_t> slam_indices;  // dataset index of each frame the SLAM saw
-  if (live_slam || final_slam) {
-    if (s.semantic.pipeline.mode == "online") throw InputError(o.dataset, "--poses slam runs sequentially: drop pipeline.mode=online");
-    slam = std::make_unique<pipeline::DatasetSlam>(*ds, slamSettings(s));
-  }
+  if (live_slam && s.semantic.pipeline.mode == "online")
+    throw std::invalid_argument("--poses slam maps every frame as the SLAM poses it: drop pipeline.mode=online (or use --poses slam-final)");
+  if (live_slam || final_slam) slam = std::make_unique<pipeline::DatasetSlam>(*ds, slamSettings(s));
   if (live_slam) {
     // Live: every frame is integrated with its pose at that moment into the submap of its
     // keyframe; keyframe poses the SLAM corrects later move their submaps (system.md step 2).
