@@ -64,15 +64,17 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
   st.keyframes = slam_.keyframes();
   st.loops = slam_.loops().size();
   st.gyro_factors = slam_.gyroFactors();
+  st.relocalisations = slam_.relocalisations();
   st.gyro_bias = slam_.gyroBias();
   return r;
 }
 
 std::string SlamStats::summary() const {
-  return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}\n"
+  return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}, {} relocalised after a loss\n"
                      "  per frame: frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",
                      frames, keyframes, loops, lost_frames.size(),
-                     lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), median(frontend_ms),
+                     lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), relocalisations,
+                     median(frontend_ms),
                      mean(backend_ms), median(keyframe_backend_ms),
                      stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)),
                      gyro_factors ? fmt::format("\n  IMU: {} gyroscope factors, bias estimate ({:.5f}, {:.5f}, {:.5f}) rad/s", gyro_factors,
@@ -85,6 +87,7 @@ nlohmann::json SlamStats::toJson(bool lists) const {
   j["frames"] = frames;
   j["keyframes"] = keyframes;
   j["loop_closures"] = loops;
+  j["relocalisations"] = relocalisations;
   j["frames_lost"] = lost_frames.size();
   j["lost_frames"] = lost_frames;
   j["frontend_ms_median"] = median(frontend_ms);

@@ -43,6 +43,7 @@ struct SlamStats {
   std::vector<int> matches, inliers;
   std::vector<std::size_t> lost_frames;     ///< dataset indices of the frames tracking lost
   std::size_t frames = 0, keyframes = 0, loops = 0;
+  std::size_t relocalisations = 0;        ///< keyframes relocalised across a tracking loss
   std::size_t gyro_factors = 0;           ///< gyroscope factors used (0: no IMU)
   Vec3 gyro_bias = Vec3::Zero();          ///< final gyroscope bias estimate, rad/s
 

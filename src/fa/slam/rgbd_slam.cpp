@@ -15,6 +15,8 @@ namespace fa::slam {
 
 void LoopClosureConfig::validate() const {
   if (min_separation < 1) throw std::invalid_argument("loop.min_separation must be at least 1");
+  if (relocalise_keyframes < 0 || relocalise_candidates < 0)
+    throw std::invalid_argument("loop.relocalise_keyframes and loop.relocalise_candidates must be >= 0");
   if (candidates < 1) throw std::invalid_argument("loop.candidates must be at least 1");
   if (!(relative_score >= 0 && relative_score <= 1)) throw std::invalid_argument("loop.relative_score must be in [0, 1]");
   if (cooldown < 0) throw std::invalid_argument("loop.cooldown must not be negative");
@@ -88,11 +90,12 @@ RgbdSlam::RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop
   K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
 }
 
-bool RgbdSlam::verify(const Keyframe& query, const Keyframe& candidate, Transform& T_candidate_query, LoopClosure& lc) {
+bool RgbdSlam::verify(const Keyframe& query, const Keyframe& candidate, Transform& T_candidate_query, LoopClosure& lc,
+                      int max_features) {
   if (query.descriptors.empty() || candidate.descriptors.empty()) return false;
   // An evenly spaced subset of the query's features: brute-force matching costs about 12 ns
   // per descriptor pair here, and a true loop has inliers to spare.
-  const int n = query.descriptors.rows, keep = std::min(n, cfg_.verify_features);
+  const int n = query.descriptors.rows, keep = std::min(n, max_features > 0 ? max_features : cfg_.verify_features);
   query_rows_.clear();
   query_descriptors_.create(keep, query.descriptors.cols, query.descriptors.type());
   for (int k = 0; k < keep; ++k) {
@@ -315,6 +318,38 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       for (const auto& [id, T] : bundleAdjust()) out.updated[id] = T;
       out.ba_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tb).count();
       odometry_.correctKeyframePose(graph_.pose(kf));
+    }
+    // 1c. Relocalisation: after a loss, the first keyframes (the one a lost frame started
+    // included: it may see the scene again) try to match the keyframes before the loss; a
+    // verified match ties the two sides of the loss (optimised in step 3).
+    if (!out.odometry.tracked) {
+      if (relocalise_left_ == 0 && !tracked_keyframes_.empty()) before_loss_ = tracked_keyframes_;  // the first lost keyframe of a loss
+      relocalise_left_ = cfg_.relocalise_keyframes;
+    }
+    if (relocalise_left_ > 0) {
+      if (out.odometry.tracked) --relocalise_left_;
+      for (auto c = before_loss_.rbegin(); c != before_loss_.rend(); ++c) {
+        Transform T_cq;
+        LoopClosure lc;
+        lc.from = *c, lc.to = kf;
+        // All features, not the verification's subset: the two sides of a loss may overlap little.
+        const bool okv = verify(k, keyframes_.at(*c), T_cq, lc, k.descriptors.rows);
+        if (!okv) continue;
+        PoseGraphEdge e;
+        e.from = *c, e.to = kf, e.T_from_to = T_cq;
+        e.sigma_t = cfg_.loop_sigma_t, e.sigma_r = cfg_.loop_sigma_r, e.loop = true;
+        graph_.addEdge(e);
+        out.loops.push_back(lc);
+        out.relocalised = true;
+        ++relocalisations_;
+        relocalise_left_ = 0;
+        break;
+      }
+    }
+    if (out.odometry.tracked) {
+      tracked_keyframes_.push_back(kf);
+      if (tracked_keyframes_.size() > std::size_t(std::max(0, cfg_.relocalise_candidates)))
+        tracked_keyframes_.erase(tracked_keyframes_.begin());
     }
     // 2. Loop detection against keyframes at least min_separation older.
     const bool cooling = any_loop_ && kf - last_loop_keyframe_ <= std::uint64_t(cfg_.cooldown);

@@ -31,7 +31,11 @@
 // gyroscope bias shared by the window (a prior ties it to the previous window's estimate).
 // The accelerometer is not used yet (no velocity, gravity or scale states).
 //
-// Not here: accelerometer factors, relocalisation after a loss.
+// After a tracking loss, the first loop.relocalise_keyframes keyframes are verified against
+// the newest keyframes before the loss (with all their features); a match is an edge across
+// the loss (a loop edge, with its robust loss) and the graph is optimised as after a loop.
+//
+// Not here: accelerometer factors.
 #include <cstdint>
 #include <map>
 #include <vector>
@@ -62,6 +66,11 @@ struct LoopClosureConfig {
   double loop_sigma_r = 0.01;   ///< rad, loop edge rotation sigma
   double lost_sigma_scale = 100;  ///< odometry sigmas times this for a keyframe started after a loss
   int iterations = 50;          ///< Ceres iterations per optimisation
+  /// Relocalisation: the first keyframes after a tracking loss are verified (as loop
+  /// candidates are) against the last keyframes before it; a match adds an edge across the
+  /// loss and the graph is optimised.
+  int relocalise_keyframes = 3;  ///< keyframes after a loss that try it (0: off)
+  int relocalise_candidates = 2; ///< newest keyframes before the loss each one is verified against (with all its features)
 
   template <class V>
   void visit(V&& v) {
@@ -83,6 +92,8 @@ struct LoopClosureConfig {
     v("loop_sigma_r", loop_sigma_r, "rad", "loop edge rotation sigma");
     v("lost_sigma_scale", lost_sigma_scale, "", "odometry sigmas scale after a tracking loss");
     v("iterations", iterations, "", "Ceres iterations per pose-graph optimisation");
+    v("relocalise_keyframes", relocalise_keyframes, "keyframes", "keyframes after a tracking loss that try to relocalise against the keyframes before it (0: off)");
+    v("relocalise_candidates", relocalise_candidates, "keyframes", "newest keyframes before a loss each of those is verified against");
   }
   void validate() const;
 };
@@ -136,7 +147,8 @@ struct SlamResult {
   std::uint64_t keyframe_id = 0;           ///< the frame's keyframe
   Transform T_WK = Transform::Identity();  ///< its current pose
   bool loop_closed = false;
-  std::vector<LoopClosure> loops;          ///< accepted this frame
+  std::vector<LoopClosure> loops;          ///< accepted this frame (a relocalisation across a loss included)
+  bool relocalised = false;                ///< this frame's keyframe was relocalised across a loss
   /// Keyframe poses changed by an optimisation this frame (empty when none ran).
   std::map<std::uint64_t, Transform> updated;
   double frontend_ms = 0, backend_ms = 0;
@@ -161,6 +173,8 @@ class RgbdSlam {
   void addImu(const ImuSample& s);
   /// The current gyroscope bias estimate (rad/s; zero without IMU).
   const Vec3& gyroBias() const { return gyr_bias_; }
+  /// Keyframes relocalised across a tracking loss so far.
+  std::size_t relocalisations() const { return relocalisations_; }
   /// Gyroscope factors used by the bundle adjustments so far.
   std::size_t gyroFactors() const { return gyro_factors_; }
 
@@ -177,7 +191,9 @@ class RgbdSlam {
     std::vector<cv::Point2f> pixels;
     cv::Mat descriptors;
   };
-  bool verify(const Keyframe& query, const Keyframe& candidate, Transform& T_candidate_query, LoopClosure& lc);
+  /// Geometric verification of a candidate keyframe with at most max_features of the
+  /// query's features (0: loop.verify_features).
+  bool verify(const Keyframe& query, const Keyframe& candidate, Transform& T_candidate_query, LoopClosure& lc, int max_features = 0);
   /// Refines the window's keyframes (all but the oldest) and the landmarks seen by two or
   /// more of them; writes the poses and the window's odometry edges back to the graph.
   /// Returns the keyframes it moved.
@@ -211,6 +227,10 @@ class RgbdSlam {
   std::uint64_t last_loop_keyframe_ = 0;
   bool any_loop_ = false;
   std::uint64_t previous_id_ = 0;
+  std::vector<std::uint64_t> before_loss_;  // the newest keyframes before the last loss (relocalisation candidates)
+  std::vector<std::uint64_t> tracked_keyframes_;  // the newest keyframes started by tracked frames
+  int relocalise_left_ = 0;                 // keyframes that may still try to relocalise
+  std::size_t relocalisations_ = 0;
   Transform previous_T_WK_ = Transform::Identity();  // the frontend's estimate of the previous keyframe
   struct FramePose {
     std::uint64_t keyframe_id;

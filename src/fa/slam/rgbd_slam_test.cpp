@@ -68,15 +68,22 @@ const dataset::Dataset& handheldSequence() {
 }
 
 // The way out with the sequence's IMU (gyroscope factors, dead reckoning through a loss)
-// or without, and with frames blanked to a uniform grey (no features: tracking is lost).
-eval::TrajectoryErrors runWithBlankedFrames(const dataset::SyntheticDataset& ds, bool imu, std::size_t blank_from,
-                                            std::size_t blank_to, std::size_t* lost, std::size_t* factors) {
-  RgbdSlam slam(OdometryConfig{}, LoopClosureConfig{}, ds.camera());
+// or without, with frames blanked to a uniform grey (no features: tracking is lost), and
+// with relocalisation after a loss or without.
+struct BlankRun {
+  eval::TrajectoryErrors errors;
+  std::size_t lost = 0, factors = 0, relocalised = 0;
+};
+BlankRun runWithBlankedFrames(const dataset::SyntheticDataset& ds, bool imu, std::size_t blank_from, std::size_t blank_to,
+                              bool relocalise) {
+  LoopClosureConfig lc;
+  if (!relocalise) lc.relocalise_keyframes = 0;
+  RgbdSlam slam(OdometryConfig{}, lc, ds.camera());
   slam.setImuExtrinsics(ds.T_SC());
   eval::Trajectory gt;
   RgbdFrame f;
   std::size_t next = 0;
-  *lost = 0;
+  BlankRun run;
   for (std::size_t i = 0; i < ds.size(); ++i) {
     ds.load(i, f);
     if (i >= blank_from && i < blank_to) f.colour.setTo(cv::Scalar(128, 128, 128));
@@ -84,40 +91,60 @@ eval::TrajectoryErrors runWithBlankedFrames(const dataset::SyntheticDataset& ds,
     if (imu)
       while (next < ds.imu().size() && ds.imu()[next].timestamp <= t) slam.addImu(ds.imu()[next++]);
     const SlamResult r = imu ? slam.track(f.colour, f.depth, t) : slam.track(f.colour, f.depth);
-    *lost += !r.odometry.tracked;
+    run.lost += !r.odometry.tracked;
     gt.T_WC.push_back(*ds.pose(i));
   }
-  *factors = slam.gyroFactors();
+  run.factors = slam.gyroFactors();
+  run.relocalised = slam.relocalisations();
   eval::Trajectory est;
   est.T_WC = slam.trajectory();
-  return eval::evaluateTrajectory(est, gt);
+  run.errors = eval::evaluateTrajectory(est, gt);
+  return run;
 }
 
 // The gyroscope: its factors keep the way out at least as accurate, and through a loss of a
-// fifth of a second its dead reckoning keeps the rotation, so the trajectory after the loss
-// stays near the truth.
+// fifth of a second its dead reckoning keeps the rotation (relocalisation off), so the
+// trajectory after the loss stays nearer the truth.
 TEST(RgbdSlam, GyroscopeFactorsAndDeadReckoningThroughALoss) {
   const auto& ds = dynamic_cast<const dataset::SyntheticDataset&>(handheldSequence());
   ASSERT_FALSE(ds.imu().empty());
-  std::size_t lost = 0, factors = 0;
-  const auto with = runWithBlankedFrames(ds, true, 0, 0, &lost, &factors);
-  EXPECT_EQ(lost, 0u);
-  EXPECT_GT(factors, 10u);
-  const auto without = runWithBlankedFrames(ds, false, 0, 0, &lost, &factors);
-  EXPECT_EQ(factors, 0u);
-  const auto lost_with = runWithBlankedFrames(ds, true, 15, 21, &lost, &factors);
+  const auto with = runWithBlankedFrames(ds, true, 0, 0, false);
+  EXPECT_EQ(with.lost, 0u);
+  EXPECT_GT(with.factors, 10u);
+  const auto without = runWithBlankedFrames(ds, false, 0, 0, false);
+  EXPECT_EQ(without.factors, 0u);
+  const auto lost_with = runWithBlankedFrames(ds, true, 15, 21, false);
+  const auto lost_without = runWithBlankedFrames(ds, false, 15, 21, false);
   // The blank frames are reported lost, and the first frame after them too (its keyframe, a
   // blank one, has no features to match).
-  EXPECT_GE(lost, 6u);
-  EXPECT_LE(lost, 7u);
-  const auto lost_without = runWithBlankedFrames(ds, false, 15, 21, &lost, &factors);
-  EXPECT_GE(lost, 6u);
+  for (const auto* r : {&lost_with, &lost_without}) {
+    EXPECT_GE(r->lost, 6u);
+    EXPECT_LE(r->lost, 7u);
+    EXPECT_EQ(r->relocalised, 0u);
+  }
   std::printf("way out, %zu frames, path %.2f m: ATE with the gyroscope %.4f m, without %.4f m; with 6 blank frames %.4f m, "
               "without the gyroscope %.4f m\n",
-              ds.size(), with.path_length_m, with.ate_rmse_m, without.ate_rmse_m, lost_with.ate_rmse_m, lost_without.ate_rmse_m);
-  EXPECT_LT(with.ate_rmse_m, 1.1 * without.ate_rmse_m);
-  EXPECT_LT(lost_with.ate_rmse_m, 0.7 * lost_without.ate_rmse_m);
-  EXPECT_LT(lost_with.ate_rmse_m, 0.05 * with.path_length_m);
+              ds.size(), with.errors.path_length_m, with.errors.ate_rmse_m, without.errors.ate_rmse_m, lost_with.errors.ate_rmse_m,
+              lost_without.errors.ate_rmse_m);
+  EXPECT_LT(with.errors.ate_rmse_m, 1.1 * without.errors.ate_rmse_m);
+  EXPECT_LT(lost_with.errors.ate_rmse_m, 0.7 * lost_without.errors.ate_rmse_m);
+  EXPECT_LT(lost_with.errors.ate_rmse_m, 0.05 * with.errors.path_length_m);
+}
+
+// Relocalisation: after the blank frames, the first keyframe with features is matched to a
+// keyframe before the loss; the edge across the loss brings the trajectory back near the
+// run without any loss, with or without the gyroscope.
+TEST(RgbdSlam, RelocalisesAfterALoss) {
+  const auto& ds = dynamic_cast<const dataset::SyntheticDataset&>(handheldSequence());
+  const auto clean = runWithBlankedFrames(ds, false, 0, 0, true);
+  for (bool imu : {false, true}) {
+    const auto off = runWithBlankedFrames(ds, imu, 15, 21, false), on = runWithBlankedFrames(ds, imu, 15, 21, true);
+    std::printf("6 blank frames, %s the gyroscope: ATE %.4f m relocalised (%zu), %.4f m not; %.4f m without the loss\n",
+                imu ? "with" : "without", on.errors.ate_rmse_m, on.relocalised, off.errors.ate_rmse_m, clean.errors.ate_rmse_m);
+    EXPECT_GE(on.relocalised, 1u);
+    EXPECT_LT(on.errors.ate_rmse_m, off.errors.ate_rmse_m);
+    EXPECT_LT(on.errors.ate_rmse_m, 1.5 * clean.errors.ate_rmse_m);
+  }
 }
 
 TEST(RgbdSlam, LoopClosureOnTheWayBackReducesTheError) {
