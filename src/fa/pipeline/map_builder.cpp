@@ -126,13 +126,16 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     return submap::SubmapInput::registered(depth, opts.colour ? colour : nullptr, frame_ids, ds.camera(), p.T_WC, p.keyframe_id,
                                            p.T_WK);
   };
+  // The submap chosen for the frame in flight before its id lookup (the rule ran then).
+  std::optional<submap::FrameResult> selected;
   // Step 5: depth, colour (unless disabled) and ids (or none) into the submap the rule picks,
   // timed under `key`.
   auto integrateFrame = [&](const cv::Mat& depth, const cv::Mat& colour, const cv::Mat* frame_ids, const Placement& p,
                             const char* key) {
     Stopwatch sw;
     const auto in = submapInput(depth, &colour, frame_ids, p);
-    auto fr = r.submaps.select(in);  // a no-op when the frame was selected for its id lookup
+    auto fr = selected ? *selected : r.submaps.select(in);
+    selected.reset();
     r.submaps.integrateSelected(in, fr);
     r.stats.push_back(fr.stats);
     T[key].push_back(sw.lap());
@@ -259,7 +262,7 @@ MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, c
     if (tracked) {
       Stopwatch sw;
       // The submap this frame goes into is chosen first: its ids are the ones tracked against.
-      r.submaps.select(submapInput(frame.depth, nullptr, nullptr, place));
+      selected = r.submaps.select(submapInput(frame.depth, nullptr, nullptr, place));
       r.submaps.lookupSegments(frame.depth, ds.camera(), place.T_WC, map_ids);
       T["render_ids"].push_back(sw.lap());
       segments::SegmenterInput sin{&frame.colour, &frame.depth, need_labels ? &labels : nullptr, i};
