@@ -52,9 +52,7 @@ std::vector<std::optional<Transform>> finalSlamPoses(const dataset::Dataset& ds,
     const auto r = run.track(k * every, frame);
     tracked.push_back(r.odometry.tracked);
     for (const auto& lc : r.loops)
-      if (!quiet)
-        bar.note(fmt::format("{}: keyframe {} -> {} ({} inliers)", r.relocalised ? "relocalised after a loss" : "loop closure", lc.from,
-                             lc.to, lc.inliers));
+      if (!quiet) bar.note(pipeline::loopNote(r, lc));
     if (!quiet) bar.update(k + 1);
   }
   if (!quiet) bar.finish();
@@ -118,9 +116,7 @@ void runMap(Settings& s, const MapOptions& o) {
       p.updated = r.updated;
       for (const auto& lc : r.loops)
         if (!o.cfg.quiet)
-          std::fprintf(stderr, "\n%s: keyframe %llu -> %llu (%d inliers), %zu keyframes moved\n",
-                       r.relocalised ? "relocalised after a loss" : "loop closure", (unsigned long long)lc.from,
-                       (unsigned long long)lc.to, lc.inliers, r.updated.size());
+          std::fprintf(stderr, "\n%s\n", pipeline::loopNote(r, lc).c_str());
       return p;
     };
   } else if (final_slam) {

@@ -37,10 +37,7 @@ void runSlam(Settings& s, const SlamOptions& o) {
     ds->load(i, frame);
     const slam::SlamResult r = run.track(i, frame);
     for (const auto& lc : r.loops)
-      if (!o.cfg.quiet)
-        bar.note(fmt::format("{}: keyframe {} -> {} ({} inliers of {} matches), {} keyframes moved",
-                             r.relocalised ? "relocalised after a loss" : "loop closure", lc.from, lc.to, lc.inliers, lc.matches,
-                             r.updated.size()));
+      if (!o.cfg.quiet) bar.note(pipeline::loopNote(r, lc));
     stamps.push_back(ds->timestamp(i));
     if (!o.cfg.quiet) bar.update(i + 1);
   }

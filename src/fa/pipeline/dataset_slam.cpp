@@ -69,6 +69,12 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
   return r;
 }
 
+std::string loopNote(const slam::SlamResult& r, const slam::LoopClosure& lc) {
+  return fmt::format("{}: keyframe {} -> {} ({} inliers of {} matches), {} keyframes moved",
+                     r.relocalised ? "relocalised after a loss" : "loop closure", lc.from, lc.to, lc.inliers, lc.matches,
+                     r.updated.size());
+}
+
 std::string SlamStats::summary() const {
   return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}, {} relocalised after a loss\n"
                      "  per frame: frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",

@@ -53,6 +53,10 @@ struct SlamStats {
   nlohmann::json toJson(bool lists) const;
 };
 
+/// The progress note of an accepted loop closure (or relocalisation after a loss) of a frame:
+/// "loop closure: keyframe A -> B (I inliers of M matches), K keyframes moved".
+std::string loopNote(const slam::SlamResult& r, const slam::LoopClosure& lc);
+
 class DatasetSlam {
  public:
   /// Throws fa::InputError when slam.input=stereo and the dataset has no right images, and

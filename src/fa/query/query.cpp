@@ -195,18 +195,9 @@ map::Mesh activationMesh(const submap::SubmapManager& submaps, const std::vector
   std::vector<const std::vector<float>*> acts;
   for (std::size_t i = 0; i < submaps.size(); ++i) tables.push_back(&submaps.submap(i).segments), acts.push_back(&act[i]);
   const auto range = heatRange(tables, acts);
-  map::Mesh merged;
-  for (std::size_t i = 0; i < submaps.size(); ++i) {
-    const auto& s = submaps.submap(i);
-    map::Mesh m = map::extractMesh(s.map);
-    if (range) colourByActivation(m, s.segments, act[i], *range);
-    const int offset = int(merged.vertices_K.size());
-    for (const Eigen::Vector3f& p_K : m.vertices_K) merged.vertices_K.push_back((s.T_WK * p_K.cast<double>()).cast<float>());
-    for (const Eigen::Vector3i& t : m.triangles) merged.triangles.push_back(t + Eigen::Vector3i::Constant(offset));
-    merged.colours.insert(merged.colours.end(), m.colours.begin(), m.colours.end());
-    merged.segments.insert(merged.segments.end(), m.segments.begin(), m.segments.end());
-  }
-  return merged;
+  return submaps.mesh([&](std::size_t i, map::Mesh& m) {
+    if (range) colourByActivation(m, submaps.submap(i).segments, act[i], *range);
+  });
 }
 
 }  // namespace fa::query

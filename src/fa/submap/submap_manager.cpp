@@ -354,10 +354,11 @@ void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map:
   }
 }
 
-map::Mesh SubmapManager::mesh() const {
+map::Mesh SubmapManager::mesh(const std::function<void(std::size_t, map::Mesh&)>& edit) const {
   map::Mesh merged;
   for (const auto& s : submaps_) {
-    const map::Mesh m = map::extractMesh(s->map);
+    map::Mesh m = map::extractMesh(s->map);
+    if (edit) edit(s->id, m);
     const std::size_t offset = merged.vertices_K.size();
     if (offset + m.vertices_K.size() > std::size_t(INT_MAX))
       throw std::invalid_argument("SubmapManager::mesh: too many vertices for int indices");

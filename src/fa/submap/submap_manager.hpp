@@ -40,6 +40,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <limits>
 #include <map>
 #include <memory>
@@ -229,7 +230,9 @@ class SubmapManager {
   void render(const PinholeCamera& cam, const Transform& T_WC, map::RenderOutput& out) const;
   /// The meshes of all submaps (fa::map::extractMesh) merged into one, in W: here the field
   /// vertices_K holds point_W (the mesh's frame is W), triangles index the merged vertices.
-  map::Mesh mesh() const;
+  /// `edit`, when given, sees each submap's mesh (its index, the mesh in K) before it is
+  /// moved to W and merged (e.g. to colour it).
+  map::Mesh mesh(const std::function<void(std::size_t, map::Mesh&)>& edit = {}) const;
 
   // ---- access ------------------------------------------------------------------------
   std::size_t size() const { return submaps_.size(); }
