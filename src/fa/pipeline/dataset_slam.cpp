@@ -1,6 +1,8 @@
 #include "fa/pipeline/dataset_slam.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <stdexcept>
 
 #include <fmt/format.h>
@@ -23,6 +25,8 @@ DatasetSlam::DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s)
   if (const auto* syn = dynamic_cast<const dataset::SyntheticDataset*>(&ds); syn && s.imu.enabled && !syn->imu().empty()) {
     imu_ = &syn->imu();
     slam_.setImuExtrinsics(syn->T_SC());
+    synthetic_or_null_ = syn;
+    first_pose_ = ds.size() > 0 ? ds.pose(0) : std::nullopt;
   }
   if (input_ == "stereo") {
     synthetic_ = dynamic_cast<const dataset::SyntheticDataset*>(&ds);
@@ -66,6 +70,19 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
   st.gyro_factors = slam_.gyroFactors();
   st.relocalisations = slam_.relocalisations();
   st.gyro_bias = slam_.gyroBias();
+  st.imu_factors = slam_.imuFactors();
+  st.acc_bias = slam_.accBias();
+  if (slam_.inertialInitialised() && st.inertial_init_frame < 0) {
+    st.inertial_init_frame = long(index);
+    st.gravity_W = slam_.gravityW();
+    st.gravity_unconstrained = slam_.initResult().gravity_unconstrained;
+    // The SLAM's world is the first frame's camera: the true gravity there is R_WC0^T (0, 0, -1)
+    // for the simulator's z-up world.
+    if (synthetic_or_null_ && first_pose_) {
+      const Vec3 g_true = first_pose_->linear().transpose() * Vec3(0, 0, -1);
+      st.gravity_error_deg = std::acos(std::clamp(g_true.dot(st.gravity_W.normalized()), -1.0, 1.0)) * 180.0 / M_PI;
+    }
+  }
   return r;
 }
 
@@ -83,9 +100,18 @@ std::string SlamStats::summary() const {
                      median(frontend_ms),
                      mean(backend_ms), median(keyframe_backend_ms),
                      stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)),
-                     gyro_factors ? fmt::format("\n  IMU: {} gyroscope factors, bias estimate ({:.5f}, {:.5f}, {:.5f}) rad/s", gyro_factors,
-                                                gyro_bias.x(), gyro_bias.y(), gyro_bias.z())
-                                  : "");
+                     gyro_factors + imu_factors ? imuSummary() : "");
+}
+
+std::string SlamStats::imuSummary() const {
+  std::string s = fmt::format("\n  IMU: {} gyroscope factors, {} full factors; bias estimates ({:.5f}, {:.5f}, {:.5f}) rad/s, "
+                              "({:.4f}, {:.4f}, {:.4f}) m/s^2",
+                              gyro_factors, imu_factors, gyro_bias.x(), gyro_bias.y(), gyro_bias.z(), acc_bias.x(), acc_bias.y(),
+                              acc_bias.z());
+  if (inertial_init_frame < 0) return s + "\n  inertial initialisation: not done (imu.accelerometer off, or too few tracked keyframes)";
+  return s + fmt::format("\n  inertial initialisation at frame {}: |g| {:.3f} m/s^2 before rescaling{}", inertial_init_frame,
+                         gravity_unconstrained,
+                         gravity_error_deg >= 0 ? fmt::format(", direction {:.2f} deg from the truth", gravity_error_deg) : "");
 }
 
 nlohmann::json SlamStats::toJson(bool lists) const {
@@ -102,6 +128,14 @@ nlohmann::json SlamStats::toJson(bool lists) const {
   j["ba_ms_median_per_keyframe"] = median(ba_ms);
   j["gyro_factors"] = gyro_factors;
   j["gyro_bias"] = {gyro_bias.x(), gyro_bias.y(), gyro_bias.z()};
+  j["imu_factors"] = imu_factors;
+  j["acc_bias"] = {acc_bias.x(), acc_bias.y(), acc_bias.z()};
+  j["inertial_init_frame"] = inertial_init_frame;
+  if (inertial_init_frame >= 0) {
+    j["gravity_W"] = {gravity_W.x(), gravity_W.y(), gravity_W.z()};
+    j["gravity_unconstrained"] = gravity_unconstrained;
+    if (gravity_error_deg >= 0) j["gravity_error_deg"] = gravity_error_deg;
+  }
   if (!stereo_ms.empty()) j["stereo_depth_ms_median"] = median(stereo_ms);
   if (lists) {
     j["frontend_ms"] = frontend_ms;

@@ -7,6 +7,7 @@
 // (frontend, backend) with the lost frames and loop closures.
 #include <cstddef>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -44,11 +45,22 @@ struct SlamStats {
   std::vector<std::size_t> lost_frames;     ///< dataset indices of the frames tracking lost
   std::size_t frames = 0, keyframes = 0, loops = 0;
   std::size_t relocalisations = 0;        ///< keyframes relocalised across a tracking loss
-  std::size_t gyro_factors = 0;           ///< gyroscope factors used (0: no IMU)
+  std::size_t gyro_factors = 0;           ///< gyroscope-only factors used (0: no IMU)
+  std::size_t imu_factors = 0;            ///< full (accelerometer) factors used
   Vec3 gyro_bias = Vec3::Zero();          ///< final gyroscope bias estimate, rad/s
+  Vec3 acc_bias = Vec3::Zero();           ///< final accelerometer bias estimate, m/s^2
+  /// The inertial initialisation: the dataset frame at which it succeeded (-1: none), gravity
+  /// in the SLAM's world, |g| before rescaling, and (synthetic sequences, whose world is
+  /// z-up) the angle between the estimate and the true gravity, deg (-1: unknown).
+  long inertial_init_frame = -1;
+  Vec3 gravity_W = Vec3::Zero();
+  double gravity_unconstrained = 0;
+  double gravity_error_deg = -1;
 
   /// "tracked N frames ...: K keyframes, L loop closures, ..." and the per-frame costs.
   std::string summary() const;
+  /// The IMU lines of summary().
+  std::string imuSummary() const;
   /// Medians and means of the above (per-frame lists included when `lists`).
   nlohmann::json toJson(bool lists) const;
 };
@@ -73,7 +85,7 @@ class DatasetSlam {
   const slam::RgbdSlam& slam() const { return slam_; }
   const SlamStats& stats() const { return stats_; }
   const std::string& input() const { return input_; }
-  /// The SLAM reads the dataset's IMU (gyroscope factors).
+  /// The SLAM reads the dataset's IMU.
   bool usesImu() const { return imu_ != nullptr; }
 
  private:
@@ -84,6 +96,8 @@ class DatasetSlam {
   cv::Mat stereo_depth_;
   const std::vector<ImuSample>* imu_ = nullptr;  // the dataset's samples, when used
   std::size_t next_imu_ = 0;
+  const dataset::SyntheticDataset* synthetic_or_null_ = nullptr;  // with its IMU (its world is z-up)
+  std::optional<Transform> first_pose_;                           // its frame 0's T_WC
   std::string input_;
   SlamStats stats_;
 };

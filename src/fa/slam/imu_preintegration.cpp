@@ -3,46 +3,76 @@
 #include <algorithm>
 #include <cmath>
 
+#include <Eigen/Dense>
+
 namespace fa::slam {
-namespace {
-Mat3 hat(const Vec3& v) {
+
+Mat3 hatSO3(const Vec3& v) {
   Mat3 m;
   m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
   return m;
 }
-}  // namespace
 
 Mat3 expSO3(const Vec3& phi) {
   const double theta = phi.norm();
-  if (theta < 1e-10) return Mat3::Identity() + hat(phi);
+  if (theta < 1e-10) return Mat3::Identity() + hatSO3(phi);
   return Eigen::AngleAxisd(theta, phi / theta).toRotationMatrix();
 }
 
 Mat3 rightJacobianSO3(const Vec3& phi) {
   const double theta = phi.norm();
-  const Mat3 H = hat(phi);
+  const Mat3 H = hatSO3(phi);
   if (theta < 1e-5) return Mat3::Identity() - 0.5 * H + H * H / 6.0;
   const double t2 = theta * theta;
   return Mat3::Identity() - (1 - std::cos(theta)) / t2 * H + (theta - std::sin(theta)) / (t2 * theta) * H * H;
 }
 
-GyroPreintegration preintegrateGyro(const std::vector<ImuSample>& samples, double t0, double t1, const Vec3& b_g) {
-  GyroPreintegration p;
-  p.t0 = t0, p.t1 = t1, p.bias = b_g;
+ImuPreintegration preintegrateImu(const std::vector<ImuSample>& samples, double t0, double t1, const Vec3& b_g, const Vec3& b_a,
+                                  const ImuNoise& noise) {
+  ImuPreintegration p;
+  p.t0 = t0, p.t1 = t1, p.bias = b_g, p.acc_bias = b_a;
   if (samples.empty() || !(t1 > t0)) return p;
-  // The sample whose rate holds at t0: the last one at or before t0 (else the first).
+  const bool with_cov = noise.gyr > 0 || noise.acc > 0;
+  Mat9 A = Mat9::Identity();
+  // The sample that holds at t0: the last one at or before t0 (else the first).
   auto it = std::upper_bound(samples.begin(), samples.end(), t0, [](double t, const ImuSample& s) { return t < s.timestamp; });
   if (it != samples.begin()) --it;
   for (; it != samples.end(); ++it) {
-    const double a = std::max(t0, it->timestamp);
-    const double b = std::min(t1, std::next(it) == samples.end() ? t1 : std::next(it)->timestamp);
-    if (a >= t1) break;
-    if (b <= a) continue;
-    const double dt = b - a;
-    // The rate over [t_k, t_k+1]: the mean of its two samples (the midpoint rule).
-    const Vec3 w = std::next(it) == samples.end() ? it->gyr_S : Vec3(0.5 * (it->gyr_S + std::next(it)->gyr_S));
-    const Vec3 phi = (w - b_g) * dt;
-    const Mat3 step = expSO3(phi);
+    const double a0 = std::max(t0, it->timestamp);
+    const bool last = std::next(it) == samples.end();
+    const double b0 = std::min(t1, last ? t1 : std::next(it)->timestamp);
+    if (a0 >= t1) break;
+    if (b0 <= a0) continue;
+    const double dt = b0 - a0, dt2 = dt * dt;
+    // The rate and specific force over [t_k, t_k+1]: the means of its two samples (midpoint rule).
+    const Vec3 w = (last ? it->gyr_S : Vec3(0.5 * (it->gyr_S + std::next(it)->gyr_S))) - b_g;
+    const Vec3 a = (last ? it->acc_S : Vec3(0.5 * (it->acc_S + std::next(it)->acc_S))) - b_a;
+    const Vec3 phi = w * dt;
+    const Mat3 step = expSO3(phi), half = expSO3(0.5 * phi);
+    const Mat3 R_mid = p.dR * half;  // the rotation at the middle of the interval
+    const Mat3 J_mid = half.transpose() * p.J_bg - rightJacobianSO3(0.5 * phi) * (0.5 * dt);
+    const Vec3 Ra = R_mid * a;
+    const Mat3 Rha = R_mid * hatSO3(a);
+    if (with_cov) {  // Forster (62)-(63): A for (dtheta, dv, dp), then the noise of this step
+      A.setIdentity();
+      A.block<3, 3>(0, 0) = step.transpose();
+      A.block<3, 3>(3, 0) = -Rha * dt;
+      A.block<3, 3>(6, 0) = -0.5 * Rha * dt2;
+      A.block<3, 3>(6, 3) = Mat3::Identity() * dt;
+      Eigen::Matrix<double, 9, 3> Bg = Eigen::Matrix<double, 9, 3>::Zero(), Ba = Eigen::Matrix<double, 9, 3>::Zero();
+      Bg.block<3, 3>(0, 0) = rightJacobianSO3(phi) * dt;
+      Ba.block<3, 3>(3, 0) = R_mid * dt;
+      Ba.block<3, 3>(6, 0) = 0.5 * R_mid * dt2;
+      // Discrete white noise: variance density^2 / dt per sample interval.
+      p.cov = A * p.cov * A.transpose() + (noise.gyr * noise.gyr / dt) * Bg * Bg.transpose() +
+              (noise.acc * noise.acc / dt) * Ba * Ba.transpose();
+    }
+    p.dp += p.dv * dt + 0.5 * Ra * dt2;
+    p.dv += Ra * dt;
+    p.J_p_ba += p.J_v_ba * dt - 0.5 * R_mid * dt2;
+    p.J_p_bg += p.J_v_bg * dt - 0.5 * Rha * J_mid * dt2;
+    p.J_v_ba -= R_mid * dt;
+    p.J_v_bg -= Rha * J_mid * dt;
     p.J_bg = step.transpose() * p.J_bg - rightJacobianSO3(phi) * dt;
     p.dR = p.dR * step;
     ++p.samples;
@@ -51,6 +81,69 @@ GyroPreintegration preintegrateGyro(const std::vector<ImuSample>& samples, doubl
   const Eigen::Quaterniond q(p.dR);
   p.dR = q.normalized().toRotationMatrix();
   return p;
+}
+
+ImuState predictImu(const ImuState& i, const ImuPreintegration& p, const Vec3& g_W) {
+  const double dt = p.dt();
+  const Mat3 R_i = i.T_WS.linear();
+  ImuState j;
+  j.T_WS = makeTransform(R_i * p.dR, i.T_WS.translation() + i.v_W * dt + 0.5 * g_W * dt * dt + R_i * p.dp);
+  j.v_W = i.v_W + g_W * dt + R_i * p.dv;
+  return j;
+}
+
+InertialInit initialiseInertial(const std::vector<Transform>& T_WS, const std::vector<ImuPreintegration>& links, double gravity,
+                                double max_gravity_error) {
+  InertialInit out;
+  const std::size_t n = links.size();
+  if (n < 2 || T_WS.size() != n + 1) return out;
+  // Unknowns (v_0 .. v_n, g); rows: per link 3 velocity and 3 position equations (the
+  // position rows divided by dt, to be in m/s as the velocity rows are).
+  auto solve = [&](const Vec3* g_fixed, Eigen::VectorXd& x) {
+    const int cols = int(3 * (n + 1)) + (g_fixed ? 0 : 3);
+    Eigen::MatrixXd A = Eigen::MatrixXd::Zero(int(6 * n), cols);
+    Eigen::VectorXd b(int(6 * n));
+    const int gc = int(3 * (n + 1));
+    for (std::size_t k = 0; k < n; ++k) {
+      const double dt = links[k].dt();
+      const Mat3 R = T_WS[k].linear();
+      const Vec3 dp_W = T_WS[k + 1].translation() - T_WS[k].translation();
+      const int r = int(6 * k), vi = int(3 * k), vj = int(3 * (k + 1));
+      // v_j - v_i - g dt = R dv
+      A.block<3, 3>(r, vj) = Mat3::Identity();
+      A.block<3, 3>(r, vi) = -Mat3::Identity();
+      Vec3 bv = R * links[k].dv;
+      // (p_j - p_i - v_i dt - 1/2 g dt^2) / dt = R dp / dt
+      A.block<3, 3>(r + 3, vi) = -Mat3::Identity();
+      Vec3 bp = (R * links[k].dp - dp_W) / dt;
+      if (g_fixed) {
+        bv += *g_fixed * dt;
+        bp += 0.5 * *g_fixed * dt;
+      } else {
+        A.block<3, 3>(r, gc) = -Mat3::Identity() * dt;
+        A.block<3, 3>(r + 3, gc) = -Mat3::Identity() * (0.5 * dt);
+      }
+      b.segment<3>(r) = bv;
+      b.segment<3>(r + 3) = bp;
+    }
+    x = A.colPivHouseholderQr().solve(b);
+    const Eigen::VectorXd res = A * x - b;
+    double sv = 0, sp = 0;
+    for (std::size_t k = 0; k < n; ++k)
+      sv += res.segment<3>(int(6 * k)).squaredNorm(), sp += (res.segment<3>(int(6 * k + 3)) * links[k].dt()).squaredNorm();
+    out.rms_velocity = std::sqrt(sv / double(n)), out.rms_position = std::sqrt(sp / double(n));
+  };
+  Eigen::VectorXd x;
+  solve(nullptr, x);
+  const Vec3 g = x.tail<3>();
+  out.gravity_unconstrained = g.norm();
+  if (!(std::abs(out.gravity_unconstrained - gravity) <= max_gravity_error * gravity)) return out;
+  out.g_W = g.normalized() * gravity;
+  solve(&out.g_W, x);
+  out.v_W.resize(n + 1);
+  for (std::size_t k = 0; k <= n; ++k) out.v_W[k] = x.segment<3>(int(3 * k));
+  out.ok = true;
+  return out;
 }
 
 }  // namespace fa::slam

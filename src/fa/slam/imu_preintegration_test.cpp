@@ -1,5 +1,5 @@
-// Gyroscope preintegration against closed forms, finite differences and the simulator's
-// trajectory; and the gyroscope factors in the SLAM's bundle adjustment.
+// IMU preintegration against closed forms, re-integration, Monte Carlo and the simulator's
+// trajectory; the inertial initialisation; and the factors of the SLAM's bundle adjustment.
 #include "fa/slam/imu_preintegration.hpp"
 
 #include <cmath>
@@ -117,6 +117,171 @@ TEST(GyroPreintegration, FactorResidualOnSolverParameters) {
   EXPECT_LT(at_truth, 1e-4);             // the first-order bias correction
   EXPECT_GT(at_wrong_bias, 10 * at_truth);  // the wrong bias shows
   EXPECT_NEAR(turned, 0.01, 2e-4);       // a wrong rotation shows at its size
+}
+
+}  // namespace
+}  // namespace fa::slam
+
+namespace fa::slam {
+namespace {
+
+std::vector<ImuSample> randomSamples(int n, double rate, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0, 1);
+  std::vector<ImuSample> s;
+  for (int k = 0; k < n; ++k)
+    s.push_back({k / rate, Vec3(g(rng), g(rng), 9.81 + g(rng)) * 1.0, Vec3(g(rng), g(rng), g(rng)) * 0.8});
+  return s;
+}
+
+// No rotation and a constant specific force: dv = (a - b_a) T, dp = (a - b_a) T^2 / 2.
+TEST(ImuPreintegration, ConstantForceIsTheClosedForm) {
+  std::vector<ImuSample> s;
+  const Vec3 a(0.4, -0.3, 9.81), b_a(0.01, 0.02, -0.03);
+  for (int k = 0; k <= 400; ++k) s.push_back({k / 200.0, a, Vec3::Zero()});
+  const auto p = preintegrateImu(s, 0.1234, 0.8934, Vec3::Zero(), b_a);
+  const double T = 0.77;
+  EXPECT_LT((p.dv - (a - b_a) * T).norm(), 1e-12);
+  EXPECT_LT((p.dp - 0.5 * (a - b_a) * T * T).norm(), 1e-12);
+  EXPECT_LT((p.J_v_ba + Mat3::Identity() * T).norm(), 1e-12);
+  EXPECT_LT((p.J_p_ba + 0.5 * Mat3::Identity() * T * T).norm(), 1e-12);
+}
+
+// The first-order corrections of dv and dp against integrating again with other biases.
+TEST(ImuPreintegration, BiasJacobiansMatchReintegration) {
+  const auto s = randomSamples(100, 200, 5);
+  const Vec3 bg0(0.002, -0.001, 0.003), ba0(0.05, -0.02, 0.01);
+  const auto p = preintegrateImu(s, 0.0, 0.495, bg0, ba0);
+  for (double scale : {1e-2, 1e-3}) {
+    const Vec3 dbg = Vec3(0.7, -0.4, 0.5) * scale, dba = Vec3(-3, 2, 4) * scale;
+    const auto again = preintegrateImu(s, 0.0, 0.495, bg0 + dbg, ba0 + dba);
+    const double ev = (p.correctedV(bg0 + dbg, ba0 + dba) - again.dv).norm(), uv = (p.dv - again.dv).norm();
+    const double ep = (p.correctedP(bg0 + dbg, ba0 + dba) - again.dp).norm(), up = (p.dp - again.dp).norm();
+    std::printf("bias change %.0e: dv error %.2e (uncorrected %.2e), dp error %.2e (uncorrected %.2e)\n", scale, ev, uv, ep, up);
+    EXPECT_LT(ev, 0.02 * uv);
+    EXPECT_LT(ep, 0.02 * up);
+  }
+}
+
+// The simulator's exact IMU predicts its trajectory's state 0.5 s later (gravity along -z).
+TEST(ImuPreintegration, PredictsTheSimulatedTrajectory) {
+  sim::test::SimSequence seq(64, 48);
+  const auto samples = sim::simulateImu(*seq.traj, seq.cfg, 0.0, 20.0, false, 1);
+  const Vec3 g_W(0, 0, -seq.cfg.gravity);
+  double worst_p = 0, worst_v = 0, moved = 0;
+  for (double t = 1.0; t < 19.0; t += 1.7) {
+    const auto si = seq.traj->state(t), sj = seq.traj->state(t + 0.5);
+    const auto pred = predictImu({si.T_WS, si.v_W}, preintegrateImu(samples, t, t + 0.5, Vec3::Zero()), g_W);
+    worst_p = std::max(worst_p, (pred.T_WS.translation() - sj.T_WS.translation()).norm());
+    worst_v = std::max(worst_v, (pred.v_W - sj.v_W).norm());
+    moved = std::max(moved, (sj.T_WS.translation() - si.T_WS.translation()).norm());
+  }
+  std::printf("over 0.5 s (up to %.2f m): position error %.2e m, velocity error %.2e m/s\n", moved, worst_p, worst_v);
+  EXPECT_GT(moved, 0.1);
+  EXPECT_LT(worst_p, 1e-4);
+  EXPECT_LT(worst_v, 1e-3);
+}
+
+// The propagated covariance against the spread of the preintegration over many draws of
+// white noise (the same true signals).
+TEST(ImuPreintegration, CovarianceMatchesMonteCarlo) {
+  const auto clean = randomSamples(41, 200, 9);
+  const ImuNoise noise{1.7e-4 * 10, 2e-3 * 10};
+  const auto p = preintegrateImu(clean, 0.0, 0.2, Vec3::Zero(), Vec3::Zero(), noise);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0, 1);
+  const int draws = 2000;
+  Mat9 emp = Mat9::Zero();
+  for (int d = 0; d < draws; ++d) {
+    auto s = clean;
+    for (auto& x : s) {
+      x.gyr_S += Vec3(g(rng), g(rng), g(rng)) * noise.gyr * std::sqrt(200.0);
+      x.acc_S += Vec3(g(rng), g(rng), g(rng)) * noise.acc * std::sqrt(200.0);
+    }
+    const auto q = preintegrateImu(s, 0.0, 0.2, Vec3::Zero());
+    Eigen::Matrix<double, 9, 1> e;
+    e << Eigen::AngleAxisd(p.dR.transpose() * q.dR).angle() * Eigen::AngleAxisd(p.dR.transpose() * q.dR).axis(), q.dv - p.dv,
+        q.dp - p.dp;
+    emp += e * e.transpose() / draws;
+  }
+  for (int k = 0; k < 9; ++k) {
+    const double ratio = emp(k, k) / p.cov(k, k);
+    std::printf("state %d: sigma %.2e predicted, %.2e sampled\n", k, std::sqrt(p.cov(k, k)), std::sqrt(emp(k, k)));
+    EXPECT_GT(ratio, 0.8);
+    EXPECT_LT(ratio, 1.25);
+  }
+}
+
+// Gravity and velocities from known poses: the simulator's trajectory seen in a frame that is
+// not gravity-aligned (as the SLAM's world, its first camera frame), with the noisy IMU.
+TEST(ImuPreintegration, InertialInitialisationFindsGravity) {
+  sim::test::SimSequence seq(64, 48);
+  std::vector<sim::ImuTruth> bias;
+  const auto samples = sim::simulateImu(*seq.traj, seq.cfg, 0.0, 20.0, true, 3, &bias);
+  const Transform T_VW = makeTransform(expSO3(Vec3(0.3, -0.5, 1.1)), Vec3(1, 2, 3));  // V: the estimator's world
+  std::vector<Transform> T_VS;
+  std::vector<ImuPreintegration> links;
+  const double t0 = 2.0, step = 0.25;
+  for (int k = 0; k <= 12; ++k) {
+    const double t = t0 + k * step;
+    T_VS.push_back(T_VW * seq.traj->state(t).T_WS);
+    if (k > 0) links.push_back(preintegrateImu(samples, t - step, t, bias[std::size_t(t * seq.cfg.imu_rate)].gyr_bias));
+  }
+  const auto init = initialiseInertial(T_VS, links, seq.cfg.gravity);
+  ASSERT_TRUE(init.ok) << "unconstrained |g| " << init.gravity_unconstrained;
+  const Vec3 g_true = T_VW.linear() * Vec3(0, 0, -seq.cfg.gravity);
+  const double angle_deg = std::acos(std::clamp(init.g_W.normalized().dot(g_true.normalized()), -1.0, 1.0)) * 180 / M_PI;
+  double worst_v = 0;
+  for (int k = 0; k <= 12; ++k)
+    worst_v = std::max(worst_v, (init.v_W[std::size_t(k)] - T_VW.linear() * seq.traj->state(t0 + k * step).v_W).norm());
+  std::printf("gravity %.3f m/s^2 unconstrained, direction error %.3f deg; velocity error up to %.4f m/s\n",
+              init.gravity_unconstrained, angle_deg, worst_v);
+  EXPECT_LT(angle_deg, 0.5);
+  EXPECT_LT(worst_v, 0.02);
+  // An accelerometer that does not fit the poses (here one that reports in g, not m/s^2) is refused.
+  auto in_g = samples;
+  for (auto& x : in_g) x.acc_S /= seq.cfg.gravity;
+  std::vector<ImuPreintegration> links_g;
+  for (const auto& l : links) links_g.push_back(preintegrateImu(in_g, l.t0, l.t1, l.bias));
+  const auto refused = initialiseInertial(T_VS, links_g, seq.cfg.gravity);
+  EXPECT_FALSE(refused.ok) << "unconstrained |g| " << refused.gravity_unconstrained;
+  EXPECT_FALSE(initialiseInertial({T_VS[0], T_VS[1]}, {links[0]}, seq.cfg.gravity).ok) << "one link is too short";
+}
+
+// The full factor on the solver's parameters at the truth (camera poses, velocities, true
+// biases): small; a wrong velocity or position shows.
+TEST(ImuPreintegration, FullFactorVanishesAtTheTruth) {
+  sim::test::SimSequence seq(64, 48);
+  std::vector<sim::ImuTruth> bias;
+  const auto samples = sim::simulateImu(*seq.traj, seq.cfg, 0.0, 10.0, true, 7, &bias);
+  const Transform T_SC = sim::Trajectory::T_SC(), T_CS = T_SC.inverse();
+  const Vec3 g_W(0, 0, -seq.cfg.gravity);
+  const double t = 3.0, dt = 0.3;
+  const auto& b = bias[std::size_t(t * seq.cfg.imu_rate)];
+  const auto p = preintegrateImu(samples, t, t + dt, Vec3::Zero(), Vec3::Zero(), {seq.cfg.gyr_noise, seq.cfg.acc_noise});
+  const Mat9 info = p.cov.inverse();
+  const Mat9 L = Eigen::LLT<Mat9>(info).matrixU();
+  const ImuError f{Eigen::Quaterniond(p.dR), p.dv, p.dp, p.J_bg, p.J_v_bg, p.J_v_ba, p.J_p_bg, p.J_p_ba, p.bias, p.acc_bias,
+                   Eigen::Quaterniond(T_CS.linear()), T_CS.translation(), dt, L};
+  auto residual = [&](const Transform& T_WCi, const Vec3& vi, const Transform& T_WCj, const Vec3& vj) {
+    const Eigen::Quaterniond qi(T_WCi.linear()), qj(T_WCj.linear());
+    const double xi[4] = {qi.x(), qi.y(), qi.z(), qi.w()}, xj[4] = {qj.x(), qj.y(), qj.z(), qj.w()};
+    double r[9];
+    f(xi, T_WCi.translation().data(), vi.data(), xj, T_WCj.translation().data(), vj.data(), b.gyr_bias.data(), b.acc_bias.data(), g_W.data(), r);
+    return Eigen::Map<Eigen::Matrix<double, 9, 1>>(r).norm();
+  };
+  const auto si = seq.traj->state(t), sj = seq.traj->state(t + dt);
+  const Transform T_WCi = si.T_WS * T_SC, T_WCj = sj.T_WS * T_SC;
+  const double at_truth = residual(T_WCi, si.v_W, T_WCj, sj.v_W);
+  const double slower = residual(T_WCi, si.v_W, T_WCj, sj.v_W * 0.98);
+  Transform moved = T_WCj;
+  moved.translation() += Vec3(0.003, 0, 0);
+  const double displaced = residual(T_WCi, si.v_W, moved, sj.v_W);
+  std::printf("whitened residual norm: %.2f at the truth (9 dof), %.1f with 2%% less velocity, %.1f with 3 mm displaced\n",
+              at_truth, slower, displaced);
+  EXPECT_LT(at_truth, 10.0);  // chi-square with 9 degrees of freedom: mean 3, 99.9 % below 5.4^2
+  EXPECT_GT(slower, 5 * at_truth);
+  EXPECT_GT(displaced, 5 * at_truth);
 }
 
 }  // namespace

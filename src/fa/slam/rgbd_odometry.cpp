@@ -74,9 +74,9 @@ void RgbdOdometry::correctKeyframePose(const Transform& T_WK) {
   T_WC_prev_ = correction * T_WC_prev_;
 }
 
-OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) { return track(colour, depth, nullptr); }
+OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth) { return track(colour, depth, nullptr, nullptr); }
 
-OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr) {
+OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr, const Vec3* t_prev_curr) {
   const auto t0 = std::chrono::steady_clock::now();
   if (colour.type() != CV_8UC3 || depth.type() != CV_32FC1 || colour.size() != depth.size() || depth.cols != cam_.width ||
       depth.rows != cam_.height)
@@ -103,6 +103,8 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, 
   }
   Transform T_WC_pred = T_WC_prev_ * T_prev_curr_;  // constant velocity
   if (R_prev_curr) T_WC_pred.linear() = T_WC_prev_.linear() * *R_prev_curr;  // the gyroscope's rotation
+  // The IMU's translation (velocity, gravity, accelerometer), through a loss not for long.
+  if (R_prev_curr && t_prev_curr && lost_streak_ <= cfg_.max_dead_reckoning) T_WC_pred.translation() = T_WC_prev_ * *t_prev_curr;
   object_.clear(), image_.clear(), match_keypoint_.clear(), match_point_.clear();
   if (!kf_descriptors_.empty() && !descriptors_.empty()) {
     knn_.clear();  // knnMatch appends

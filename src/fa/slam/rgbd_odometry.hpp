@@ -35,7 +35,7 @@ struct OdometryConfig {
   double ransac_px = 3.0;         ///< px, PnP RANSAC inlier reprojection error
   int ransac_iterations = 300;    ///< PnP RANSAC iterations
   int min_inliers = 25;           ///< fewer inliers: tracking lost
-  int max_dead_reckoning = 20;   ///< frames: a loss keeps the last velocity (with a gyroscope) this long
+  int max_dead_reckoning = 20;   ///< frames: with a gyroscope, a loss dead-reckons the translation (IMU, else the last velocity) this long
   double keyframe_overlap = 0.3;  ///< new keyframe when inliers / keyframe points drop below this (0.55 gave a keyframe almost every frame at 10 fps)
   double min_depth = 0.3;         ///< m, nearest keypoint depth used
   double max_depth = 6.0;         ///< m, farthest keypoint depth used
@@ -49,7 +49,7 @@ struct OdometryConfig {
     v("ransac_px", ransac_px, "px", "PnP RANSAC inlier reprojection error");
     v("ransac_iterations", ransac_iterations, "", "PnP RANSAC iterations");
     v("min_inliers", min_inliers, "", "fewer PnP inliers: tracking lost");
-    v("max_dead_reckoning", max_dead_reckoning, "frames", "with a gyroscope, lost frames keep the last velocity this many frames");
+    v("max_dead_reckoning", max_dead_reckoning, "frames", "with a gyroscope, lost frames dead-reckon the translation (IMU, else the last velocity) this many frames");
     v("keyframe_overlap", keyframe_overlap, "", "inlier fraction of the keyframe's points below which a new keyframe starts");
     v("min_depth", min_depth, "m", "nearest keypoint depth used");
     v("max_depth", max_depth, "m", "farthest keypoint depth used");
@@ -72,13 +72,14 @@ class RgbdOdometry {
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   OdometryResult track(const cv::Mat& colour, const cv::Mat& depth);
   /// The same with the camera's rotation since the previous frame measured by a gyroscope
-  /// (R_prev_curr: C_prev <- C_curr). It matters for lost frames (PnP starts from no guess):
-  /// their pose, and that of the keyframe started after a loss (a textureless wall, a fast
-  /// turn), is dead-reckoned, the rotation by the gyroscope and the translation at the last
-  /// velocity for at most max_dead_reckoning frames (then it stops: without the
-  /// accelerometer nothing says the camera still moves), instead of being frozen at the last
-  /// tracked pose.
-  OdometryResult track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr);
+  /// (R_prev_curr: C_prev <- C_curr) and, when given, its translation predicted by the IMU
+  /// (t_prev_curr, in C_prev). It matters for lost frames (PnP starts from no guess): their
+  /// pose, and that of the keyframe started after a loss (a textureless wall, a fast turn), is
+  /// dead-reckoned, the rotation by the gyroscope and the translation by the IMU (else at the
+  /// last velocity) for at most max_dead_reckoning frames (then the translation stops: the
+  /// error of dead reckoning grows with the square of the time), instead of being frozen at the
+  /// last tracked pose.
+  OdometryResult track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr, const Vec3* t_prev_curr = nullptr);
   std::uint64_t keyframes() const { return next_keyframe_id_; }
 
   // The current keyframe, for the backend (loop detection): its id, pose estimate, and its

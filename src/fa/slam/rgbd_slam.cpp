@@ -8,6 +8,7 @@
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
+#include <ceres/sphere_manifold.h>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
@@ -43,11 +44,18 @@ void ImuConfig::validate() const {
   if (!(gyr_noise > 0)) throw std::invalid_argument("imu.gyr_noise must be positive");
   if (!(gyr_bias_prior > 0)) throw std::invalid_argument("imu.gyr_bias_prior must be positive");
   if (!(min_sigma > 0)) throw std::invalid_argument("imu.min_sigma must be positive");
+  if (!(acc_noise > 0 && acc_bias_prior > 0)) throw std::invalid_argument("imu.acc_noise and imu.acc_bias_prior must be positive");
+  if (!(min_sigma_v >= 0 && min_sigma_p >= 0)) throw std::invalid_argument("imu.min_sigma_v and imu.min_sigma_p must be >= 0");
+  if (!(gravity > 0)) throw std::invalid_argument("imu.gravity must be positive");
+  if (!(gravity_prior > 0)) throw std::invalid_argument("imu.gravity_prior must be positive");
+  if (init_keyframes < 3) throw std::invalid_argument("imu.init_keyframes must be at least 3");
+  if (!(init_time >= 0)) throw std::invalid_argument("imu.init_time must be >= 0");
+  if (!(init_max_gravity_error > 0)) throw std::invalid_argument("imu.init_max_gravity_error must be positive");
 }
 
 namespace {
 
-// Prior on the window's gyroscope bias: (b - b_prev) / sigma.
+// Prior on a window's state (a bias, gravity) around its previous estimate: (b - b_prev) / sigma.
 struct BiasPrior {
   Vec3 b_prev;
   double weight;
@@ -186,27 +194,62 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
     }
   }
   if (residuals == 0) return moved;
-  // Gyroscope factors between consecutive keyframes of the window, one bias for the window.
+  // IMU factors between consecutive keyframes of the window, one pair of biases for the
+  // window: the full factor where both keyframes have velocities (after the inertial
+  // initialisation), else the gyroscope factor.
   double bg[3] = {gyr_bias_.x(), gyr_bias_.y(), gyr_bias_.z()};
-  int gyro = 0;
-  const Eigen::Quaterniond q_SC(R_SC_);
+  double ba[3] = {acc_bias_.x(), acc_bias_.y(), acc_bias_.z()};
+  double gw[3] = {g_W_.x(), g_W_.y(), g_W_.z()};
+  std::map<std::uint64_t, std::array<double, 3>> vel;
+  int gyro = 0, full = 0;
+  const Eigen::Quaterniond q_SC(R_SC_), q_CS(T_CS_.linear());
   for (std::size_t k = 1; k < window_.size(); ++k) {
     const auto link = gyro_link_.find(window_[k]);
-    const auto t_prev = keyframe_time_.find(window_[k - 1]);
-    if (link == gyro_link_.end() || t_prev == keyframe_time_.end() || link->second.t0 != t_prev->second) continue;
+    const auto from = link_from_.find(window_[k]);
+    if (link == gyro_link_.end() || from == link_from_.end() || from->second != window_[k - 1]) continue;
     Pose& pi = poses.at(window_[k - 1]);
     Pose& pj = poses.at(window_[k]);
     if (!problem.HasParameterBlock(pi.q) || !problem.HasParameterBlock(pj.q)) continue;
-    const GyroPreintegration& g = link->second;
-    const double sigma = std::max(imu_cfg_.min_sigma, imu_cfg_.gyr_noise * std::sqrt(g.dt()));
-    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<GyroError, 3, 4, 4, 3>(
-                                 new GyroError{Eigen::Quaterniond(g.dR), g.J_bg, g.bias, q_SC, 1 / sigma}),
-                             nullptr, pi.q, pj.q, bg);
-    ++gyro;
+    const ImuPreintegration& g = link->second;
+    const auto vi = velocity_.find(window_[k - 1]), vj = velocity_.find(window_[k]);
+    if (inertial_ && imu_cfg_.accelerometer && vi != velocity_.end() && vj != velocity_.end()) {
+      Mat9 cov = g.cov;
+      for (int d = 0; d < 3; ++d) {
+        cov(d, d) = std::max(cov(d, d), imu_cfg_.min_sigma * imu_cfg_.min_sigma);
+        cov(3 + d, 3 + d) += imu_cfg_.min_sigma_v * imu_cfg_.min_sigma_v;
+        cov(6 + d, 6 + d) += imu_cfg_.min_sigma_p * imu_cfg_.min_sigma_p;
+      }
+      const Mat9 L = Eigen::LLT<Mat9>(cov.inverse()).matrixU();
+      auto& a = vel.try_emplace(window_[k - 1], std::array<double, 3>{vi->second.x(), vi->second.y(), vi->second.z()}).first->second;
+      auto& b = vel.try_emplace(window_[k], std::array<double, 3>{vj->second.x(), vj->second.y(), vj->second.z()}).first->second;
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<ImuError, 9, 4, 3, 3, 4, 3, 3, 3, 3, 3>(new ImuError{
+                                   Eigen::Quaterniond(g.dR), g.dv, g.dp, g.J_bg, g.J_v_bg, g.J_v_ba, g.J_p_bg, g.J_p_ba, g.bias,
+                                   g.acc_bias, q_CS, T_CS_.translation(), g.dt(), L}),
+                               nullptr, pi.q, pi.t, a.data(), pj.q, pj.t, b.data(), bg, ba, gw);
+      ++full;
+    } else {
+      const double sigma = std::max(imu_cfg_.min_sigma, imu_cfg_.gyr_noise * std::sqrt(g.dt()));
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<GyroError, 3, 4, 4, 3>(
+                                   new GyroError{Eigen::Quaterniond(g.dR), g.J_bg, g.bias, q_SC, 1 / sigma}),
+                               nullptr, pi.q, pj.q, bg);
+      ++gyro;
+    }
   }
-  if (gyro > 0)
+  if (gyro + full > 0)
     problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BiasPrior, 3, 3>(new BiasPrior{gyr_bias_, 1 / imu_cfg_.gyr_bias_prior}),
                              nullptr, bg);
+  ceres::SphereManifold<3> sphere;  // gravity keeps its magnitude: 2 degrees of freedom
+  if (full > 0) {
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BiasPrior, 3, 3>(new BiasPrior{acc_bias_, 1 / imu_cfg_.acc_bias_prior}),
+                             nullptr, ba);
+    // Gravity in W follows the window: the window's oldest keyframe is held fixed with the
+    // rotation drift of the visual estimate, and what the IMU needs is gravity relative to
+    // the keyframes. Its prior: the previous estimate.
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BiasPrior, 3, 3>(
+                                 new BiasPrior{g_W_, 1 / (imu_cfg_.gravity_prior * imu_cfg_.gravity)}),
+                             nullptr, gw);
+    problem.SetManifold(gw, &sphere);
+  }
   for (auto& [id, p] : poses) {
     if (!problem.HasParameterBlock(p.q)) continue;
     problem.SetManifold(p.q, &quaternion);
@@ -221,7 +264,9 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   ceres::Solver::Summary summary;
   ceres::Solve(so, &problem, &summary);
   if (!summary.IsSolutionUsable()) return moved;
-  if (gyro > 0) gyr_bias_ = Vec3(bg[0], bg[1], bg[2]), gyro_factors_ += std::size_t(gyro);
+  if (gyro + full > 0) gyr_bias_ = Vec3(bg[0], bg[1], bg[2]), gyro_factors_ += std::size_t(gyro);
+  if (full > 0) acc_bias_ = Vec3(ba[0], ba[1], ba[2]), g_W_ = Vec3(gw[0], gw[1], gw[2]), imu_factors_ += std::size_t(full);
+  for (const auto& [id, v] : vel) velocity_[id] = Vec3(v[0], v[1], v[2]);
   for (auto& [id, p] : poses) {
     if (id == window_.front() || !problem.HasParameterBlock(p.q)) continue;
     const Transform T = fromParameters(p.q, p.t);
@@ -251,16 +296,23 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth, double t
 
 SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
   SlamResult out;
-  // With the gyroscope covering the time since the previous frame: its rotation predicts the
-  // frontend's motion (and poses frames through a tracking loss).
+  // With the IMU covering the time since the previous frame: its rotation predicts the
+  // frontend's motion (and poses frames through a tracking loss); after the inertial
+  // initialisation, its translation too (from the previous frame's velocity and gravity).
   std::optional<Mat3> R_prev_curr;
+  std::optional<Vec3> t_prev_curr;
   if (frame_time_ >= 0 && previous_frame_time_ >= 0 && !imu_.empty() && imu_.front().timestamp <= previous_frame_time_ &&
       imu_.back().timestamp >= frame_time_ - 0.05) {
-    const Mat3 dR_S = preintegrateGyro(imu_, previous_frame_time_, frame_time_, gyr_bias_).dR;
-    R_prev_curr = R_SC_.transpose() * dR_S * R_SC_;  // C_prev <- C_curr
+    const ImuPreintegration p = preintegrateImu(imu_, previous_frame_time_, frame_time_, gyr_bias_, acc_bias_);
+    R_prev_curr = R_SC_.transpose() * p.dR * R_SC_;  // C_prev <- C_curr
+    if (inertial_ && imu_cfg_.accelerometer && has_frame_state_) {
+      const Transform T_SC = T_CS_.inverse();
+      const ImuState next = predictImu(frame_state_, p, g_W_);
+      t_prev_curr = ((frame_state_.T_WS * T_SC).inverse() * (next.T_WS * T_SC)).translation();
+    }
   }
   previous_frame_time_ = frame_time_;
-  out.odometry = odometry_.track(colour, depth, R_prev_curr ? &*R_prev_curr : nullptr);
+  out.odometry = odometry_.track(colour, depth, R_prev_curr ? &*R_prev_curr : nullptr, t_prev_curr ? &*t_prev_curr : nullptr);
   out.frontend_ms = out.odometry.ms;
   const auto t0 = std::chrono::steady_clock::now();
   const std::uint64_t kf = odometry_.keyframeId();
@@ -272,7 +324,13 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       const auto prev = keyframe_time_.find(previous_id_);
       if (has_previous_ && prev != keyframe_time_.end() && !imu_.empty() &&
           imu_.front().timestamp <= prev->second && imu_.back().timestamp >= frame_time_ - 0.05) {
-        gyro_link_[kf] = preintegrateGyro(imu_, prev->second, frame_time_, gyr_bias_);
+        const ImuPreintegration& link = gyro_link_[kf] =
+            preintegrateImu(imu_, prev->second, frame_time_, gyr_bias_, acc_bias_, {imu_cfg_.gyr_noise, imu_cfg_.acc_noise});
+        link_from_[kf] = previous_id_;
+        // After the initialisation: the keyframe's velocity predicted from the previous one
+        // (the bundle adjustment's initial value; through a loss, the dead reckoning).
+        if (inertial_ && velocity_.contains(previous_id_))
+          velocity_[kf] = predictImu(keyframeState(previous_id_), link, g_W_).v_W;
       }
       // Keep the samples from just before this keyframe on (the next link starts here).
       const auto keep = std::upper_bound(imu_.begin(), imu_.end(), frame_time_, [](double t, const ImuSample& s) { return t < s.timestamp; });
@@ -292,6 +350,11 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       if (!out.odometry.tracked && gyro_link_.contains(kf)) e.sigma_r = cfg_.odom_sigma_r;
       graph_.addEdge(e);
     }
+    if (!out.odometry.tracked) lost_keyframes_.insert(kf);
+    // A keyframe without a predicted velocity after the initialisation (the previous one had
+    // none): the mean velocity since the previous keyframe, refined by the bundle adjustment.
+    if (inertial_ && link_from_.contains(kf) && !velocity_.contains(kf))
+      velocity_[kf] = (keyframeState(kf).T_WS.translation() - keyframeState(previous_id_).T_WS.translation()) / gyro_link_.at(kf).dt();
     Keyframe& k = keyframes_[kf];
     k.id = kf;
     k.points_K = odometry_.keyframePoints();
@@ -319,6 +382,8 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       out.ba_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tb).count();
       odometry_.correctKeyframePose(graph_.pose(kf));
     }
+    // 1b'. The inertial initialisation, on the refined poses.
+    if (!inertial_ && imu_cfg_.accelerometer && link_from_.contains(kf)) tryInertialInit(kf);
     // 1c. Relocalisation: after a loss, the first keyframes (the one a lost frame started
     // included: it may see the scene again) try to match the keyframes before the loss; a
     // verified match ties the two sides of the loss (optimised in step 3).
@@ -381,7 +446,11 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
         out.loop_closed = true;
         for (const auto& [id, T] : graph_.poses()) {
           const Transform& old = before.at(id);
-          if ((old.matrix() - T.matrix()).cwiseAbs().maxCoeff() > 1e-12) out.updated[id] = T;
+          if ((old.matrix() - T.matrix()).cwiseAbs().maxCoeff() > 1e-12) {
+            out.updated[id] = T;
+            // The velocity turns with its keyframe (the pose graph has no IMU edges).
+            if (const auto v = velocity_.find(id); v != velocity_.end()) v->second = T.linear() * old.linear().transpose() * v->second;
+          }
         }
         odometry_.correctKeyframePose(graph_.pose(kf));
       }
@@ -398,8 +467,55 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
   out.keyframe_id = kf;
   out.T_WK = T_WK;
   out.T_WC = T_WK * T_KC;
+  // The IMU state of this frame for the next frame's prediction: its pose, and its
+  // keyframe's velocity carried forward by the IMU.
+  has_frame_state_ = false;
+  if (inertial_ && frame_time_ >= 0) {
+    const auto v = velocity_.find(kf);
+    const auto t_kf = keyframe_time_.find(kf);
+    if (v != velocity_.end() && t_kf != keyframe_time_.end() && !imu_.empty() && imu_.front().timestamp <= t_kf->second) {
+      frame_state_.T_WS = out.T_WC * T_CS_;
+      frame_state_.v_W = out.odometry.keyframe ? v->second
+                                               : predictImu(keyframeState(kf), preintegrateImu(imu_, t_kf->second, frame_time_, gyr_bias_, acc_bias_), g_W_).v_W;
+      has_frame_state_ = true;
+    }
+  }
   out.backend_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return out;
+}
+
+ImuState RgbdSlam::keyframeState(std::uint64_t id) const {
+  ImuState s;
+  s.T_WS = graph_.pose(id) * T_CS_;
+  if (const auto v = velocity_.find(id); v != velocity_.end()) s.v_W = v->second;
+  return s;
+}
+
+void RgbdSlam::tryInertialInit(std::uint64_t kf) {
+  // The chain of consecutive, tracked keyframes linked by the IMU, ending at kf.
+  std::vector<std::uint64_t> chain{kf};
+  while (chain.size() < std::size_t(imu_cfg_.init_keyframes)) {
+    if (lost_keyframes_.contains(chain.front())) return;
+    const auto from = link_from_.find(chain.front());
+    if (from == link_from_.end() || lost_keyframes_.contains(from->second)) return;
+    chain.insert(chain.begin(), from->second);
+  }
+  if (keyframe_time_.at(chain.back()) - keyframe_time_.at(chain.front()) < imu_cfg_.init_time) return;
+  std::vector<Transform> T_WS;
+  std::vector<ImuPreintegration> links;
+  for (std::size_t k = 0; k < chain.size(); ++k) {
+    T_WS.push_back(graph_.pose(chain[k]) * T_CS_);
+    if (k == 0) continue;
+    ImuPreintegration l = gyro_link_.at(chain[k]);  // at the current bias estimates
+    l.dv = l.correctedV(gyr_bias_, acc_bias_), l.dp = l.correctedP(gyr_bias_, acc_bias_), l.dR = l.corrected(gyr_bias_);
+    links.push_back(l);
+  }
+  init_ = initialiseInertial(T_WS, links, imu_cfg_.gravity, imu_cfg_.init_max_gravity_error);
+  if (!init_.ok) return;
+  inertial_ = true;
+  g_W_ = init_.g_W;
+  init_keyframe_ = kf;
+  for (std::size_t k = 0; k < chain.size(); ++k) velocity_[chain[k]] = init_.v_W[k];
 }
 
 std::vector<Transform> RgbdSlam::trajectory() const {

@@ -26,18 +26,30 @@
 // pose graph, and the moved keyframes are published like an optimisation's.
 //
 // With IMU data (addImu, and track() given the frame's timestamp), the window also holds one
-// gyroscope factor per pair of consecutive keyframes: the preintegrated rotation of the IMU
-// (imu_preintegration.hpp) against the relative rotation of the two keyframes, with a
-// gyroscope bias shared by the window (a prior ties it to the previous window's estimate).
-// The accelerometer is not used yet (no velocity, gravity or scale states).
+// IMU factor per pair of consecutive keyframes (imu_preintegration.hpp), with biases shared
+// by the window (priors tie them to the previous window's estimates):
+// * until the inertial initialisation, the gyroscope factor only: the preintegrated rotation
+//   against the keyframes' relative rotation;
+// * the inertial initialisation, once imu.init_keyframes consecutive tracked keyframes span
+//   imu.init_time: gravity in W and the keyframes' velocities by linear least squares on their
+//   (metric) poses, refused when |g| comes out far from imu.gravity;
+// * after it, the full factor (rotation, velocity, position; Forster et al. 2017, equation
+//   (45)) with a velocity per keyframe, the accelerometer bias and gravity (its direction
+//   refined per window around the previous estimate: the window's oldest keyframe is held
+//   fixed with the visual estimate's rotation drift, and the IMU needs gravity relative to
+//   the keyframes).
+//   The frontend is then given the IMU's whole predicted motion, so a tracking loss is
+//   dead-reckoned by the IMU (for at most slam.max_dead_reckoning frames).
 //
 // After a tracking loss, the first loop.relocalise_keyframes keyframes are verified against
 // the newest keyframes before the loss (with all their features); a match is an edge across
 // the loss (a loop edge, with its robust loss) and the graph is optimised as after a loop.
 //
-// Not here: accelerometer factors.
+// Not here: the pose graph has no IMU edges (its optimisation after a loop closure rotates
+// the velocities with their keyframes), and no global roll and pitch correction from gravity.
 #include <cstdint>
 #include <map>
+#include <set>
 #include <vector>
 
 #include "fa/slam/imu_preintegration.hpp"
@@ -119,19 +131,39 @@ struct BundleAdjustmentConfig {
   void validate() const;
 };
 
-/// The gyroscope factors of the bundle adjustment (used when IMU samples are given).
+/// The IMU factors of the bundle adjustment (used when IMU samples are given).
 struct ImuConfig {
   bool enabled = true;           ///< use the dataset's IMU samples when it has them
+  bool accelerometer = true;     ///< after the inertial initialisation, full factors (else gyroscope factors only)
   double gyr_noise = 1.7e-4;     ///< rad/s/sqrt(Hz), gyroscope white noise density
+  double acc_noise = 2.0e-3;     ///< m/s^2/sqrt(Hz), accelerometer white noise density
   double gyr_bias_prior = 1e-3;  ///< rad/s, sigma of the window's gyroscope bias around the previous estimate
+  double acc_bias_prior = 5e-3;  ///< m/s^2, sigma of the window's accelerometer bias around the previous estimate
   double min_sigma = 2e-4;       ///< rad, floor of a factor's rotation sigma (unmodelled timing and extrinsic errors)
+  double min_sigma_v = 1e-3;     ///< m/s, added in quadrature to a full factor's velocity sigma
+  double min_sigma_p = 5e-4;     ///< m, added in quadrature to a full factor's position sigma
+  double gravity = 9.81;         ///< m/s^2, the local gravity magnitude
+  double gravity_prior = 0.01;   ///< rad, sigma of the window's gravity direction around the previous estimate
+  int init_keyframes = 10;       ///< consecutive tracked keyframes the inertial initialisation uses
+  double init_time = 2.0;        ///< s, the least time those keyframes must span
+  double init_max_gravity_error = 0.1;  ///< fraction: the initialisation is refused when the estimated |g| is further from gravity
 
   template <class V>
   void visit(V&& v) {
-    v("enabled", enabled, "", "gyroscope factors in the bundle adjustment when the dataset has IMU samples");
+    v("enabled", enabled, "", "IMU factors in the bundle adjustment when the dataset has IMU samples");
+    v("accelerometer", accelerometer, "", "full (accelerometer) factors after the inertial initialisation; false: gyroscope only");
     v("gyr_noise", gyr_noise, "rad/s/sqrt(Hz)", "gyroscope white noise density");
+    v("acc_noise", acc_noise, "m/s^2/sqrt(Hz)", "accelerometer white noise density");
     v("gyr_bias_prior", gyr_bias_prior, "rad/s", "sigma of the window's gyroscope bias around the previous estimate");
-    v("min_sigma", min_sigma, "rad", "floor of a gyroscope factor's rotation sigma");
+    v("acc_bias_prior", acc_bias_prior, "m/s^2", "sigma of the window's accelerometer bias around the previous estimate");
+    v("min_sigma", min_sigma, "rad", "floor of an IMU factor's rotation sigma");
+    v("min_sigma_v", min_sigma_v, "m/s", "added in quadrature to a full factor's velocity sigma");
+    v("min_sigma_p", min_sigma_p, "m", "added in quadrature to a full factor's position sigma");
+    v("gravity", gravity, "m/s^2", "local gravity magnitude");
+    v("gravity_prior", gravity_prior, "rad", "sigma of the window's gravity direction around the previous estimate");
+    v("init_keyframes", init_keyframes, "keyframes", "consecutive tracked keyframes of the inertial initialisation");
+    v("init_time", init_time, "s", "least time those keyframes span");
+    v("init_max_gravity_error", init_max_gravity_error, "", "refuse the initialisation when |g| is off by more than this fraction");
   }
   void validate() const;
 };
@@ -164,19 +196,28 @@ class RgbdSlam {
   /// colour CV_8UC3 (registered to depth), depth CV_32FC1 metres.
   SlamResult track(const cv::Mat& colour, const cv::Mat& depth);
   /// The same for a frame taken at `timestamp` (s, the IMU's clock): with IMU samples given
-  /// up to that time, a new keyframe gets a gyroscope factor to the previous one.
+  /// up to that time, a new keyframe gets an IMU factor to the previous one.
   SlamResult track(const cv::Mat& colour, const cv::Mat& depth, double timestamp);
 
-  /// The IMU's pose relative to the camera (p_S = T_SC p_C); only its rotation is used.
-  void setImuExtrinsics(const Transform& T_SC) { R_SC_ = T_SC.linear(); }
+  /// The IMU's pose relative to the camera (p_S = T_SC p_C).
+  void setImuExtrinsics(const Transform& T_SC) { R_SC_ = T_SC.linear(), T_CS_ = T_SC.inverse(); }
   /// One IMU sample (in time order). Ignored when imu.enabled is false.
   void addImu(const ImuSample& s);
   /// The current gyroscope bias estimate (rad/s; zero without IMU).
   const Vec3& gyroBias() const { return gyr_bias_; }
   /// Keyframes relocalised across a tracking loss so far.
   std::size_t relocalisations() const { return relocalisations_; }
-  /// Gyroscope factors used by the bundle adjustments so far.
+  /// Gyroscope-only factors used by the bundle adjustments so far.
   std::size_t gyroFactors() const { return gyro_factors_; }
+  /// Full (accelerometer) factors used by the bundle adjustments so far.
+  std::size_t imuFactors() const { return imu_factors_; }
+  /// The current accelerometer bias estimate (m/s^2; zero before the inertial initialisation).
+  const Vec3& accBias() const { return acc_bias_; }
+  /// The inertial initialisation: done once, at keyframe initKeyframe(), with gravity in W.
+  bool inertialInitialised() const { return inertial_; }
+  const Vec3& gravityW() const { return g_W_; }
+  std::uint64_t initKeyframe() const { return init_keyframe_; }
+  const InertialInit& initResult() const { return init_; }
 
   /// Every frame so far: its keyframe's current pose times its T_KC.
   std::vector<Transform> trajectory() const;
@@ -203,13 +244,28 @@ class RgbdSlam {
   ImuConfig imu_cfg_;
   std::vector<ImuSample> imu_;             // samples since a little before the previous keyframe
   Mat3 R_SC_ = Mat3::Identity();
-  Vec3 gyr_bias_ = Vec3::Zero();
-  std::size_t gyro_factors_ = 0;
+  Transform T_CS_ = Transform::Identity();
+  Vec3 gyr_bias_ = Vec3::Zero(), acc_bias_ = Vec3::Zero();
+  std::size_t gyro_factors_ = 0, imu_factors_ = 0;
+  bool inertial_ = false;                  // gravity and velocities initialised
+  Vec3 g_W_ = Vec3::Zero();
+  std::uint64_t init_keyframe_ = 0;
+  InertialInit init_;
+  std::map<std::uint64_t, Vec3> velocity_;  // per keyframe: the velocity of S in W (after the initialisation)
+  std::map<std::uint64_t, std::uint64_t> link_from_;  // per keyframe with an IMU link: the keyframe it starts at
+  std::set<std::uint64_t> lost_keyframes_;  // keyframes started by a lost frame (their poses are dead-reckoned)
+  // The IMU state of the previous frame (after the initialisation), for the frontend's prediction.
+  bool has_frame_state_ = false;
+  ImuState frame_state_;
+  /// Tries the inertial initialisation on the chain of keyframes ending at kf.
+  void tryInertialInit(std::uint64_t kf);
+  /// The IMU state of keyframe id (its graph pose, its velocity).
+  ImuState keyframeState(std::uint64_t id) const;
   double frame_time_ = -1;                 // timestamp of the frame being tracked (< 0: none)
   double previous_frame_time_ = -1;        // timestamp of the previous frame (< 0: none)
   std::map<std::uint64_t, double> keyframe_time_;
-  /// Per keyframe: the gyroscope preintegration from the previous keyframe (when both have times).
-  std::map<std::uint64_t, GyroPreintegration> gyro_link_;
+  /// Per keyframe: the IMU preintegration from the previous keyframe (when both have times).
+  std::map<std::uint64_t, ImuPreintegration> gyro_link_;
   std::vector<std::uint64_t> window_;  // the newest keyframes, oldest first
   /// Per keyframe, per point: its landmark (a scene point tracked over keyframes), -1 = none.
   std::map<std::uint64_t, std::vector<int>> landmark_of_;
