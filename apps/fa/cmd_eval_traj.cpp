@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app.hpp"
+#include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/eval/trajectory_eval.hpp"
 
@@ -15,6 +16,7 @@ namespace {
 
 struct EvalTrajOptions {
   std::string estimate, ground_truth, json_file;
+  std::vector<std::string> spans;  // "A:B"
   eval::TrajectoryEvalConfig cfg;
 };
 
@@ -31,8 +33,24 @@ void runEvalTraj(const EvalTrajOptions& o) {
                                 r.ate_median_m, r.ate_max_m, r.path_length_m > 0 ? 100 * r.ate_rmse_m / r.path_length_m : 0.0,
                                 r.ate_sim3_rmse_m, r.sim3_scale, o.cfg.rpe_delta, r.rpe_trans_m, r.rpe_rot_deg)
                         .c_str());
+  nlohmann::json spans = nlohmann::json::array();
+  for (const std::string& sp : o.spans) {
+    std::size_t a = 0, b = 0;
+    char colon = 0, extra = 0;
+    if (std::sscanf(sp.c_str(), "%zu%c%zu%c", &a, &colon, &b, &extra) != 3 || colon != ':' || a >= b)
+      throw InputError(o.estimate, fmt::format("--span {}: expected FROM:TO, two frame indices of the estimate with FROM < TO", sp));
+    double err = 0;
+    try {
+      err = eval::spanError(est, gt, a, b, o.cfg);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(o.estimate, e.what());
+    }
+    std::printf("  span %zu:%zu: motion error %.4f m\n", a, b, err);
+    spans.push_back({{"from", a}, {"to", b}, {"error_m", err}});
+  }
   if (o.json_file.empty()) return;
   nlohmann::json j;
+  if (!spans.empty()) j["spans"] = spans;
   j["estimate"] = o.estimate;
   j["ground_truth"] = o.ground_truth;
   j["matched"] = r.matched;
@@ -61,6 +79,8 @@ void registerEvalTraj(CLI::App& app) {
   cmd->add_option("ground_truth", o->ground_truth, "ground truth: TUM or Replica file, or a dataset folder with poses")->required();
   cmd->add_option("--json", o->json_file, "write ate_rmse_m, ate_sim3_rmse_m, rpe_trans_m, path_length_m, ... to this file");
   cmd->add_option("--max-dt", o->cfg.max_dt, "s, largest timestamp difference of a match")->capture_default_str()->check(CLI::NonNegativeNumber);
+  cmd->add_option("--span", o->spans, "FROM:TO (repeatable): the error of the estimated motion between estimated poses FROM and TO, m "
+                                      "(no alignment; e.g. across a tracking loss)");
   cmd->add_option("--delta", o->cfg.rpe_delta, "matched frames between the poses of an RPE pair")->capture_default_str()->check(CLI::PositiveNumber);
   cmd->callback([o] { runEvalTraj(*o); });
 }

@@ -1,5 +1,7 @@
 #include "fa/eval/trajectory_eval.hpp"
 
+#include <optional>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -126,6 +128,20 @@ TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& gt,
   for (std::size_t k = 1; k < pairs.size(); ++k)
     r.path_length_m += (gt.T_WC[pairs[k].second].translation() - gt.T_WC[pairs[k - 1].second].translation()).norm();
   return r;
+}
+
+double spanError(const Trajectory& est, const Trajectory& gt, std::size_t a, std::size_t b, const TrajectoryEvalConfig& cfg) {
+  std::optional<std::size_t> ga, gb;
+  for (const auto& [e, g] : match(est, gt, cfg.max_dt)) {
+    if (e == a) ga = g;
+    if (e == b) gb = g;
+  }
+  if (!ga || !gb)
+    throw std::invalid_argument(fmt::format("spanError: estimated pose {} or {} has no ground-truth match (the estimate has {})", a, b,
+                                            est.T_WC.size()));
+  const Vec3 e = (est.T_WC[a].inverse() * est.T_WC[b]).translation();
+  const Vec3 g = (gt.T_WC[*ga].inverse() * gt.T_WC[*gb]).translation();
+  return (e - g).norm();
 }
 
 Trajectory readTrajectory(const std::filesystem::path& path) {

@@ -48,6 +48,14 @@ struct TrajectoryErrors {
 TrajectoryErrors evaluateTrajectory(const Trajectory& estimate, const Trajectory& ground_truth,
                                     const TrajectoryEvalConfig& cfg = {});
 
+/// The error of the estimated motion between two estimated poses, a and b (indices into the
+/// estimate, matched to the ground truth as evaluateTrajectory does): the translation of
+/// (T_WC_a^-1 T_WC_b) against the ground truth's, m. Frame-independent (no alignment), so
+/// it isolates a stretch: a tracking loss, a dead-reckoned gap. Throws std::invalid_argument
+/// when a or b has no ground-truth match.
+double spanError(const Trajectory& estimate, const Trajectory& ground_truth, std::size_t a, std::size_t b,
+                 const TrajectoryEvalConfig& cfg = {});
+
 /// A trajectory file in TUM format (8 numbers per line, with timestamps) or Replica format
 /// (16 numbers per line, no timestamps), told apart by its first pose line; or a dataset
 /// folder (its poses and timestamps; frames without a pose are left out). Throws

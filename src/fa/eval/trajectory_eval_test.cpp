@@ -52,6 +52,19 @@ TEST(TrajectoryEval, ARigidlyMovedTrajectoryHasNoError) {
   EXPECT_TRUE(r.T_gt_est.isApprox(someRigidMotion().inverse(), 1e-9));
 }
 
+// The span error ignores the world frame and sees a displacement inside the span only: pose
+// 30 moved 5 cm along its camera's x (in the estimate's own frame) shows in spans ending there.
+TEST(TrajectoryEval, SpanErrorIsTheMotionErrorOfTheStretch) {
+  const Trajectory gt = circle(100);
+  Trajectory est = gt;
+  for (auto& T : est.T_WC) T = someRigidMotion() * T;
+  est.T_WC[30] = est.T_WC[30] * makeTransform(Mat3::Identity(), Vec3(0.05, 0, 0));
+  EXPECT_LT(spanError(est, gt, 10, 20), 1e-9);
+  EXPECT_NEAR(spanError(est, gt, 10, 30), 0.05, 1e-9);
+  EXPECT_LT(spanError(est, gt, 31, 90), 1e-9);
+  EXPECT_THROW(spanError(est, gt, 10, 100), std::invalid_argument) << "no pose 100";
+}
+
 TEST(TrajectoryEval, AlternatingOffsetsGiveTheirSizeAsAteAndTwiceItAsRpe) {
   // Offsets of +-e along z alternate: their mean and their covariance with the (even, evenly
   // spaced) circle positions vanish, so the best alignment is the identity and ATE = e; the

@@ -382,8 +382,9 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       out.ba_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tb).count();
       odometry_.correctKeyframePose(graph_.pose(kf));
     }
-    // 1b'. The inertial initialisation, on the refined poses.
-    if (!inertial_ && imu_cfg_.accelerometer && link_from_.contains(kf)) tryInertialInit(kf);
+    // 1b'. The inertial initialisation, on the refined poses (only with the bundle
+    // adjustment: it keeps the velocities and biases observed afterwards).
+    if (!inertial_ && imu_cfg_.accelerometer && ba_.enabled && link_from_.contains(kf)) tryInertialInit(kf);
     // 1c. Relocalisation: after a loss, the first keyframes (the one a lost frame started
     // included: it may see the scene again) try to match the keyframes before the loss; a
     // verified match ties the two sides of the loss (optimised in step 3).

@@ -143,7 +143,7 @@ struct ImuConfig {
   double min_sigma_v = 1e-3;     ///< m/s, added in quadrature to a full factor's velocity sigma
   double min_sigma_p = 5e-4;     ///< m, added in quadrature to a full factor's position sigma
   double gravity = 9.81;         ///< m/s^2, the local gravity magnitude
-  double gravity_prior = 0.01;   ///< rad, sigma of the window's gravity direction around the previous estimate
+  double gravity_prior = 1e-3;   ///< rad, sigma of the window's gravity direction around the previous estimate
   int init_keyframes = 10;       ///< consecutive tracked keyframes the inertial initialisation uses
   double init_time = 2.0;        ///< s, the least time those keyframes must span
   double init_max_gravity_error = 0.1;  ///< fraction: the initialisation is refused when the estimated |g| is further from gravity
