@@ -34,30 +34,22 @@ ImuPreintegration preintegrateImu(const std::vector<ImuSample>& samples, double 
   if (samples.empty() || !(t1 > t0)) return p;
   const bool with_cov = noise.gyr > 0 || noise.acc > 0;
   Mat9 A = Mat9::Identity();
-  // The sample that holds at t0: the last one at or before t0 (else the first).
-  auto it = std::upper_bound(samples.begin(), samples.end(), t0, [](double t, const ImuSample& s) { return t < s.timestamp; });
-  if (it != samples.begin()) --it;
-  for (; it != samples.end(); ++it) {
-    const double a0 = std::max(t0, it->timestamp);
-    const bool last = std::next(it) == samples.end();
-    const double b0 = std::min(t1, last ? t1 : std::next(it)->timestamp);
-    if (a0 >= t1) break;
-    if (b0 <= a0) continue;
-    const double dt = b0 - a0, dt2 = dt * dt;
-    // The rate and specific force over [t_k, t_k+1]: the means of its two samples (midpoint rule).
-    const Vec3 w = (last ? it->gyr_S : Vec3(0.5 * (it->gyr_S + std::next(it)->gyr_S))) - b_g;
-    const Vec3 a = (last ? it->acc_S : Vec3(0.5 * (it->acc_S + std::next(it)->acc_S))) - b_a;
+  // One step of dt with the bias-free rate w and specific force a.
+  auto integrate = [&](double dt, const Vec3& w, const Vec3& a) {
+    const double dt2 = dt * dt;
     const Vec3 phi = w * dt;
     const Mat3 step = expSO3(phi), half = expSO3(0.5 * phi);
-    const Mat3 R_mid = p.dR * half;  // the rotation at the middle of the interval
+    const Mat3 R_mid = p.dR * half;  // the rotation at the middle of the step
     const Mat3 J_mid = half.transpose() * p.J_bg - rightJacobianSO3(0.5 * phi) * (0.5 * dt);
     const Vec3 Ra = R_mid * a;
     const Mat3 Rha = R_mid * hatSO3(a);
     if (with_cov) {  // Forster (62)-(63): A for (dtheta, dv, dp), then the noise of this step
+      // dtheta perturbs dR, the start of the step: at the middle it is half^T dtheta.
+      const Mat3 Rha_start = Rha * half.transpose();
       A.setIdentity();
       A.block<3, 3>(0, 0) = step.transpose();
-      A.block<3, 3>(3, 0) = -Rha * dt;
-      A.block<3, 3>(6, 0) = -0.5 * Rha * dt2;
+      A.block<3, 3>(3, 0) = -Rha_start * dt;
+      A.block<3, 3>(6, 0) = -0.5 * Rha_start * dt2;
       A.block<3, 3>(6, 3) = Mat3::Identity() * dt;
       Eigen::Matrix<double, 9, 3> Bg = Eigen::Matrix<double, 9, 3>::Zero(), Ba = Eigen::Matrix<double, 9, 3>::Zero();
       Bg.block<3, 3>(0, 0) = rightJacobianSO3(phi) * dt;
@@ -76,6 +68,31 @@ ImuPreintegration preintegrateImu(const std::vector<ImuSample>& samples, double 
     p.J_bg = step.transpose() * p.J_bg - rightJacobianSO3(phi) * dt;
     p.dR = p.dR * step;
     ++p.samples;
+  };
+  // The sample that holds at t0: the last one at or before t0; when all come after t0, the
+  // first one is held back to t0 (a gap).
+  auto it = std::upper_bound(samples.begin(), samples.end(), t0, [](double t, const ImuSample& s) { return t < s.timestamp; });
+  if (it != samples.begin()) {
+    --it;
+  } else {
+    const double b0 = std::min(t1, it->timestamp);
+    p.max_gap = b0 - t0;
+    integrate(b0 - t0, it->gyr_S - b_g, it->acc_S - b_a);
+  }
+  for (; it != samples.end(); ++it) {
+    const bool last = std::next(it) == samples.end();
+    const double a0 = std::max(t0, it->timestamp);
+    const double b0 = std::min(t1, last ? t1 : std::next(it)->timestamp);
+    if (a0 >= t1) break;
+    if (b0 <= a0) continue;
+    // The stretch between this sample and the next (or t1 after the last): a dropout shows here.
+    p.max_gap = std::max(p.max_gap, (last ? t1 : std::next(it)->timestamp) - it->timestamp);
+    // The rate and specific force over [t_k, t_k+1]: the means of its two samples (midpoint
+    // rule); after the last sample, its values.
+    if (last)
+      integrate(b0 - a0, it->gyr_S - b_g, it->acc_S - b_a);
+    else
+      integrate(b0 - a0, 0.5 * (it->gyr_S + std::next(it)->gyr_S) - b_g, 0.5 * (it->acc_S + std::next(it)->acc_S) - b_a);
   }
   // Keep dR a rotation after many products.
   const Eigen::Quaterniond q(p.dR);
@@ -97,6 +114,8 @@ InertialInit initialiseInertial(const std::vector<Transform>& T_WS, const std::v
   InertialInit out;
   const std::size_t n = links.size();
   if (n < 2 || T_WS.size() != n + 1) return out;
+  for (const auto& l : links)
+    if (!(l.dt() > 1e-6)) return out;  // a link without time constrains nothing (and divides by it)
   // Unknowns (v_0 .. v_n, g); rows: per link 3 velocity and 3 position equations (the
   // position rows divided by dt, to be in m/s as the velocity rows are).
   auto solve = [&](const Vec3* g_fixed, Eigen::VectorXd& x) {

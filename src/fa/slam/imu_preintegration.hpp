@@ -41,6 +41,7 @@ struct ImuPreintegration {
   Vec3 acc_bias = Vec3::Zero();   ///< m/s^2, the accelerometer linearisation bias
   Mat9 cov = Mat9::Zero();        ///< covariance of (dtheta, dv, dp) from the noise densities given
   int samples = 0;                ///< IMU intervals integrated
+  double max_gap = 0;             ///< s, the longest stretch of [t0, t1] without a sample at both ends (a dropout shows here)
 
   double dt() const { return t1 - t0; }
   /// The terms corrected to other biases (first order).
@@ -56,10 +57,12 @@ struct ImuNoise {
 };
 
 /// Integrates the samples over [t0, t1] with biases b_g, b_a: between two samples the rate
-/// and the specific force are their means (the midpoint rule; after the last sample, its
-/// values), the first and last intervals clipped to [t0, t1]. `samples` sorted by time; those
-/// outside the interval are ignored except the last one before t0 (it holds at t0). An
-/// interval without any sample gives the identity.
+/// and the specific force are their means (the midpoint rule; before the first sample, its
+/// values, and after the last one, its values), the first and last intervals clipped to
+/// [t0, t1]. `samples` sorted by time; those outside the interval are ignored except the last
+/// one before t0 (it holds at t0). An interval without any sample, or with t1 <= t0, gives
+/// the identity with samples = 0. Callers check max_gap: a dropout is bridged by the samples
+/// on either side of it.
 ImuPreintegration preintegrateImu(const std::vector<ImuSample>& samples, double t0, double t1, const Vec3& b_g,
                                   const Vec3& b_a = Vec3::Zero(), const ImuNoise& noise = {});
 /// The same, for the callers that use the rotation only.

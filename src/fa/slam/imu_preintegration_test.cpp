@@ -183,33 +183,58 @@ TEST(ImuPreintegration, PredictsTheSimulatedTrajectory) {
 }
 
 // The propagated covariance against the spread of the preintegration over many draws of
-// white noise (the same true signals).
+// white noise (the same true signals): the sigmas, and the correlations, with the
+// accelerometer's noise dominant and with the gyroscope's (then the rotation's error shows
+// in the velocity and position through gravity: the cross terms).
 TEST(ImuPreintegration, CovarianceMatchesMonteCarlo) {
   const auto clean = randomSamples(41, 200, 9);
-  const ImuNoise noise{1.7e-4 * 10, 2e-3 * 10};
-  const auto p = preintegrateImu(clean, 0.0, 0.2, Vec3::Zero(), Vec3::Zero(), noise);
-  std::mt19937 rng(11);
-  std::normal_distribution<double> g(0, 1);
-  const int draws = 2000;
-  Mat9 emp = Mat9::Zero();
-  for (int d = 0; d < draws; ++d) {
-    auto s = clean;
-    for (auto& x : s) {
-      x.gyr_S += Vec3(g(rng), g(rng), g(rng)) * noise.gyr * std::sqrt(200.0);
-      x.acc_S += Vec3(g(rng), g(rng), g(rng)) * noise.acc * std::sqrt(200.0);
+  for (const ImuNoise noise : {ImuNoise{1.7e-3, 2e-2}, ImuNoise{1.7e-2, 2e-3}}) {
+    const auto p = preintegrateImu(clean, 0.0, 0.2, Vec3::Zero(), Vec3::Zero(), noise);
+    std::mt19937 rng(11);
+    std::normal_distribution<double> g(0, 1);
+    const int draws = 2000;
+    Mat9 emp = Mat9::Zero();
+    for (int d = 0; d < draws; ++d) {
+      auto s = clean;
+      for (auto& x : s) {
+        x.gyr_S += Vec3(g(rng), g(rng), g(rng)) * noise.gyr * std::sqrt(200.0);
+        x.acc_S += Vec3(g(rng), g(rng), g(rng)) * noise.acc * std::sqrt(200.0);
+      }
+      const auto q = preintegrateImu(s, 0.0, 0.2, Vec3::Zero());
+      const Eigen::AngleAxisd dth(p.dR.transpose() * q.dR);
+      Eigen::Matrix<double, 9, 1> e;
+      e << dth.angle() * dth.axis(), q.dv - p.dv, q.dp - p.dp;
+      emp += e * e.transpose() / draws;
     }
-    const auto q = preintegrateImu(s, 0.0, 0.2, Vec3::Zero());
-    Eigen::Matrix<double, 9, 1> e;
-    e << Eigen::AngleAxisd(p.dR.transpose() * q.dR).angle() * Eigen::AngleAxisd(p.dR.transpose() * q.dR).axis(), q.dv - p.dv,
-        q.dp - p.dp;
-    emp += e * e.transpose() / draws;
+    double worst_corr = 0, strongest = 0;
+    for (int i = 0; i < 9; ++i) {
+      const double ratio = emp(i, i) / p.cov(i, i);
+      EXPECT_GT(ratio, 0.8) << "state " << i;
+      EXPECT_LT(ratio, 1.25) << "state " << i;
+      for (int j = 0; j < i; ++j) {
+        const double c_emp = emp(i, j) / std::sqrt(emp(i, i) * emp(j, j)), c = p.cov(i, j) / std::sqrt(p.cov(i, i) * p.cov(j, j));
+        worst_corr = std::max(worst_corr, std::abs(c_emp - c));
+        strongest = std::max(strongest, std::abs(c));
+      }
+    }
+    std::printf("noise %.1e / %.1e: sigma theta %.2e (sampled %.2e), v %.2e (%.2e), p %.2e (%.2e); correlations up to %.2f, "
+                "off by at most %.3f\n",
+                noise.gyr, noise.acc, std::sqrt(p.cov(0, 0)), std::sqrt(emp(0, 0)), std::sqrt(p.cov(3, 3)), std::sqrt(emp(3, 3)),
+                std::sqrt(p.cov(6, 6)), std::sqrt(emp(6, 6)), strongest, worst_corr);
+    EXPECT_LT(worst_corr, 0.1);  // 2000 draws: a correlation's standard error is about 0.02
   }
-  for (int k = 0; k < 9; ++k) {
-    const double ratio = emp(k, k) / p.cov(k, k);
-    std::printf("state %d: sigma %.2e predicted, %.2e sampled\n", k, std::sqrt(p.cov(k, k)), std::sqrt(emp(k, k)));
-    EXPECT_GT(ratio, 0.8);
-    EXPECT_LT(ratio, 1.25);
-  }
+}
+
+// A dropout in the samples shows as max_gap; regular samples give their spacing.
+TEST(ImuPreintegration, ReportsTheLongestGap) {
+  auto s = randomSamples(200, 200, 4);
+  EXPECT_NEAR(preintegrateImu(s, 0.1, 0.5, Vec3::Zero()).max_gap, 0.005, 1e-9);
+  s.erase(s.begin() + 40, s.begin() + 80);  // 0.2 s missing
+  EXPECT_NEAR(preintegrateImu(s, 0.1, 0.5, Vec3::Zero()).max_gap, 0.205, 1e-9);
+  EXPECT_NEAR(preintegrateImu(s, 0.1, 1.5, Vec3::Zero()).max_gap, 1.5 - 0.995, 1e-9) << "after the last sample";
+  const auto early = preintegrateImu(s, -0.3, 0.1, Vec3::Zero());
+  EXPECT_NEAR(early.max_gap, 0.3, 1e-9) << "before the first sample";
+  EXPECT_NEAR(early.dt(), 0.4, 1e-12);
 }
 
 // Gravity and velocities from known poses: the simulator's trajectory seen in a frame that is

@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include <ceres/ceres.h>
+#include <fmt/format.h>
 #include <ceres/rotation.h>
 #include <ceres/sphere_manifold.h>
 #include <opencv2/calib3d.hpp>
@@ -45,7 +46,8 @@ void ImuConfig::validate() const {
   if (!(gyr_bias_prior > 0)) throw std::invalid_argument("imu.gyr_bias_prior must be positive");
   if (!(min_sigma > 0)) throw std::invalid_argument("imu.min_sigma must be positive");
   if (!(acc_noise > 0 && acc_bias_prior > 0)) throw std::invalid_argument("imu.acc_noise and imu.acc_bias_prior must be positive");
-  if (!(min_sigma_v >= 0 && min_sigma_p >= 0)) throw std::invalid_argument("imu.min_sigma_v and imu.min_sigma_p must be >= 0");
+  if (!(min_sigma_v > 0 && min_sigma_p > 0)) throw std::invalid_argument("imu.min_sigma_v and imu.min_sigma_p must be positive");
+  if (!(max_gap > 0)) throw std::invalid_argument("imu.max_gap must be positive");
   if (!(gravity > 0)) throw std::invalid_argument("imu.gravity must be positive");
   if (!(gravity_prior > 0)) throw std::invalid_argument("imu.gravity_prior must be positive");
   if (init_keyframes < 3) throw std::invalid_argument("imu.init_keyframes must be at least 3");
@@ -91,7 +93,7 @@ struct ReprojectionDepthError {
 
 RgbdSlam::RgbdSlam(const OdometryConfig& odometry, const LoopClosureConfig& loop, const PinholeCamera& cam,
                    const BundleAdjustmentConfig& ba, const ImuConfig& imu)
-    : ba_(ba), imu_cfg_(imu), cfg_(loop), cam_(cam), odometry_(odometry, cam) {
+    : ba_(ba), imu_cfg_(imu), max_dead_reckoning_(odometry.max_dead_reckoning), cfg_(loop), cam_(cam), odometry_(odometry, cam) {
   cfg_.validate();
   ba_.validate();
   imu_cfg_.validate();
@@ -219,7 +221,8 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
         cov(3 + d, 3 + d) += imu_cfg_.min_sigma_v * imu_cfg_.min_sigma_v;
         cov(6 + d, 6 + d) += imu_cfg_.min_sigma_p * imu_cfg_.min_sigma_p;
       }
-      const Mat9 L = Eigen::LLT<Mat9>(cov.inverse()).matrixU();
+      // The square-root information: the inverse of the covariance's Cholesky factor.
+      const Mat9 L = Eigen::LLT<Mat9>(cov).matrixL().solve(Mat9::Identity());
       auto& a = vel.try_emplace(window_[k - 1], std::array<double, 3>{vi->second.x(), vi->second.y(), vi->second.z()}).first->second;
       auto& b = vel.try_emplace(window_[k], std::array<double, 3>{vj->second.x(), vj->second.y(), vj->second.z()}).first->second;
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<ImuError, 9, 4, 3, 3, 4, 3, 3, 3, 3, 3>(new ImuError{
@@ -290,6 +293,9 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth, double t
     double& t;
     ~Reset() { t = -1; }
   } reset{frame_time_};
+  if (previous_frame_time_ >= 0 && !(timestamp > previous_frame_time_))
+    throw std::invalid_argument(fmt::format("RgbdSlam::track: frame timestamps must increase ({} s after {} s)", timestamp,
+                                            previous_frame_time_));
   frame_time_ = timestamp;
   return track(colour, depth);
 }
@@ -301,11 +307,10 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
   // initialisation, its translation too (from the previous frame's velocity and gravity).
   std::optional<Mat3> R_prev_curr;
   std::optional<Vec3> t_prev_curr;
-  if (frame_time_ >= 0 && previous_frame_time_ >= 0 && !imu_.empty() && imu_.front().timestamp <= previous_frame_time_ &&
-      imu_.back().timestamp >= frame_time_ - 0.05) {
+  if (frame_time_ >= 0 && previous_frame_time_ >= 0 && !imu_.empty()) {
     const ImuPreintegration p = preintegrateImu(imu_, previous_frame_time_, frame_time_, gyr_bias_, acc_bias_);
-    R_prev_curr = R_SC_.transpose() * p.dR * R_SC_;  // C_prev <- C_curr
-    if (inertial_ && imu_cfg_.accelerometer && has_frame_state_) {
+    if (covers(p)) R_prev_curr = R_SC_.transpose() * p.dR * R_SC_;  // C_prev <- C_curr
+    if (covers(p) && inertial_ && imu_cfg_.accelerometer && has_frame_state_) {
       const Transform T_SC = T_CS_.inverse();
       const ImuState next = predictImu(frame_state_, p, g_W_);
       t_prev_curr = ((frame_state_.T_WS * T_SC).inverse() * (next.T_WS * T_SC)).translation();
@@ -322,16 +327,21 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
     if (frame_time_ >= 0) {
       keyframe_time_[kf] = frame_time_;
       const auto prev = keyframe_time_.find(previous_id_);
-      if (has_previous_ && prev != keyframe_time_.end() && !imu_.empty() &&
-          imu_.front().timestamp <= prev->second && imu_.back().timestamp >= frame_time_ - 0.05) {
-        const ImuPreintegration& link = gyro_link_[kf] =
-            preintegrateImu(imu_, prev->second, frame_time_, gyr_bias_, acc_bias_, {imu_cfg_.gyr_noise, imu_cfg_.acc_noise});
+      ImuPreintegration link;
+      if (has_previous_ && prev != keyframe_time_.end() && !imu_.empty())
+        link = preintegrateImu(imu_, prev->second, frame_time_, gyr_bias_, acc_bias_, {imu_cfg_.gyr_noise, imu_cfg_.acc_noise});
+      if (covers(link)) {  // no link across an IMU dropout
+        gyro_link_[kf] = link;
         link_from_[kf] = previous_id_;
         // After the initialisation: the keyframe's velocity predicted from the previous one
         // (the bundle adjustment's initial value; through a loss, the dead reckoning).
         if (inertial_ && velocity_.contains(previous_id_))
           velocity_[kf] = predictImu(keyframeState(previous_id_), link, g_W_).v_W;
       }
+      // Past the frontend's dead-reckoning limit the pose stops: so does the velocity's
+      // integration (it is estimated again from the poses when tracking returns).
+      lost_streak_ = out.odometry.tracked ? 0 : lost_streak_ + 1;
+      if (lost_streak_ > max_dead_reckoning_) velocity_.erase(kf);
       // Keep the samples from just before this keyframe on (the next link starts here).
       const auto keep = std::upper_bound(imu_.begin(), imu_.end(), frame_time_, [](double t, const ImuSample& s) { return t < s.timestamp; });
       if (keep - imu_.begin() > 1) imu_.erase(imu_.begin(), keep - 1);
@@ -454,6 +464,8 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
           }
         }
         odometry_.correctKeyframePose(graph_.pose(kf));
+        // Gravity turns with the newest keyframe: it is gravity relative to the window.
+        if (inertial_) g_W_ = graph_.pose(kf).linear() * before.at(kf).linear().transpose() * g_W_;
       }
     }
     has_previous_ = true;
@@ -474,11 +486,15 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
   if (inertial_ && frame_time_ >= 0) {
     const auto v = velocity_.find(kf);
     const auto t_kf = keyframe_time_.find(kf);
-    if (v != velocity_.end() && t_kf != keyframe_time_.end() && !imu_.empty() && imu_.front().timestamp <= t_kf->second) {
+    if (v != velocity_.end() && t_kf != keyframe_time_.end() && !imu_.empty()) {
       frame_state_.T_WS = out.T_WC * T_CS_;
-      frame_state_.v_W = out.odometry.keyframe ? v->second
-                                               : predictImu(keyframeState(kf), preintegrateImu(imu_, t_kf->second, frame_time_, gyr_bias_, acc_bias_), g_W_).v_W;
-      has_frame_state_ = true;
+      if (out.odometry.keyframe) {
+        frame_state_.v_W = v->second;
+        has_frame_state_ = true;
+      } else if (const ImuPreintegration p = preintegrateImu(imu_, t_kf->second, frame_time_, gyr_bias_, acc_bias_); covers(p)) {
+        frame_state_.v_W = predictImu(keyframeState(kf), p, g_W_).v_W;
+        has_frame_state_ = true;
+      }
     }
   }
   out.backend_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

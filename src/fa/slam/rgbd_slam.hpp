@@ -142,6 +142,7 @@ struct ImuConfig {
   double min_sigma = 2e-4;       ///< rad, floor of a factor's rotation sigma (unmodelled timing and extrinsic errors)
   double min_sigma_v = 1e-3;     ///< m/s, added in quadrature to a full factor's velocity sigma
   double min_sigma_p = 5e-4;     ///< m, added in quadrature to a full factor's position sigma
+  double max_gap = 0.05;         ///< s, longest stretch without IMU samples an IMU factor or prediction may bridge
   double gravity = 9.81;         ///< m/s^2, the local gravity magnitude
   double gravity_prior = 1e-3;   ///< rad, sigma of the window's gravity direction around the previous estimate
   int init_keyframes = 10;       ///< consecutive tracked keyframes the inertial initialisation uses
@@ -159,6 +160,7 @@ struct ImuConfig {
     v("min_sigma", min_sigma, "rad", "floor of an IMU factor's rotation sigma");
     v("min_sigma_v", min_sigma_v, "m/s", "added in quadrature to a full factor's velocity sigma");
     v("min_sigma_p", min_sigma_p, "m", "added in quadrature to a full factor's position sigma");
+    v("max_gap", max_gap, "s", "longest stretch without IMU samples that a factor or a prediction may bridge");
     v("gravity", gravity, "m/s^2", "local gravity magnitude");
     v("gravity_prior", gravity_prior, "rad", "sigma of the window's gravity direction around the previous estimate");
     v("init_keyframes", init_keyframes, "keyframes", "consecutive tracked keyframes of the inertial initialisation");
@@ -242,6 +244,10 @@ class RgbdSlam {
 
   BundleAdjustmentConfig ba_;
   ImuConfig imu_cfg_;
+  int max_dead_reckoning_ = 0;             // the frontend's limit, frames
+  int lost_streak_ = 0;                    // consecutive lost frames at the newest keyframe
+  /// The preintegration spans its interval with samples (no dropout longer than imu.max_gap).
+  bool covers(const ImuPreintegration& p) const { return p.samples > 0 && p.dt() > 1e-6 && p.max_gap <= imu_cfg_.max_gap; }
   std::vector<ImuSample> imu_;             // samples since a little before the previous keyframe
   Mat3 R_SC_ = Mat3::Identity();
   Transform T_CS_ = Transform::Identity();

@@ -81,7 +81,7 @@ struct BlankRun {
   Vec3 g_W = Vec3::Zero();
 };
 BlankRun runWithBlankedFrames(const dataset::SyntheticDataset& ds, bool imu, std::size_t blank_from, std::size_t blank_to,
-                              bool relocalise, const ImuConfig& imu_cfg = {}) {
+                              bool relocalise, const ImuConfig& imu_cfg = {}, std::pair<double, double> imu_dropout = {0, 0}) {
   LoopClosureConfig lc;
   if (!relocalise) lc.relocalise_keyframes = 0;
   RgbdSlam slam(OdometryConfig{}, lc, ds.camera(), {}, imu_cfg);
@@ -95,7 +95,8 @@ BlankRun runWithBlankedFrames(const dataset::SyntheticDataset& ds, bool imu, std
     if (i >= blank_from && i < blank_to) f.colour.setTo(cv::Scalar(128, 128, 128));
     const double t = ds.timestamp(i);
     if (imu)
-      while (next < ds.imu().size() && ds.imu()[next].timestamp <= t) slam.addImu(ds.imu()[next++]);
+      for (; next < ds.imu().size() && ds.imu()[next].timestamp <= t; ++next)
+        if (!(ds.imu()[next].timestamp > imu_dropout.first && ds.imu()[next].timestamp < imu_dropout.second)) slam.addImu(ds.imu()[next]);
     const SlamResult r = imu ? slam.track(f.colour, f.depth, t) : slam.track(f.colour, f.depth);
     run.lost += !r.odometry.tracked;
     gt.T_WC.push_back(*ds.pose(i));
@@ -241,6 +242,30 @@ TEST(RgbdSlam, RejectsBadSettings) {
   RgbdSlam ok(OdometryConfig{}, LoopClosureConfig{}, cam);
   ok.addImu({1.0, Vec3::Zero(), Vec3::Zero()});
   EXPECT_THROW(ok.addImu({0.5, Vec3::Zero(), Vec3::Zero()}), std::invalid_argument) << "samples out of time order";
+  bad_imu = ImuConfig{};
+  bad_imu.min_sigma_p = 0;  // a singular covariance for short links
+  EXPECT_THROW(RgbdSlam(OdometryConfig{}, LoopClosureConfig{}, cam, {}, bad_imu), std::invalid_argument);
+  // Frame times must increase (a link of no time divides by it).
+  const cv::Mat colour(cam.height, cam.width, CV_8UC3, cv::Scalar(128, 128, 128));
+  const cv::Mat depth(cam.height, cam.width, CV_32FC1, cv::Scalar(2.0f));
+  ok.track(colour, depth, 1.0);
+  EXPECT_THROW(ok.track(colour, depth, 1.0), std::invalid_argument);
+  EXPECT_NO_THROW(ok.track(colour, depth, 1.1));
+}
+
+// An IMU dropout of 0.3 s (the samples of frames 14-24 missing): no IMU link or prediction
+// bridges it (imu.max_gap), and the run stays as accurate as without the IMU there.
+TEST(RgbdSlam, AnImuDropoutIsNotBridged) {
+  const auto& ds = dynamic_cast<const dataset::SyntheticDataset&>(handheldSequence());
+  ImuConfig full;
+  full.init_keyframes = 8, full.init_time = 0.2;
+  const auto all = runWithBlankedFrames(ds, true, 0, 0, false, full);
+  const auto gap = runWithBlankedFrames(ds, true, 0, 0, false, full, {ds.timestamp(14), ds.timestamp(24)});
+  std::printf("IMU dropout: %zu + %zu factors (gyroscope + full) against %zu + %zu; ATE %.4f m against %.4f m\n", gap.factors,
+              gap.full_factors, all.factors, all.full_factors, gap.errors.ate_rmse_m, all.errors.ate_rmse_m);
+  EXPECT_LT(gap.factors + gap.full_factors, all.factors + all.full_factors);
+  EXPECT_GT(gap.full_factors, 0u) << "after the dropout the factors resume";
+  EXPECT_LT(gap.errors.ate_rmse_m, 0.05 * all.errors.path_length_m);
 }
 
 }  // namespace
