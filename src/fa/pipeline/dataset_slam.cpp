@@ -25,7 +25,6 @@ DatasetSlam::DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s)
   if (const auto* syn = dynamic_cast<const dataset::SyntheticDataset*>(&ds); syn && s.imu.enabled && !syn->imu().empty()) {
     imu_ = &syn->imu();
     slam_.setImuExtrinsics(syn->T_SC());
-    synthetic_or_null_ = syn;
     first_pose_ = ds.size() > 0 ? ds.pose(0) : std::nullopt;
   }
   if (input_ == "stereo") {
@@ -78,7 +77,7 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
     st.gravity_unconstrained = slam_.initResult().gravity_unconstrained;
     // The SLAM's world is the first frame's camera: the true gravity there is R_WC0^T (0, 0, -1)
     // for the simulator's z-up world.
-    if (synthetic_or_null_ && first_pose_) {
+    if (first_pose_) {
       const Vec3 g_true = first_pose_->linear().transpose() * Vec3(0, 0, -1);
       st.gravity_error_deg = std::acos(std::clamp(g_true.dot(st.gravity_W.normalized()), -1.0, 1.0)) * 180.0 / M_PI;
     }

@@ -96,8 +96,7 @@ class DatasetSlam {
   cv::Mat stereo_depth_;
   const std::vector<ImuSample>* imu_ = nullptr;  // the dataset's samples, when used
   std::size_t next_imu_ = 0;
-  const dataset::SyntheticDataset* synthetic_or_null_ = nullptr;  // with its IMU (its world is z-up)
-  std::optional<Transform> first_pose_;                           // its frame 0's T_WC
+  std::optional<Transform> first_pose_;  // with a synthetic IMU (its world is z-up): frame 0's T_WC
   std::string input_;
   SlamStats stats_;
 };

@@ -65,10 +65,6 @@ struct ImuNoise {
 /// on either side of it.
 ImuPreintegration preintegrateImu(const std::vector<ImuSample>& samples, double t0, double t1, const Vec3& b_g,
                                   const Vec3& b_a = Vec3::Zero(), const ImuNoise& noise = {});
-/// The same, for the callers that use the rotation only.
-inline ImuPreintegration preintegrateGyro(const std::vector<ImuSample>& samples, double t0, double t1, const Vec3& b_g) {
-  return preintegrateImu(samples, t0, t1, b_g);
-}
 
 /// A state of the IMU frame S at a time: its pose T_WS and velocity v_W.
 struct ImuState {

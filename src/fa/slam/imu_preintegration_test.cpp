@@ -25,12 +25,12 @@ TEST(GyroPreintegration, ConstantRateIsTheExponential) {
   const Vec3 w(0.3, -0.2, 0.9), b(0.01, 0.02, -0.03);
   const auto s = constantRate(w, 0.0, 2.0, 200);
   // The interval starts and ends between samples: clipped intervals still sum to 0.77 s.
-  const auto p = preintegrateGyro(s, 0.1234, 0.8934, b);
+  const auto p = preintegrateImu(s, 0.1234, 0.8934, b);
   EXPECT_NEAR(p.dt(), 0.77, 1e-12);
   EXPECT_LT(angle(p.dR.transpose() * expSO3((w - b) * 0.77)), 1e-9);
   EXPECT_GT(p.samples, 150);
-  EXPECT_EQ(preintegrateGyro({}, 0, 1, b).samples, 0);
-  EXPECT_TRUE(preintegrateGyro(s, 1, 1, b).dR.isIdentity());
+  EXPECT_EQ(preintegrateImu({}, 0, 1, b).samples, 0);
+  EXPECT_TRUE(preintegrateImu(s, 1, 1, b).dR.isIdentity());
 }
 
 // The first-order bias correction against integrating again with the new bias: the error
@@ -41,10 +41,10 @@ TEST(GyroPreintegration, BiasJacobianMatchesReintegration) {
   std::vector<ImuSample> s;
   for (int k = 0; k < 100; ++k) s.push_back({k / 200.0, Vec3::Zero(), Vec3(n(rng), n(rng), n(rng)) * 0.8});
   const Vec3 b0(0.002, -0.001, 0.003);
-  const auto p = preintegrateGyro(s, 0.0, 0.495, b0);
+  const auto p = preintegrateImu(s, 0.0, 0.495, b0);
   for (double scale : {1e-2, 1e-3}) {
     const Vec3 db = Vec3(0.7, -0.4, 0.5) * scale;
-    const auto again = preintegrateGyro(s, 0.0, 0.495, b0 + db);
+    const auto again = preintegrateImu(s, 0.0, 0.495, b0 + db);
     const double err = angle(p.corrected(b0 + db).transpose() * again.dR);
     const double uncorrected = angle(p.dR.transpose() * again.dR);
     std::printf("bias change %.0e: corrected error %.2e rad, uncorrected %.2e rad\n", scale, err, uncorrected);
@@ -59,7 +59,7 @@ TEST(GyroPreintegration, FollowsTheSimulatedTrajectory) {
   const auto samples = sim::simulateImu(*seq.traj, seq.cfg, 0.0, 20.0, false, 1);
   double worst = 0;
   for (double t = 1.0; t < 19.0; t += 1.7) {
-    const auto p = preintegrateGyro(samples, t, t + 0.1, Vec3::Zero());
+    const auto p = preintegrateImu(samples, t, t + 0.1, Vec3::Zero());
     const Mat3 truth = seq.traj->state(t).T_WS.linear().transpose() * seq.traj->state(t + 0.1).T_WS.linear();
     worst = std::max(worst, angle(p.dR.transpose() * truth));
     EXPECT_GT(angle(truth), 0.0);
@@ -79,7 +79,7 @@ TEST(GyroPreintegration, FactorModelVanishesAtTheTruth) {
   double worst = 0, worst_zero_bias = 0;
   for (double t = 1.0; t < 19.0; t += 1.3) {
     const Vec3 b = bias[std::size_t(t * seq.cfg.imu_rate)].gyr_bias;
-    const auto p = preintegrateGyro(samples, t, t + 0.1, b);
+    const auto p = preintegrateImu(samples, t, t + 0.1, b);
     const Mat3 R_WCi = seq.traj->T_WC(t).linear(), R_WCj = seq.traj->T_WC(t + 0.1).linear();
     const Mat3 predicted = R_SC * R_WCi.transpose() * R_WCj * R_SC.transpose();
     worst = std::max(worst, angle(p.dR.transpose() * predicted));
@@ -99,7 +99,7 @@ TEST(GyroPreintegration, FactorResidualOnSolverParameters) {
   const Mat3 R_SC = sim::Trajectory::T_SC().linear();
   const double t = 2.0;
   const Vec3 b_lin(0.01, -0.02, 0.005);  // integrated at a wrong bias, evaluated at the true (zero) one
-  const auto p = preintegrateGyro(samples, t, t + 0.2, b_lin);
+  const auto p = preintegrateImu(samples, t, t + 0.2, b_lin);
   const GyroError f{Eigen::Quaterniond(p.dR), p.J_bg, p.bias, Eigen::Quaterniond(R_SC), 1.0};
   auto residual = [&](const Mat3& R_WCi, const Mat3& R_WCj, const Vec3& b) {
     const Eigen::Quaterniond qi(R_WCi), qj(R_WCj);

@@ -206,13 +206,12 @@ std::map<std::uint64_t, Transform> RgbdSlam::bundleAdjust() {
   int gyro = 0, full = 0;
   const Eigen::Quaterniond q_SC(R_SC_), q_CS(T_CS_.linear());
   for (std::size_t k = 1; k < window_.size(); ++k) {
-    const auto link = gyro_link_.find(window_[k]);
-    const auto from = link_from_.find(window_[k]);
-    if (link == gyro_link_.end() || from == link_from_.end() || from->second != window_[k - 1]) continue;
+    const auto link = imu_link_.find(window_[k]);
+    if (link == imu_link_.end() || link->second.from != window_[k - 1]) continue;
     Pose& pi = poses.at(window_[k - 1]);
     Pose& pj = poses.at(window_[k]);
     if (!problem.HasParameterBlock(pi.q) || !problem.HasParameterBlock(pj.q)) continue;
-    const ImuPreintegration& g = link->second;
+    const ImuPreintegration& g = link->second.p;
     const auto vi = velocity_.find(window_[k - 1]), vj = velocity_.find(window_[k]);
     if (inertial_ && imu_cfg_.accelerometer && vi != velocity_.end() && vj != velocity_.end()) {
       Mat9 cov = g.cov;
@@ -331,8 +330,7 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       if (has_previous_ && prev != keyframe_time_.end() && !imu_.empty())
         link = preintegrateImu(imu_, prev->second, frame_time_, gyr_bias_, acc_bias_, {imu_cfg_.gyr_noise, imu_cfg_.acc_noise});
       if (covers(link)) {  // no link across an IMU dropout
-        gyro_link_[kf] = link;
-        link_from_[kf] = previous_id_;
+        imu_link_[kf] = {previous_id_, link};
         // After the initialisation: the keyframe's velocity predicted from the previous one
         // (the bundle adjustment's initial value; through a loss, the dead reckoning).
         if (inertial_ && velocity_.contains(previous_id_))
@@ -357,14 +355,14 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
       e.sigma_t = cfg_.odom_sigma_t * scale, e.sigma_r = cfg_.odom_sigma_r * scale;
       // After a loss the frontend dead-reckoned this keyframe's rotation with the gyroscope:
       // the rotation keeps a normal sigma, only the translation is weak.
-      if (!out.odometry.tracked && gyro_link_.contains(kf)) e.sigma_r = cfg_.odom_sigma_r;
+      if (!out.odometry.tracked && imu_link_.contains(kf)) e.sigma_r = cfg_.odom_sigma_r;
       graph_.addEdge(e);
     }
     if (!out.odometry.tracked) lost_keyframes_.insert(kf);
     // A keyframe without a predicted velocity after the initialisation (the previous one had
     // none): the mean velocity since the previous keyframe, refined by the bundle adjustment.
-    if (inertial_ && link_from_.contains(kf) && !velocity_.contains(kf))
-      velocity_[kf] = (keyframeState(kf).T_WS.translation() - keyframeState(previous_id_).T_WS.translation()) / gyro_link_.at(kf).dt();
+    if (const auto link = imu_link_.find(kf); inertial_ && link != imu_link_.end() && !velocity_.contains(kf))
+      velocity_[kf] = (keyframeState(kf).T_WS.translation() - keyframeState(link->second.from).T_WS.translation()) / link->second.p.dt();
     Keyframe& k = keyframes_[kf];
     k.id = kf;
     k.points_K = odometry_.keyframePoints();
@@ -394,7 +392,7 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
     }
     // 1b'. The inertial initialisation, on the refined poses (only with the bundle
     // adjustment: it keeps the velocities and biases observed afterwards).
-    if (!inertial_ && imu_cfg_.accelerometer && ba_.enabled && link_from_.contains(kf)) tryInertialInit(kf);
+    if (!inertial_ && imu_cfg_.accelerometer && ba_.enabled && imu_link_.contains(kf)) tryInertialInit(kf);
     // 1c. Relocalisation: after a loss, the first keyframes (the one a lost frame started
     // included: it may see the scene again) try to match the keyframes before the loss; a
     // verified match ties the two sides of the loss (optimised in step 3).
@@ -513,9 +511,9 @@ void RgbdSlam::tryInertialInit(std::uint64_t kf) {
   std::vector<std::uint64_t> chain{kf};
   while (chain.size() < std::size_t(imu_cfg_.init_keyframes)) {
     if (lost_keyframes_.contains(chain.front())) return;
-    const auto from = link_from_.find(chain.front());
-    if (from == link_from_.end() || lost_keyframes_.contains(from->second)) return;
-    chain.insert(chain.begin(), from->second);
+    const auto link = imu_link_.find(chain.front());
+    if (link == imu_link_.end() || lost_keyframes_.contains(link->second.from)) return;
+    chain.insert(chain.begin(), link->second.from);
   }
   if (keyframe_time_.at(chain.back()) - keyframe_time_.at(chain.front()) < imu_cfg_.init_time) return;
   std::vector<Transform> T_WS;
@@ -523,7 +521,7 @@ void RgbdSlam::tryInertialInit(std::uint64_t kf) {
   for (std::size_t k = 0; k < chain.size(); ++k) {
     T_WS.push_back(graph_.pose(chain[k]) * T_CS_);
     if (k == 0) continue;
-    ImuPreintegration l = gyro_link_.at(chain[k]);  // at the current bias estimates
+    ImuPreintegration l = imu_link_.at(chain[k]).p;  // at the current bias estimates
     l.dv = l.correctedV(gyr_bias_, acc_bias_), l.dp = l.correctedP(gyr_bias_, acc_bias_), l.dR = l.corrected(gyr_bias_);
     links.push_back(l);
   }

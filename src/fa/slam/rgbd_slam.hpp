@@ -258,7 +258,6 @@ class RgbdSlam {
   std::uint64_t init_keyframe_ = 0;
   InertialInit init_;
   std::map<std::uint64_t, Vec3> velocity_;  // per keyframe: the velocity of S in W (after the initialisation)
-  std::map<std::uint64_t, std::uint64_t> link_from_;  // per keyframe with an IMU link: the keyframe it starts at
   std::set<std::uint64_t> lost_keyframes_;  // keyframes started by a lost frame (their poses are dead-reckoned)
   // The IMU state of the previous frame (after the initialisation), for the frontend's prediction.
   bool has_frame_state_ = false;
@@ -270,8 +269,13 @@ class RgbdSlam {
   double frame_time_ = -1;                 // timestamp of the frame being tracked (< 0: none)
   double previous_frame_time_ = -1;        // timestamp of the previous frame (< 0: none)
   std::map<std::uint64_t, double> keyframe_time_;
-  /// Per keyframe: the IMU preintegration from the previous keyframe (when both have times).
-  std::map<std::uint64_t, ImuPreintegration> gyro_link_;
+  /// Per keyframe: the IMU preintegration from the previous keyframe, `from` (when both have
+  /// times and the samples cover the interval).
+  struct ImuLink {
+    std::uint64_t from = 0;
+    ImuPreintegration p;
+  };
+  std::map<std::uint64_t, ImuLink> imu_link_;
   std::vector<std::uint64_t> window_;  // the newest keyframes, oldest first
   /// Per keyframe, per point: its landmark (a scene point tracked over keyframes), -1 = none.
   std::map<std::uint64_t, std::vector<int>> landmark_of_;
