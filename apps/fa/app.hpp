@@ -10,9 +10,10 @@
 #include "fa/dataset/dataset.hpp"
 #include "fa/map/map_config.hpp"
 #include "fa/pipeline/map_builder.hpp"
+#include "fa/pipeline/map_folder.hpp"
 #include "fa/query/query.hpp"
 #include "fa/sim/sim_config.hpp"
-#include "fa/pipeline/dataset_slam.hpp"
+#include "fa/pipeline/slam_runner.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
 #include "fa/slam/rgbd_slam.hpp"
 #include "fa/slam/stereo_depth.hpp"
@@ -65,11 +66,19 @@ struct ConfigOptions {
   bool quiet = false;
 };
 void addConfigOptions(CLI::App* cmd, ConfigOptions& opts);
+/// A flag that stands for one or more --set key=value, applied where it appears on the
+/// command line (among the --set overrides), so that the printed configuration is what runs.
+void addSetFlag(CLI::App* cmd, ConfigOptions& opts, const std::string& name, const std::string& help, std::vector<std::string> sets);
+/// An option whose value goes to each key as --set key=VALUE, in command-line order.
+void addSetOption(CLI::App* cmd, ConfigOptions& opts, const std::string& name, const std::string& help, std::vector<std::string> keys);
 
 /// Applies, in order: config/<preset>.yaml (when preset is not empty and the file exists),
-/// every --config file, every --set override. Prints the effective configuration to stderr
-/// unless quiet. Throws fa::InputError on a bad file or key.
+/// every --config file, every --set override and flag standing for one, in command-line
+/// order. Throws fa::InputError on a bad file or key. Print the result with printConfig once
+/// everything that depends on it (e.g. "auto" backends) is resolved.
 void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& preset);
+/// The effective configuration on stderr, unless quiet.
+void printConfig(const Settings& s, const ConfigOptions& opts);
 /// The SLAM's sections of the settings.
 inline pipeline::SlamSettings slamSettings(const Settings& s) { return {s.slam, s.loop, s.ba, s.stereo, s.imu}; }
 
@@ -84,7 +93,7 @@ void registerBench(CLI::App& app, Settings& s);
 void registerMap(CLI::App& app, Settings& s);  // fa map and fa mesh
 void registerQuery(CLI::App& app, Settings& s);  // fa query
 void registerEval(CLI::App& app, Settings& s);   // fa eval
-void registerEvalTraj(CLI::App& app);             // fa eval-traj
+void registerEvalTraj(CLI::App& app, Settings& s);  // fa eval-traj
 void registerSlam(CLI::App& app, Settings& s);   // fa slam
 void registerTokenize(CLI::App& app);            // fa tokenize
 void registerModels(CLI::App& app);              // fa models tiny

@@ -32,6 +32,7 @@ void runBenchIntegrate(Settings& s, const BenchIntegrateOptions& opts) {
   // The preset is the format's own config/<format>.yaml, as for fa info.
   const std::string format = dataset::detectFormat(opts.dataset);
   resolveConfig(s, opts.config, format);
+  printConfig(s, opts.config);
   const auto ds = dataset::openDataset(opts.dataset, s.dataset);
   eval::IntegrationBenchOptions bench;
   bench.peer = eval::parseBenchPeer(opts.vs);
@@ -52,6 +53,7 @@ struct BenchSubmapsOptions {
 
 void runBenchSubmaps(Settings& s, const BenchSubmapsOptions& o) {
   resolveConfig(s, o.config, dataset::detectFormat(o.dataset));
+  printConfig(s, o.config);
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
   cv::setNumThreads(1);  // the SLAM's stated cost is one core's
   pipeline::SubmapAblationOptions opt;

@@ -18,11 +18,17 @@ struct EvalTrajOptions {
   std::string estimate, ground_truth, json_file;
   std::vector<std::string> spans;  // "A:B"
   eval::TrajectoryEvalConfig cfg;
+  ConfigOptions config;
 };
 
-void runEvalTraj(const EvalTrajOptions& o) {
+void runEvalTraj(Settings& s, const EvalTrajOptions& o) {
+  // A dataset folder as ground truth is opened as every command opens it: with its format's
+  // preset (e.g. replica-sem's 3 fps, which its timestamps come from).
+  const bool folder = std::filesystem::is_directory(o.ground_truth);
+  resolveConfig(s, o.config, folder ? dataset::detectFormat(o.ground_truth) : "");
+  printConfig(s, o.config);
   const auto est = eval::readTrajectory(o.estimate);
-  const auto gt = eval::readTrajectory(o.ground_truth);
+  const auto gt = eval::readTrajectory(o.ground_truth, s.dataset);
   const auto r = eval::evaluateTrajectory(est, gt, o.cfg);
   std::printf("%s", fmt::format("{} of {} estimated poses matched ({} ground-truth poses), path length {:.3f} m\n"
                                 "  ATE RMSE {:.4f} m after SE(3) alignment (mean {:.4f}, median {:.4f}, max {:.4f}), "
@@ -72,7 +78,7 @@ void runEvalTraj(const EvalTrajOptions& o) {
 
 }  // namespace
 
-void registerEvalTraj(CLI::App& app) {
+void registerEvalTraj(CLI::App& app, Settings& s) {
   auto o = std::make_shared<EvalTrajOptions>();
   auto* cmd = app.add_subcommand("eval-traj", "trajectory accuracy against ground truth: ATE (SE(3) and Sim(3) aligned) and RPE");
   cmd->add_option("estimate", o->estimate, "estimated trajectory: TUM or Replica file")->required();
@@ -82,7 +88,8 @@ void registerEvalTraj(CLI::App& app) {
   cmd->add_option("--span", o->spans, "FROM:TO (repeatable): the error of the estimated motion between estimated poses FROM and TO, m "
                                       "(no alignment; e.g. across a tracking loss)");
   cmd->add_option("--delta", o->cfg.rpe_delta, "matched frames between the poses of an RPE pair")->capture_default_str()->check(CLI::PositiveNumber);
-  cmd->callback([o] { runEvalTraj(*o); });
+  addConfigOptions(cmd, o->config);
+  cmd->callback([&s, o] { runEvalTraj(s, *o); });
 }
 
 }  // namespace fa::app

@@ -70,6 +70,7 @@ void runInfo(Settings& s, const InfoOptions& opts) {
   // The preset is the format's own config/<format>.yaml; --format wins over detection.
   const std::string format = opts.format.empty() ? dataset::detectFormat(opts.dataset) : opts.format;
   resolveConfig(s, opts.config, format);
+  printConfig(s, opts.config);
   if (!opts.format.empty()) s.dataset.format = opts.format;
   const auto ds = dataset::openDataset(opts.dataset, s.dataset);
   const auto summary = dataset::summarizeDataset(*ds, s.dataset.info_depth_samples);

@@ -21,6 +21,14 @@
 namespace fa::app {
 namespace {
 
+/// The clip settings for a map's text encoder: the map remembers the model folder that built
+/// it (map.json "models"); an explicit --set clip.models wins.
+features::ClipConfig mapClip(const Settings& s, const pipeline::LoadedMap& m) {
+  features::ClipConfig c = s.semantic.clip;
+  if (!m.models.empty() && c.models == features::ClipConfig{}.models) c.models = m.models;
+  return c;
+}
+
 struct QueryOptions {
   ConfigOptions cfg;
   std::string map, text, png, ply, json_file, templates = "imagenet";
@@ -57,11 +65,12 @@ nlohmann::json hitJson(const query::SubmapHit& h, const submap::SubmapManager& s
 
 void runQuery(Settings& s, const QueryOptions& o) {
   resolveConfig(s, o.cfg, "");
+  printConfig(s, o.cfg);
   s.query.validate();
   const auto m = pipeline::loadMapFolder(o.map);
   if (m.submaps.featureDim() == 0)
     throw InputError(o.map, "this map has no features (it was built with --encoder none): nothing to query");
-  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, mapClip(s, m));
   const auto q = query::embedQuery(*text, o.text, queryTemplates(o.templates));
   const auto act = query::activations(m.submaps, q);
   const auto hits = query::searchSubmaps(m.submaps, act, o.top, s.query);
@@ -101,12 +110,13 @@ struct EvalOptions {
 
 void runEval(Settings& s, const EvalOptions& o) {
   resolveConfig(s, o.cfg, "");
+  printConfig(s, o.cfg);
   if (o.protocol != "findanything" && o.protocol != "rayfronts")
     throw InputError("--protocol " + o.protocol, "expected findanything or rayfronts");
   const auto m = pipeline::loadMapFolder(o.map);
   if (m.submaps.featureDim() == 0) throw InputError(o.map, "this map has no features (built with --encoder none)");
   const auto gt = eval::datasetGroundTruth(o.gt, m.submaps.mapConfig().voxel_size);
-  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, mapClip(s, m));
   eval::MapEvalOptions opt;
   opt.protocol = o.protocol;
   opt.prompt = o.prompt;

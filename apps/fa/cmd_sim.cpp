@@ -9,6 +9,7 @@
 #include "fa/core/image_io.hpp"
 #include "fa/pipeline/demo_report.hpp"
 #include "fa/pipeline/map_builder.hpp"
+#include "fa/sim/asl_writer.hpp"
 #include "fa/sim/writer.hpp"
 
 namespace fa::app {
@@ -17,24 +18,28 @@ namespace {
 struct SimOptions {
   ConfigOptions cfg;
   std::string out;
+  std::string layout = "replica";
   std::optional<std::uint64_t> seed;
   std::optional<int> rooms, frames, width, height;
   std::optional<double> fps;
 };
 
-void printSummary(const sim::SimSummary& s) {
+void printSummary(const sim::SimSummary& s, bool asl = false) {
+  const std::string last =
+      asl ? fmt::format("  layout      EuRoC / ASL: {} (distorted grey stereo, imu0, ground truth, fa_labels)\n",
+                        (s.out / "mav0").string())
+          : fmt::format("  preview     {}\n", (s.out / "preview.png").string());
   std::printf("%s", fmt::format("wrote {} ({})\n"
                                 "  frames      {} at {}x{} (fx {:.1f}), {:.1f} s, path {:.1f} m (loop {:.1f} s)\n"
                                 "  rooms       {}: {}\n"
                                 "  instances   {} of {} classes, {} triangles, {} labelled GT points, {} IMU samples\n"
                                 "  classes     {}\n"
                                 "  render      {:.1f} ms per frame (colour, depth, labels, stereo); total {:.1f} s\n"
-                                "  preview     {}\n",
+                                "{}",
                                 s.out.string(), s.scene_name, s.frames, s.camera.width, s.camera.height, s.camera.fx,
                                 s.duration_s, s.path_length_m, s.loop_period_s, s.rooms, fmt::join(s.rooms_list, ", "),
                                 s.instances, s.classes_present, s.triangles, s.gt_points, s.imu_samples,
-                                fmt::join(s.classes_list, ", "), s.render_ms_per_frame, s.total_s,
-                                (s.out / "preview.png").string())
+                                fmt::join(s.classes_list, ", "), s.render_ms_per_frame, s.total_s, last)
                         .c_str());
 }
 
@@ -60,14 +65,22 @@ void applySimShortcuts(Settings& s, const SimOptions& o) {
 
 void registerSim(CLI::App& app, Settings& s) {
   auto opts = std::make_shared<SimOptions>();
-  auto* cmd = app.add_subcommand("sim", "generate a synthetic indoor dataset (Replica layout + full ground truth)");
+  auto* cmd = app.add_subcommand("sim", "generate a synthetic indoor dataset (Replica or EuRoC / ASL layout + full "
+                                        "ground truth)");
   cmd->add_option("--out", opts->out, "output folder")->required();
+  cmd->add_option("--layout", opts->layout,
+                  "replica: the Replica layout with depth, labels, stereo, IMU (docs/synthetic-dataset.md); asl: the "
+                  "EuRoC / ASL layout, distorted grey stereo + IMU + ground truth + labels (docs/euroc-layout.md)")
+      ->check(CLI::IsMember({"replica", "asl"}))
+      ->capture_default_str();
   addSimShortcuts(cmd, *opts);
   addConfigOptions(cmd, opts->cfg);
   cmd->callback([&s, opts] {
     applySimShortcuts(s, *opts);
     resolveConfig(s, opts->cfg, "sim");
-    printSummary(sim::writeSyntheticDataset(s.sim, opts->out));
+    printConfig(s, opts->cfg);
+    if (opts->layout == "asl") printSummary(sim::writeAslDataset(s.sim, opts->out), true);
+    else printSummary(sim::writeSyntheticDataset(s.sim, opts->out));
   });
 }
 
@@ -85,6 +98,7 @@ void registerDemo(CLI::App& app, Settings& s) {
   cmd->callback([&s, opts, demo] {
     applySimShortcuts(s, *opts);
     resolveConfig(s, opts->cfg, "sim");
+    printConfig(s, opts->cfg);
     const std::filesystem::path out(opts->out), scene = out / "scene";
     // Generated once: a scene folder written with the same simulator settings is reused.
     std::string stamp;  // every sim.* field, as text

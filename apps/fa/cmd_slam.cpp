@@ -13,7 +13,9 @@
 #include "fa/core/image_io.hpp"
 #include "fa/core/progress.hpp"
 #include "fa/dataset/trajectory_io.hpp"
-#include "fa/pipeline/dataset_slam.hpp"
+#include "fa/pipeline/frame_source.hpp"
+#include "fa/pipeline/pose_sources.hpp"
+#include "fa/pipeline/slam_runner.hpp"
 
 namespace fa::app {
 namespace {
@@ -26,25 +28,15 @@ struct SlamOptions {
 
 void runSlam(Settings& s, const SlamOptions& o) {
   resolveConfig(s, o.cfg, dataset::detectFormat(o.dataset));
+  printConfig(s, o.cfg);
   const auto ds = dataset::openDataset(o.dataset, s.dataset);
   cv::setNumThreads(1);  // the frontend's stated cost is one core's (OpenCV would use them all)
-  pipeline::DatasetSlam run(*ds, slamSettings(s));
-  const std::size_t n = o.frames ? std::min(o.frames, ds->size()) : ds->size();
-  std::vector<double> stamps;
-  RgbdFrame frame;
-  Progress bar("slam", n);
-  for (std::size_t i = 0; i < n; ++i) {
-    ds->load(i, frame);
-    const slam::SlamResult r = run.track(i, frame);
-    for (const auto& lc : r.loops)
-      if (!o.cfg.quiet) bar.note(pipeline::loopNote(r, lc));
-    stamps.push_back(ds->timestamp(i));
-    if (!o.cfg.quiet) bar.update(i + 1);
-  }
-  if (!o.cfg.quiet) bar.finish();
+  pipeline::SlamRunner run(ds->camera(), ds->rig(), slamSettings(s), ds->root());
+  pipeline::DatasetSource source(*ds, {o.frames, 1, run.needsRight()}, s.stereo);
+  const auto pass = pipeline::runSlamPass(source, run, !o.cfg.quiet);
   const auto T = run.slam().trajectory();
   std::vector<dataset::StampedPose> poses;
-  for (std::size_t i = 0; i < n; ++i) poses.push_back({stamps[i], T[i]});
+  for (std::size_t i = 0; i < T.size() && i < pass.timestamps.size(); ++i) poses.push_back({pass.timestamps[i], T[i]});
   dataset::writeTumTrajectory(o.out, poses);
   std::printf("%s", fmt::format("tracked {} ({}x{}, slam.input={}): {}\n  wrote {}\n", o.dataset, ds->camera().width,
                                 ds->camera().height, s.slam.input, run.stats().summary(), o.out)

@@ -14,8 +14,29 @@ std::filesystem::path configDir() { return FA_CONFIG_DIR; }
 void addConfigOptions(CLI::App* cmd, ConfigOptions& opts) {
   cmd->add_option("--config", opts.files, "YAML configuration file (repeatable, applied in order)")
       ->check(CLI::ExistingFile);
-  cmd->add_option("--set", opts.overrides, "override one field: section.key=value (repeatable)");
+  // Every --set (and every flag that stands for one, addSetFlag) lands in one list in
+  // command-line order, applied after the preset and the --config files.
+  cmd->add_option_function<std::string>(
+         "--set", [&opts](const std::string& v) { opts.overrides.push_back(v); }, "override one field: section.key=value (repeatable)")
+      ->trigger_on_parse();
   cmd->add_flag("-q,--quiet", opts.quiet, "do not print the effective configuration");
+}
+
+void addSetFlag(CLI::App* cmd, ConfigOptions& opts, const std::string& name, const std::string& help, std::vector<std::string> sets) {
+  cmd->add_flag_function(
+         name, [&opts, sets](std::int64_t) { opts.overrides.insert(opts.overrides.end(), sets.begin(), sets.end()); },
+         help + " (the same as --set " + sets.front() + (sets.size() > 1 ? " ..." : "") + ")")
+      ->trigger_on_parse();
+}
+
+void addSetOption(CLI::App* cmd, ConfigOptions& opts, const std::string& name, const std::string& help, std::vector<std::string> keys) {
+  cmd->add_option_function<std::string>(
+         name,
+         [&opts, keys](const std::string& v) {
+           for (const auto& k : keys) opts.overrides.push_back(k + "=" + v);
+         },
+         help + " (the same as --set " + keys.front() + "=...)")
+      ->trigger_on_parse();
 }
 
 void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& preset) {
@@ -25,6 +46,9 @@ void resolveConfig(Settings& s, const ConfigOptions& opts, const std::string& pr
   }
   for (const auto& f : opts.files) s.schema.loadYaml(f);
   for (const auto& o : opts.overrides) s.schema.applyOverride(o);
+}
+
+void printConfig(const Settings& s, const ConfigOptions& opts) {
   if (!opts.quiet) std::fprintf(stderr, "# effective configuration\n%s", s.schema.dump().c_str());
 }
 
@@ -42,7 +66,7 @@ int main(int argc, char** argv) {
   fa::app::registerMap(app, settings);
   fa::app::registerQuery(app, settings);
   fa::app::registerEval(app, settings);
-  fa::app::registerEvalTraj(app);
+  fa::app::registerEvalTraj(app, settings);
   fa::app::registerSlam(app, settings);
   fa::app::registerTokenize(app);
   fa::app::registerModels(app);

@@ -13,6 +13,9 @@
 //                intrinsics from a TUM*.yaml in the folder or the dataset.tum_* fields
 //   synthetic    our simulator's output (fa sim): the replica layout plus scene.json,
 //                semantic/, imu.csv, right/
+//   euroc        EuRoC MAV / ASL: mav0/cam0, mav0/cam1 (data.csv, data/, sensor.yaml),
+//                mav0/imu0, optional mav0/state_groundtruth_estimate0 and mav0/fa_labels
+//                (fa sim --layout asl); a rectified grey stereo pair without depth
 // Poses are camera-to-world (T_WC) with OpenCV camera axes.
 #include <filesystem>
 #include <memory>
@@ -28,7 +31,7 @@
 namespace fa::dataset {
 
 struct DatasetConfig {
-  std::string format = "auto";     ///< auto, replica, replica-sem, 7scenes, tum, synthetic
+  std::string format = "auto";     ///< auto, replica, replica-sem, 7scenes, tum, synthetic, euroc
   double depth_scale = 0;          ///< raw depth units per metre; 0 = the format's own value
   double tum_max_time_diff = 0.02; ///< s, TUM rgb/depth/pose association tolerance
   double tum_fx = 535.4, tum_fy = 539.2, tum_cx = 320.1, tum_cy = 247.6;  ///< px, TUM fallback intrinsics
@@ -38,7 +41,7 @@ struct DatasetConfig {
 
   template <class V>
   void visit(V&& v) {
-    v("format", format, "", "dataset layout: auto, replica, replica-sem, 7scenes, tum, synthetic");
+    v("format", format, "", "dataset layout: auto, replica, replica-sem, 7scenes, tum, synthetic, euroc");
     v("depth_scale", depth_scale, "units/m", "raw depth units per metre (0 = the format's default)");
     v("tum_max_time_diff", tum_max_time_diff, "s", "TUM timestamp association tolerance");
     v("tum_fx", tum_fx, "px", "TUM focal length x when the folder has no TUM*.yaml");
@@ -80,6 +83,18 @@ class Dataset {
   virtual bool hasInstances() const { return false; }
   virtual cv::Mat loadInstances(std::size_t i) const;
 
+  /// What the frames provide (depth, stereo, IMU, ground-truth poses, instances) and the
+  /// sensors' geometry. The default: depth, poses when frame 0 has one, instances as
+  /// hasInstances(); readers with stereo or an IMU override it.
+  virtual SensorRig rig() const;
+  /// The rectified right image of frame i (SensorFrame::right) when rig().stereo. Throws
+  /// fa::InputError naming the file on a problem, or when the layout has no stereo.
+  virtual void loadRight(std::size_t i, cv::Mat& right) const;
+  /// The IMU samples with timestamps in (t0, t1], in order, into `out` (cleared first);
+  /// nothing without an IMU. Frame sources use it to give each frame the samples since the
+  /// previous frame they delivered, frames skipped or not.
+  virtual void imuBetween(double t0, double t1, std::vector<ImuSample>& out) const { out.clear(); }
+
  protected:
   explicit Dataset(std::filesystem::path root) : root_(std::move(root)) {}
   std::filesystem::path root_;
@@ -87,7 +102,8 @@ class Dataset {
 
 /// The format name the folder's contents match, checked in this order: results/ (replica,
 /// or synthetic when scene.json is there too), depth/ + instance/ (replica-sem), depth.txt
-/// or rgb/ + depth/ (tum), frame-NNNNNN.depth.png files (7scenes). Only looks at names;
+/// or rgb/ + depth/ (tum), frame-NNNNNN.depth.png files (7scenes), mav0/cam0/data.csv or
+/// (a mav0 folder) cam0/data.csv (euroc). Only looks at names;
 /// the reader checks the files. Throws fa::InputError (listing what was looked for) if
 /// none matches, or if the folder does not exist.
 std::string detectFormat(const std::filesystem::path& root);

@@ -1,5 +1,6 @@
 #include "fa/dataset/ground_truth.hpp"
 
+#include "fa/dataset/euroc.hpp"
 #include "fa/dataset/replica_sem.hpp"
 #include "fa/dataset/synthetic.hpp"
 
@@ -32,6 +33,19 @@ class SyntheticGroundTruth final : public GroundTruth {
   const SyntheticDataset& ds_;
 };
 
+// The simulator's EuRoC / ASL export (mav0/fa_labels/): labels rectified like the left image.
+class EurocGroundTruth final : public GroundTruth {
+ public:
+  explicit EurocGroundTruth(const EurocDataset& ds) : ds_(ds) { tables_ = ds.labelTables(); }
+  void load(std::size_t i, FrameLabels& out) const override {
+    out.instance = ds_.loadLabels(i, "instance");
+    out.part = ds_.loadLabels(i, "part");
+  }
+
+ private:
+  const EurocDataset& ds_;
+};
+
 class ReplicaSemGroundTruth final : public GroundTruth {
  public:
   explicit ReplicaSemGroundTruth(const ReplicaSemDataset& ds) : ds_(ds) {
@@ -59,6 +73,8 @@ class ReplicaSemGroundTruth final : public GroundTruth {
 
 std::unique_ptr<GroundTruth> openGroundTruth(const Dataset& ds) {
   if (const auto* s = dynamic_cast<const SyntheticDataset*>(&ds)) return std::make_unique<SyntheticGroundTruth>(*s);
+  if (const auto* e = dynamic_cast<const EurocDataset*>(&ds); e && e->hasInstances())
+    return std::make_unique<EurocGroundTruth>(*e);
   if (const auto* r = dynamic_cast<const ReplicaSemDataset*>(&ds); r && r->hasClassInfo())
     return std::make_unique<ReplicaSemGroundTruth>(*r);
   return nullptr;

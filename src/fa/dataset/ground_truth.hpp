@@ -50,8 +50,9 @@ class GroundTruth {
   GroundTruthTables tables_;
 };
 
-/// The ground truth of a dataset opened with openDataset (synthetic or replica-sem with
-/// info_semantic.json); nullptr when the dataset has none. Keeps a reference to `ds`.
+/// The ground truth of a dataset opened with openDataset (synthetic, replica-sem with
+/// info_semantic.json, or euroc with mav0/fa_labels/); nullptr when the dataset has none.
+/// Keeps a reference to `ds`.
 std::unique_ptr<GroundTruth> openGroundTruth(const Dataset& ds);
 
 }  // namespace fa::dataset

@@ -100,10 +100,22 @@ SyntheticDataset::SyntheticDataset(const fs::path& root, const DatasetConfig& cf
 
 void SyntheticDataset::load(std::size_t i, RgbdFrame& frame) const {
   ReplicaDataset::load(i, frame);
-  frame.imu.clear();
-  const double t1 = timestamps_[i], t0 = i > 0 ? timestamps_[i - 1] : -1e300;
+  imuBetween(i > 0 ? timestamps_[i - 1] : -1e300, timestamps_[i], frame.imu);
+}
+
+void SyntheticDataset::imuBetween(double t0, double t1, std::vector<ImuSample>& out) const {
+  out.clear();
   auto first = std::upper_bound(imu_.begin(), imu_.end(), t0, [](double t, const ImuSample& s) { return t < s.timestamp; });
-  for (auto it = first; it != imu_.end() && it->timestamp <= t1 + 1e-12; ++it) frame.imu.push_back(*it);
+  for (auto it = first; it != imu_.end() && it->timestamp <= t1; ++it) out.push_back(*it);
+}
+
+SensorRig SyntheticDataset::rig() const {
+  SensorRig r = Dataset::rig();
+  r.stereo = stereo_;
+  r.stereo_baseline = baseline_;
+  r.imu = !imu_.empty();
+  r.T_SC = T_SC_;
+  return r;
 }
 
 cv::Mat SyntheticDataset::loadLabels(std::size_t i, const std::string& kind) const {
@@ -116,10 +128,10 @@ cv::Mat SyntheticDataset::loadLabels(std::size_t i, const std::string& kind) con
 
 cv::Mat SyntheticDataset::loadInstances(std::size_t i) const { return loadLabels(i, "instance"); }
 
-cv::Mat SyntheticDataset::loadRight(std::size_t i) const {
+void SyntheticDataset::loadRight(std::size_t i, cv::Mat& right) const {
   checkIndex(i);
   if (!stereo_) throw InputError(root_ / "scene.json", "this sequence has no right images (stereo disabled)");
-  return readColour(root_ / "right" / fmt::format("frame{:06d}.jpg", i));
+  right = readColour(root_ / "right" / fmt::format("frame{:06d}.jpg", i));
 }
 
 std::unique_ptr<Dataset> openSyntheticDataset(const fs::path& root, const DatasetConfig& cfg) {

@@ -28,8 +28,11 @@ class SyntheticDataset : public ReplicaDataset {
   cv::Mat loadInstances(std::size_t i) const override;
   /// Per-pixel ids of one kind: "instance", "class", "part" or "room" (CV_32SC1).
   cv::Mat loadLabels(std::size_t i, const std::string& kind) const;
+  /// Depth, poses, instances, and stereo (sim.stereo) and the IMU with their extrinsics.
+  SensorRig rig() const override;
   /// Right image of the stereo pair (CV_8UC3 BGR); throws if the sequence has none.
-  cv::Mat loadRight(std::size_t i) const;
+  void loadRight(std::size_t i, cv::Mat& right) const override;
+  void imuBetween(double t0, double t1, std::vector<ImuSample>& out) const override;
   bool hasStereo() const { return stereo_; }
   double stereoBaseline() const { return baseline_; }
 

@@ -73,7 +73,9 @@ TEST(Synthetic, ReadsBackWhatTheSimulatorWrote) {
   EXPECT_EQ(syn.classNames().size(), scene.class_names.size());
   EXPECT_EQ(syn.instanceClasses().size(), scene.instances.size());
   EXPECT_TRUE(syn.hasStereo());
-  EXPECT_EQ(syn.loadRight(0).size(), frame.colour.size());
+  cv::Mat right;
+  syn.loadRight(0, right);
+  EXPECT_EQ(right.size(), frame.colour.size());
   EXPECT_NEAR((syn.T_SC().matrix() - sim::Trajectory::T_SC().matrix()).norm(), 0, 1e-12);
 }
 

@@ -224,7 +224,7 @@ LabelledPoints readLabelledPointsPly(const fs::path& file, std::vector<std::stri
 
 LabelledPoints syntheticGroundTruth(const fs::path& scene_dir) {
   const auto ds = dataset::openDataset(scene_dir);
-  if (ds->format() != "synthetic")
+  if (ds->format() != "synthetic" && ds->format() != "euroc")
     throw InputError(scene_dir, "is a '" + ds->format() + "' dataset, not a synthetic scene (fa sim output)");
   const auto gt = dataset::openGroundTruth(*ds);
   if (!gt) throw InputError(scene_dir, "has no ground-truth tables");

@@ -27,8 +27,9 @@ namespace fa::eval {
 /// class id is outside the table.
 LabelledPoints readLabelledPointsPly(const std::filesystem::path& file, std::vector<std::string> class_names);
 
-/// The ground truth of one of our synthetic scenes: `scene_dir`/gt_points.ply with the class
-/// names of the scene's tables (openDataset + openGroundTruth). Throws fa::InputError.
+/// The ground truth of one of our synthetic scenes (fa sim's replica layout, or its ASL
+/// export with mav0/fa_labels/): `scene_dir`/gt_points.ply with the class names of the
+/// scene's tables (openDataset + openGroundTruth). Throws fa::InputError.
 LabelledPoints syntheticGroundTruth(const std::filesystem::path& scene_dir);
 
 /// Classes that vote only as a last resort (see voxeliseMajority); nullopt = plain majority.

@@ -52,26 +52,29 @@ struct MapPart {
   const map::OccupancyMap* map = nullptr;
   const features::SegmentTable* table = nullptr;
   Eigen::Matrix4d S_gt_K = Eigen::Matrix4d::Identity();
+  std::size_t submap = 0;
 };
 
 /// Every part's points in the ground truth's frame, labelled by the row of their segment in
 /// the parts' stacked feature matrix. Under rayfronts, a voxel (of the ground-truth frame's
 /// grid) seen by several parts is counted once, for the first part.
 MapEvalResult evaluateParts(const std::vector<MapPart>& parts, const LabelledPoints& gt, const FeatureMatrix& class_text,
-                            const MapEvalOptions& opt, const std::string& scene) {
-  if (parts.empty() || parts.front().table->dim() == 0)
+                            const MapEvalOptions& opt, const std::string& scene, const IdFeatures* by_id = nullptr) {
+  if (parts.empty() || (!by_id && parts.front().table->dim() == 0))
     throw std::invalid_argument("the map has no features (built with --encoder none): nothing to evaluate");
   SegmentedPoints pred;
   MapEvalResult out;
   Eigen::Index rows = 0;
   for (const auto& p : parts) rows += Eigen::Index(p.table->size());
-  pred.segment_features = FeatureMatrix::Zero(rows, parts.front().table->dim());
+  if (by_id) pred.segment_features = by_id->features;
+  else pred.segment_features = FeatureMatrix::Zero(rows, parts.front().table->dim());
   std::unordered_set<std::uint64_t> seen;
   const double v = parts.front().map->voxelSize();
   Eigen::Index offset = 0;
   for (const auto& part : parts) {
     const auto& table = *part.table;
-    if (table.size()) pred.segment_features.middleRows(offset, Eigen::Index(table.size())) = table.featureMatrix();
+    if (!by_id && table.size()) pred.segment_features.middleRows(offset, Eigen::Index(table.size())) = table.featureMatrix();
+    if (by_id) offset = 0;  // one feature matrix for every part
     const Eigen::Matrix4f S = part.S_gt_K.cast<float>();
     auto add = [&](const Eigen::Vector3f& p_K, std::int32_t row) {
       if (row < 0) {
@@ -84,6 +87,7 @@ MapEvalResult evaluateParts(const std::vector<MapPart>& parts, const LabelledPoi
     };
     auto rowOf = [&](std::uint32_t id) -> std::int32_t {
       if (id == map::kNoId || id == map::kNotMapped) return -1;
+      if (by_id) return by_id->row_of(part.submap, id);
       const int r = table.row(id);
       return r < 0 || table.segments()[std::size_t(r)].pixels <= 0 ? -1 : r;
     };
@@ -105,7 +109,7 @@ MapEvalResult evaluateParts(const std::vector<MapPart>& parts, const LabelledPoi
         }
       });
     }
-    offset += Eigen::Index(table.size());
+    if (!by_id) offset += Eigen::Index(table.size());
   }
   out.result = run(pred, gt, class_text, opt, v, scene);
   return out;
@@ -120,14 +124,15 @@ MapEvalResult evaluateSegmentMap(const map::OccupancyMap& map, const features::S
 }
 
 MapEvalResult evaluateSubmaps(const submap::SubmapManager& submaps, const Eigen::Matrix4d& S_gt_W, const LabelledPoints& gt,
-                              const FeatureMatrix& class_text, const MapEvalOptions& opt, const std::string& scene) {
+                              const FeatureMatrix& class_text, const MapEvalOptions& opt, const std::string& scene,
+                              const IdFeatures* by_id) {
   if (submaps.empty()) throw std::invalid_argument("the map has no submaps: nothing to evaluate");
   std::vector<MapPart> parts;
   for (std::size_t i = 0; i < submaps.size(); ++i) {
     const auto& s = submaps.submap(i);
-    parts.push_back({&s.map, &s.segments, S_gt_W * s.T_WK.matrix()});
+    parts.push_back({&s.map, &s.segments, S_gt_W * s.T_WK.matrix(), i});
   }
-  return evaluateParts(parts, gt, class_text, opt, scene);
+  return evaluateParts(parts, gt, class_text, opt, scene, by_id);
 }
 
 MapEvalResult evaluateDenseMap(const features::DenseFeatureMap& dense, const map::OccupancyMap& map,

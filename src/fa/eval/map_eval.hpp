@@ -11,6 +11,7 @@
 // same points: under findanything the same mesh vertices, each reading the feature of its
 // nearest dense voxel; under rayfronts its own voxels.
 #include <filesystem>
+#include <functional>
 #include <string>
 
 #include "fa/eval/ground_truth_points.hpp"
@@ -51,8 +52,16 @@ MapEvalResult evaluateSegmentMap(const map::OccupancyMap& map, const features::S
 /// with the dataset's poses, the Sim(3) alignment for a SLAM map, as the paper aligns its maps
 /// before evaluation). Segments of different submaps are different rows (ids may repeat
 /// across submaps). Under rayfronts a voxel several submaps hold is counted once.
+/// Features by segment id instead of the segment tables' (the submap ablation scores the
+/// dataset's instance ids by their class): row_of(submap index, id) is the row of `features`
+/// for a segment id, -1 for none.
+struct IdFeatures {
+  FeatureMatrix features;
+  std::function<int(std::size_t submap, std::uint32_t id)> row_of;
+};
 MapEvalResult evaluateSubmaps(const submap::SubmapManager& submaps, const Eigen::Matrix4d& S_gt_W, const LabelledPoints& gt,
-                              const FeatureMatrix& class_text, const MapEvalOptions& opt, const std::string& scene = "");
+                              const FeatureMatrix& class_text, const MapEvalOptions& opt, const std::string& scene = "",
+                              const IdFeatures* by_id = nullptr);
 
 /// The dense baseline, built beside `map` on the same frames.
 MapEvalResult evaluateDenseMap(const features::DenseFeatureMap& dense, const map::OccupancyMap& map,

@@ -144,11 +144,11 @@ double spanError(const Trajectory& est, const Trajectory& gt, std::size_t a, std
   return (e - g).norm();
 }
 
-Trajectory readTrajectory(const std::filesystem::path& path) {
+Trajectory readTrajectory(const std::filesystem::path& path, const dataset::DatasetConfig& cfg) {
   namespace fs = std::filesystem;
   Trajectory t;
   if (fs::is_directory(path)) {
-    const auto ds = dataset::openDataset(path);
+    const auto ds = dataset::openDataset(path, cfg);
     for (std::size_t i = 0; i < ds->size(); ++i)
       if (const auto T = ds->pose(i)) {
         t.T_WC.push_back(*T);

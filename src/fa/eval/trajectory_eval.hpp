@@ -17,6 +17,8 @@
 
 #include "fa/core/transform.hpp"
 
+#include "fa/dataset/dataset.hpp"
+
 namespace fa::eval {
 
 /// A trajectory of camera poses T_WC, with or without timestamps (same length when given).
@@ -58,9 +60,10 @@ double spanError(const Trajectory& estimate, const Trajectory& ground_truth, std
 
 /// A trajectory file in TUM format (8 numbers per line, with timestamps) or Replica format
 /// (16 numbers per line, no timestamps), told apart by its first pose line; or a dataset
-/// folder (its poses and timestamps; frames without a pose are left out). Throws
-/// fa::InputError naming the file.
-Trajectory readTrajectory(const std::filesystem::path& file_or_dataset);
+/// folder (its poses and timestamps, read with `cfg`, which should hold the format preset:
+/// layouts without timestamps take theirs from dataset.fps; frames without a pose are left
+/// out). Throws fa::InputError naming the file.
+Trajectory readTrajectory(const std::filesystem::path& file_or_dataset, const dataset::DatasetConfig& cfg = {});
 
 /// The Sim(3) S_gt_W that maps an estimated trajectory (in W) onto its ground truth, pose by
 /// pose (Umeyama), fitted to each camera's centre and the tips of its three axes (1 m long):

@@ -120,10 +120,15 @@ TEST(ClipEncoder, MapAndQueryWithTinyModels) {
   const auto m = runFa("map -q " + quoted(dir / "scene") + " --out " + quoted(dir / "map") + " --encoder clip --models " +
                        quoted(dir / "models"));
   ASSERT_EQ(m.exit_code, 0) << m.err;
-  const auto q = runFa("query -q " + quoted(dir / "map") + " chair --json --set clip.models=" + quoted(dir / "models"));
+  // The map remembers its encoder and model folder: the query needs neither repeated.
+  const auto q = runFa("query -q " + quoted(dir / "map") + " chair --json");
   ASSERT_EQ(q.exit_code, 0) << q.err;
   const auto j = nlohmann::json::parse(q.out);
   EXPECT_FALSE(j["top"].empty());
+  // An explicit model folder still wins (here a wrong one: refused, naming it).
+  const auto wrong = runFa("query -q " + quoted(dir / "map") + " chair --set clip.models=" + quoted(dir / "nowhere"));
+  EXPECT_NE(wrong.exit_code, 0);
+  EXPECT_NE(wrong.err.find("nowhere"), std::string::npos) << wrong.err;
 }
 
 }  // namespace

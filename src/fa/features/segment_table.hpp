@@ -65,8 +65,8 @@ class SegmentTable {
 
   int dim() const { return dim_; }
   const FusionConfig& config() const { return cfg_; }
-  /// The first unused segment id (ids start at 1; 0 is "no id"); tracking increments it.
-  std::uint32_t& nextId() { return next_id_; }
+  /// One past the largest id the table has held (1 when empty). Ids are allocated by the
+  /// mapper (fa::SegmentIdAllocator), not here.
   std::uint32_t nextId() const { return next_id_; }
 
   /// Equation (1): fuses the patch features F of one frame into every segment of the id

@@ -10,6 +10,7 @@
 // capped at l_max; sigma = clamp(k_sigma d^2, sigma_min, sigma_max), tau = clamp(k_tau d,
 // tau_min, tau_max), bounds in voxels of the cell's scale. Each cell keeps the running mean
 // of its last max_weight samples.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -78,6 +79,17 @@ class Integrator {
     updateBlocks();
     m_.stats.update_ms = msSince(t0);
     t0 = Clock::now();
+    // What this frame changes, for snapshots: the blocks updated or carved free here (pruned
+    // ones are added by pruneFreeBlocks), and the voxel box of every touched node.
+    m_.changed_blocks.clear();
+    for (const auto bi : m_.update_list) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
+    for (const auto bi : free_blocks_) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
+    m_.changed_voxels.setEmpty();
+    for (const auto ni : m_.touched_nodes) {
+      const Node& n = m_.nodes[std::size_t(ni)];
+      m_.changed_voxels.extend(n.corner);
+      m_.changed_voxels.extend(n.corner + Eigen::Vector3i::Constant(n.size));
+    }
     propagate();
     m_.stats.propagate_ms = msSince(t0);
   }
@@ -303,6 +315,8 @@ class Integrator {
       data.occ_q = std::int16_t(std::lround(b.max_field / m_.cfg.max_weight * kOccScale));
       data.observed = 1;
       const Eigen::Vector3i corner = b.coord * kBlockSize;
+      if (std::find(m_.changed_blocks.begin(), m_.changed_blocks.end(), b.coord) == m_.changed_blocks.end())
+        m_.changed_blocks.push_back(b.coord);  // usually already there (updated this frame)
       m_.block_of.erase(blockKey(b.coord));
       Block& dead = m_.blocks[std::size_t(bi)];
       dead.alive = false;
@@ -339,6 +353,7 @@ void IntegrationInput::validate(const char* who) const {
 
 IntegrationStats OccupancyMap::integrate(const IntegrationInput& in) {
   in.validate("integrate");
+  if (impl_.use_count() > 1) impl_ = std::make_shared<Impl>(*impl_);  // copy-on-write: a copy keeps the old data
   const auto t0 = Clock::now();
   impl_->stats = IntegrationStats{};
   Integrator(*impl_, in).run();

@@ -114,6 +114,9 @@ struct OccupancyMap::Impl {
   std::vector<std::int32_t> update_list, touched_nodes;
   std::vector<std::uint8_t> node_touched_flag;
   IntegrationStats stats;
+  // What the last integration changed (OccupancyMap::lastChangedBlocks / lastChangedVoxels).
+  std::vector<Eigen::Vector3i> changed_blocks;
+  Eigen::AlignedBox3i changed_voxels;
 
   explicit Impl(const MapConfig& c);
 

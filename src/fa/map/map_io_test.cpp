@@ -15,6 +15,7 @@
 #include "fa/core/error.hpp"
 #include "fa/map/map_test_util.hpp"
 #include "fa/map/mesher.hpp"
+#include "fa/pipeline/map_folder.hpp"
 #include "fa/sim/building.hpp"
 #include "fa/sim/renderer.hpp"
 #include "fa/sim/trajectory.hpp"

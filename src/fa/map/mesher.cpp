@@ -527,6 +527,34 @@ void putLE(std::string& buf, float v) { putLE(buf, std::bit_cast<std::uint32_t>(
 
 }  // namespace
 
+std::vector<Mesh> extractBlockMeshes(const OccupancyMap& map, const std::vector<Eigen::Vector3i>& blocks) {
+  std::vector<Mesh> out(blocks.size());
+  KeySet allocated;
+  KeyMap<std::size_t> wanted;
+  for (std::size_t i = 0; i < blocks.size(); ++i) wanted.emplace(blockCoordKey(blocks[i]), i);
+  std::vector<std::pair<std::size_t, BlockView>> views;
+  map.forEachBlock([&](const BlockView& b) {
+    const auto key = blockCoordKey(b.coord);
+    allocated.insert(key);
+    if (const auto it = wanted.find(key); it != wanted.end()) views.emplace_back(it->second, b);
+  });
+  BlockMesher mesher(map, allocated);
+  BlockMesh part;
+  for (const auto& [i, view] : views) {
+    part.vertices.clear();
+    part.triangles.clear();
+    mesher.run(view, part);
+    Mesh& m = out[i];
+    for (const EdgeVertex& v : part.vertices) {
+      m.vertices_K.push_back(v.p_K);
+      m.colours.push_back(v.rgb);
+      m.segments.push_back(v.segment);
+    }
+    m.triangles = part.triangles;
+  }
+  return out;
+}
+
 Mesh extractMesh(const OccupancyMap& map) {
   if (map.config().map_size > (1 << kKeyBits))
     throw std::invalid_argument(fmt::format("extractMesh: map_size {} is above {}, the most voxels per edge that edge keys address",

@@ -32,6 +32,15 @@ struct Mesh {
 /// occupied side).
 Mesh extractMesh(const OccupancyMap& map);
 
+/// The same surface, block by block: element i is the part of extractMesh(map) that block
+/// blocks[i] (block coordinates) polygonises, with its own vertices (a vertex on an edge
+/// shared with a neighbouring block appears in both parts); empty for a block that is not
+/// allocated (e.g. pruned into free space). The union of the parts of every allocated block
+/// holds the same triangles as extractMesh. A block's part reads the voxels of its 26
+/// neighbours, so after an integration the parts of the changed blocks and of their
+/// neighbours are the ones to re-extract (MapSnapshot::meshBlocks).
+std::vector<Mesh> extractBlockMeshes(const OccupancyMap& map, const std::vector<Eigen::Vector3i>& blocks);
+
 /// Writes the mesh as binary little-endian PLY, atomically: vertex x y z (float, metres,
 /// frame K), red green blue (uchar), segment (uint); face vertex_indices (uchar count, int).
 /// Throws fa::InputError naming the file when it cannot be written.

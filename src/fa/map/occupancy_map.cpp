@@ -362,10 +362,16 @@ std::optional<VoxelData> OccupancyMap::Impl::dataAt(const Eigen::Vector3i& voxel
 
 // ---- public API ------------------------------------------------------------------------
 
-OccupancyMap::OccupancyMap(const MapConfig& cfg) : impl_(std::make_unique<Impl>(cfg)) {}
+OccupancyMap::OccupancyMap(const MapConfig& cfg) : impl_(std::make_shared<Impl>(cfg)) {}
 OccupancyMap::~OccupancyMap() = default;
 OccupancyMap::OccupancyMap(OccupancyMap&&) noexcept = default;
 OccupancyMap& OccupancyMap::operator=(OccupancyMap&&) noexcept = default;
+OccupancyMap::OccupancyMap(const OccupancyMap&) = default;
+OccupancyMap& OccupancyMap::operator=(const OccupancyMap&) = default;
+
+const std::vector<Eigen::Vector3i>& OccupancyMap::lastChangedBlocks() const { return impl_->changed_blocks; }
+Eigen::AlignedBox3i OccupancyMap::lastChangedVoxels() const { return impl_->changed_voxels; }
+bool OccupancyMap::shared() const { return impl_.use_count() > 1; }
 
 const MapConfig& OccupancyMap::config() const { return impl_->cfg; }
 double OccupancyMap::voxelSize() const { return impl_->v; }

@@ -16,6 +16,11 @@
 //
 // Thread safety: const queries may run concurrently; integrate(), load and mutation are
 // exclusive (one writer, no readers meanwhile).
+//
+// Copies share their data (copy-on-write): a copy is O(1), and the first integrate() into a
+// map whose data is shared copies it first. A copy handed to other threads (a snapshot,
+// fa/pipeline/map_snapshot.hpp) therefore stays exactly as it was while the original keeps
+// integrating; the copy's cost is paid once, by the writer, at its next integration.
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -29,14 +34,15 @@
 #include <opencv2/core.hpp>
 
 #include "fa/core/camera.hpp"
+#include "fa/core/segment_id.hpp"
 #include "fa/map/map_config.hpp"
 
 namespace fa::map {
 
 inline constexpr int kBlockSize = 8;        ///< voxels per block edge
 inline constexpr int kBlockMaxScale = 3;    ///< 8 >> 3 = 1 cell per block
-inline constexpr std::uint32_t kNoId = 0;   ///< observed, but no segment id
-inline constexpr std::uint32_t kNotMapped = std::numeric_limits<std::uint32_t>::max();  ///< unknown / outside
+inline constexpr std::uint32_t kNoId = kNoSegment;            ///< observed, but no segment id (fa/core/segment_id.hpp)
+inline constexpr std::uint32_t kNotMapped = kUnmappedSegment;  ///< unknown / outside
 
 enum class Occupancy : std::uint8_t { Unknown, Free, Occupied };
 
@@ -110,8 +116,9 @@ class OccupancyMap {
   ~OccupancyMap();
   OccupancyMap(OccupancyMap&&) noexcept;
   OccupancyMap& operator=(OccupancyMap&&) noexcept;
-  OccupancyMap(const OccupancyMap&) = delete;
-  OccupancyMap& operator=(const OccupancyMap&) = delete;
+  /// Shares the data (copy-on-write, see the top of this file).
+  OccupancyMap(const OccupancyMap&);
+  OccupancyMap& operator=(const OccupancyMap&);
 
   const MapConfig& config() const;
   double voxelSize() const;
@@ -120,6 +127,16 @@ class OccupancyMap {
   /// against a min/max depth pyramid, then the inverse sensor model per cell of every block
   /// the surface crosses, then propagation and pruning. Reuses its buffers across frames.
   IntegrationStats integrate(const IntegrationInput& in);
+
+  /// The blocks the last integrate() changed (updated, carved free or pruned into free
+  /// space), as block coordinates (voxel index / 8), each once; and the box of voxel indices
+  /// (map grid, [min, max)) of every node it touched, coarse free space included (empty before
+  /// the first integration). A mesh is re-extracted per changed block (extractBlockMesh); a
+  /// planner re-examines the box.
+  const std::vector<Eigen::Vector3i>& lastChangedBlocks() const;
+  Eigen::AlignedBox3i lastChangedVoxels() const;
+  /// Whether this map's data is shared with a copy (the next integrate() copies it first).
+  bool shared() const;
 
   // ---- queries ---------------------------------------------------------------------
   /// State of the point at the given scale (0 = finest): Unknown if never observed.
@@ -177,7 +194,7 @@ class OccupancyMap {
   struct Impl;
 
  private:
-  std::unique_ptr<Impl> impl_;
+  std::shared_ptr<Impl> impl_;  // shared with copies until the next integrate() (copy-on-write)
 };
 
 }  // namespace fa::map

@@ -10,6 +10,7 @@
 #include <tsl/robin_map.h>
 
 #include "fa/core/image_io.hpp"
+#include "fa/pipeline/map_folder.hpp"
 #include "fa/core/voxel_key.hpp"
 #include "fa/dataset/ground_truth.hpp"
 #include "fa/eval/map_eval.hpp"

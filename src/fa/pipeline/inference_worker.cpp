@@ -5,8 +5,7 @@
 
 namespace fa::pipeline {
 
-InferenceWorker::InferenceWorker(segments::Segmenter& segmenter, features::ImageEncoder& encoder)
-    : segmenter_(segmenter), encoder_(encoder), thread_([this] { run(); }) {}
+InferenceWorker::InferenceWorker(IdSource& ids) : ids_(ids), thread_([this] { run(); }) {}
 
 InferenceWorker::~InferenceWorker() {
   {
@@ -37,7 +36,7 @@ void InferenceWorker::submit() {
   cv_.notify_all();
 }
 
-InferenceWorker::Job& InferenceWorker::take() {
+PendingFrame& InferenceWorker::take() {
   std::unique_lock lock(mutex_);
   if (state_ == State::Idle) throw std::logic_error("InferenceWorker::take without a submitted job");
   cv_.wait(lock, [this] { return state_ == State::Done; });
@@ -56,7 +55,6 @@ void InferenceWorker::release() {
 }
 
 void InferenceWorker::run() {
-  using Clock = std::chrono::steady_clock;
   for (;;) {
     {
       std::unique_lock lock(mutex_);
@@ -64,14 +62,7 @@ void InferenceWorker::run() {
       if (stop_) return;
     }
     try {
-      const dataset::FrameLabels* labels = job_.has_labels ? &job_.labels : nullptr;
-      const auto t0 = Clock::now();
-      segmenter_.segment({&job_.colour, &job_.depth, labels, job_.index}, job_.masks);
-      const auto t1 = Clock::now();
-      if (encoder_.dim() > 0) encoder_.encode({&job_.colour, &job_.depth, labels, job_.index}, job_.patches);
-      const auto t2 = Clock::now();
-      job_.segment_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
-      job_.encode_ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
+      ids_.infer(job_.job);
     } catch (...) {
       std::lock_guard lock(mutex_);
       error_ = std::current_exception();

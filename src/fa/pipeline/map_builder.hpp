@@ -1,19 +1,12 @@
 #pragma once
-// The mapping job over a dataset, per frame (system.md steps 3-5, ground-truth poses):
-//   1. render the map's segment ids into the view (id lookup from the current depth, before
-//      integration): R_t
-//   2. class-agnostic masks E_t from the segmenter
-//   3. segment tracking in image space: R_t + E_t -> the per-pixel id image K_t
-//   4. dense features F_t from the image encoder, fused per segment (equation (1))
-//   5. depth + colour + K_t integrated into the occupancy submap
-// Poses: the dataset's (or a trajectory file's) give one monolithic submap anchored at the
-// world origin (K = W). A pose source (MapBuildOptions::pose_source, e.g. the live SLAM of
-// fa map --poses slam) gives each frame its keyframe: frames go into submaps anchored to
-// keyframes (fa::submap::SubmapManager, new-submap rule submap.*), ids are looked up in and
-// features fused into the active submap, and every keyframe pose the SLAM publishes moves its
-// submap before the next frame is integrated.
-// Segmenter "gt" skips 1-3 and integrates the dataset's instance ids as K_t; "none" maps
-// geometry only.
+// The mapping job over a recorded dataset: buildMap assembles the stages of the per-frame
+// mapper (semantic_mapper.hpp) for a dataset (a DatasetSource, a pose source, an id source)
+// and runs them on the configured schedule (scheduler.hpp). Poses: the dataset's (or a
+// trajectory file's) give one monolithic submap anchored at the world origin (K = W); a
+// keyframe-anchored pose source (the live SLAM of fa map --poses slam) gives submaps anchored
+// to keyframes (fa::submap::SubmapManager, new-submap rule submap.*), moved by every keyframe
+// pose the SLAM publishes. Segmenter "gt" integrates the dataset's instance ids as K_t; "none"
+// maps geometry only.
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -35,9 +28,13 @@
 #include "fa/segments/graph_segmenter.hpp"
 #include "fa/segments/sim_segmenter.hpp"
 #include "fa/segments/tracker.hpp"
+#include "fa/slam/stereo_depth.hpp"
 #include "fa/submap/submap_manager.hpp"
+#include "fa/pipeline/pose_sources.hpp"
 
 namespace fa::pipeline {
+
+class SemanticMapper;
 
 /// How frames flow through the stages.
 struct PipelineConfig {
@@ -50,12 +47,27 @@ struct PipelineConfig {
   std::string mode = "sequential";
   double speed = 1.0;          ///< online: replay speed (2 = twice the recorded rate)
   double depth_rate_hz = 3.0;  ///< online: most depth-only integrations per second
+  /// online: wall (replay at the timestamps, or a live sensor) or sim (simulated time: the
+  /// networks' latency is network_latency_ms of simulated time; deterministic).
+  std::string clock = "wall";
+  double network_latency_ms = 150;  ///< sim clock: time from hand-off to the networks' result
+  int snapshot_every = 0;           ///< publish a map snapshot for readers every n frames (0: none)
+  /// fa map's backends: auto picks sim / sim where the dataset has labels, else the dataset's
+  /// instance ids (gt) and no encoder, else geometry only (resolved before the configuration
+  /// is printed).
+  std::string segmenter = "auto";
+  std::string encoder = "auto";
 
   template <class V>
   void visit(V&& v) {
     v("mode", mode, "", "sequential (every frame, every stage) or online (networks in their own thread)");
     v("speed", speed, "x", "online: replay speed relative to the timestamps");
     v("depth_rate_hz", depth_rate_hz, "Hz", "online: most depth-only integrations per second while the networks run");
+    v("clock", clock, "", "online: wall (replay / live) or sim (simulated time, deterministic)");
+    v("network_latency_ms", network_latency_ms, "ms", "sim clock: the networks' latency in simulated time");
+    v("snapshot_every", snapshot_every, "frames", "publish a map snapshot for reader threads every n frames (0: none)");
+    v("segmenter", segmenter, "", "auto, sim, graph, efficientsam, gt (the dataset's instance ids) or none");
+    v("encoder", encoder, "", "auto, sim, clip or none");
   }
   void validate() const;
 };
@@ -72,17 +84,6 @@ struct SemanticConfig {
   PipelineConfig pipeline;
 };
 
-/// Where a frame goes, from a pose source: its camera pose, its keyframe and that keyframe's
-/// current pose, and the keyframe poses an optimisation changed while the frame was processed.
-struct FramePose {
-  std::optional<Transform> T_WC;  ///< nullopt: no pose (e.g. tracking lost): the frame is left out
-  std::uint64_t keyframe_id = 0;
-  Transform T_WK = Transform::Identity();
-  std::map<std::uint64_t, Transform> updated;  ///< applied to the submaps before the frame is integrated
-};
-/// Called once per used frame, in order, with the dataset index and the loaded frame.
-using PoseSource = std::function<FramePose(std::size_t index, const RgbdFrame& frame)>;
-
 struct MapBuildOptions {
   std::size_t max_frames = 0;  ///< 0 = every frame
   std::size_t every = 1;       ///< use every n-th frame
@@ -92,13 +93,15 @@ struct MapBuildOptions {
   bool dense_baseline = false;   ///< also fuse one feature per voxel (the RayFronts-style baseline)
   features::DenseFeatureConfig dense;
   bool progress = true;          ///< frames done, rate and ETA on stderr
-  /// Camera poses T_WC per dataset frame replacing the dataset's (empty: the dataset's);
-  /// nullopt leaves a frame out (no pose, e.g. SLAM tracking lost).
-  std::vector<std::optional<Transform>> poses;
-  /// Per-frame poses with keyframes (sequential mode only; replaces `poses` and the
-  /// dataset's): the map is a set of submaps anchored to the keyframes.
-  PoseSource pose_source;
-  submap::SubmapConfig submap;  ///< the new-submap rule used with a pose source
+  /// Where the poses come from (nullptr: the dataset's, DatasetPoses). A keyframe-anchored
+  /// source (LiveSlamPoses) makes the map a set of submaps anchored to its keyframes.
+  PoseSource* poses = nullptr;
+  submap::SubmapConfig submap;  ///< the new-submap rule used with a keyframe-anchored source
+  bool load_right = false;      ///< load the right images (a SLAM on stereo depth)
+  slam::StereoDepthConfig stereo;  ///< depth from stereo for rigs without depth
+  /// Called with the mapper before the first frame (e.g. to start a reader thread on its
+  /// snapshots) and with nullptr after the last.
+  std::function<void(SemanticMapper*)> on_mapper;
 };
 
 struct MapBuildResult {
@@ -125,6 +128,7 @@ struct MapBuildResult {
   std::map<std::string, std::vector<double>> timing_ms;
   std::size_t masks = 0, new_ids = 0;        ///< totals over the sequence
   std::size_t pose_updates = 0;              ///< frames whose pose source moved keyframes (submaps moved)
+  std::size_t snapshots = 0;                 ///< snapshots published (timing_ms["publish"] their cost)
   Vec3 up_W = Vec3::UnitZ();                 ///< world up in W, estimated from the camera poses
   Transform last_T_WC = Transform::Identity();  ///< pose of the last integrated frame (online: the last one
                                                 ///< integrated, which may be older than the last depth-only one)
@@ -136,37 +140,9 @@ struct MapBuildResult {
 
 /// Throws fa::InputError (naming the file) on unreadable frames, std::invalid_argument for
 /// an unknown backend or one the dataset cannot feed (sim backends need ground truth).
+/// Builds the map of `ds` with the mapper and schedule (sem.pipeline) the options name.
 MapBuildResult buildMap(const dataset::Dataset& ds, const map::MapConfig& cfg, const MapBuildOptions& opts = {},
                         const SemanticConfig& sem = {});
-
-struct MapOutputs {
-  double integrate_ms_median = 0, render_ms = 0;
-  std::size_t mesh_vertices = 0, mesh_triangles = 0;
-};
-
-/// Writes what a user looks at after mapping, into `out` (created): the map (monolithic:
-/// map.famap, the octree, and segments.fasegs, its segment table; submaps: submaps.json and
-/// submaps/NNN.famap, NNN.fasegs, see fa/submap/submap_manager.hpp), mesh.ply (marching cubes
-/// of every submap at its pose, with colour and segment ids), mesh.png (a picture of the
-/// mesh), render.png (the map ray-cast from the last mapped pose: colour | depth | segments)
-/// and map.json, with `extra` merged into it (e.g. the SLAM's costs, the alignment to the
-/// ground truth "S_gt_W").
-MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out,
-                           const nlohmann::json& extra = {});
-
-/// A saved map folder: its submaps (one for a monolithic map), map.json's up direction and,
-/// for a SLAM map of a dataset with ground truth, the Sim(3) from W to the ground truth.
-struct LoadedMap {
-  submap::SubmapManager submaps;
-  Vec3 up_W = Vec3::UnitZ();
-  std::string encoder;  ///< the encoder the features came from
-  std::optional<Transform> last_T_WC;
-  std::optional<Eigen::Matrix4d> S_gt_W;  ///< point_gt = S_gt_W point_W (scale included)
-};
-/// Loads a folder written by writeMapOutputs (submaps.json, or map.famap and
-/// segments.fasegs, with map.json), or a map.famap file itself (with the others beside it if
-/// there). Throws fa::InputError naming the file.
-LoadedMap loadMapFolder(const std::filesystem::path& dir_or_file);
 
 /// Median of a list (0 for an empty list).
 double median(std::vector<double> v);

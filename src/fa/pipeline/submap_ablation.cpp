@@ -12,41 +12,12 @@
 #include "fa/core/voxel_key.hpp"
 #include "fa/dataset/ground_truth.hpp"
 #include "fa/eval/ground_truth_points.hpp"
+#include "fa/eval/map_eval.hpp"
+#include "fa/pipeline/map_builder.hpp"
+#include "fa/pipeline/pose_sources.hpp"
 #include "fa/submap/submap_manager.hpp"
 
 namespace fa::pipeline {
-namespace {
-
-/// The occupied voxel centres of every submap in the ground truth's frame (point_gt =
-/// S_gt_W point_W), one per voxel of W (the oldest submap's), with the voxel's instance id.
-eval::SegmentedPoints mapPoints(const submap::SubmapManager& maps, const Eigen::Matrix4d& S_gt_W, double voxel,
-                                const dataset::GroundTruthTables& tables) {
-  eval::SegmentedPoints out;
-  std::unordered_map<std::uint64_t, std::size_t, VoxelKeyHash> seen;
-  for (std::size_t s = 0; s < maps.size(); ++s) {
-    const submap::Submap& sm = maps.submap(s);
-    sm.map.forEachOccupiedCell([&](const Vec3& lo_K, double edge, const map::VoxelData& d) {
-      const Vec3 p_W = sm.T_WK * (lo_K + Vec3::Constant(0.5 * edge));
-      const std::uint64_t key = packVoxelKey(
-          Eigen::Vector3i(int(std::floor(p_W.x() / voxel)), int(std::floor(p_W.y() / voxel)), int(std::floor(p_W.z() / voxel))));
-      if (!seen.emplace(key, out.xyz.size()).second) return;
-      const Eigen::Vector4d p_gt = S_gt_W * p_W.homogeneous();
-      out.xyz.push_back(p_gt.head<3>().cast<float>());
-      const bool labelled = d.segment != map::kNoId && d.segment != map::kNotMapped && d.segment > 0 &&
-                            d.segment < tables.instance_class.size() && tables.classOf(int(d.segment)) > 0;
-      out.segment.push_back(labelled ? std::int32_t(d.segment) : -1);
-    });
-  }
-  // One-hot class features per instance id.
-  const int classes = int(tables.class_names.size());
-  out.segment_features = eval::FeatureMatrix::Zero(Eigen::Index(tables.instance_class.size()), classes);
-  for (std::size_t i = 1; i < tables.instance_class.size(); ++i)
-    if (tables.instance_class[i] > 0 && tables.instance_class[i] < classes)
-      out.segment_features(Eigen::Index(i), tables.instance_class[i]) = 1.f;
-  return out;
-}
-
-}  // namespace
 
 SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::MapConfig& map_cfg,
                                        const submap::SubmapConfig& submap_cfg, const SlamSettings& slam_cfg,
@@ -55,54 +26,71 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
   const auto gt = dataset::openGroundTruth(ds);
   if (!gt) throw InputError(ds.root(), "the submap ablation needs ground-truth labels (a synthetic scene)");
   const eval::LabelledPoints gt_points = eval::syntheticGroundTruth(ds.root());
-  submap::SubmapConfig with = submap_cfg, without = submap_cfg, reference = submap_cfg;
-  with.enabled = true, without.enabled = false, reference.enabled = false;
-  submap::SubmapManager submaps(with, map_cfg), monolithic(without, map_cfg), truth(reference, map_cfg);
-  DatasetSlam slam(ds, slam_cfg);  // the dataset's depth, or stereo depth with slam.input=stereo
+  SlamRunner slam(ds.camera(), ds.rig(), slam_cfg, ds.root());  // the dataset's depth, or stereo depth with slam.input=stereo
   SubmapAblationResult r;
-  r.frames = opt.max_frames ? std::min(opt.max_frames, ds.size()) : ds.size();
-  eval::Trajectory gt_traj;
-  Progress bar("ablation", r.frames);
-  RgbdFrame f;
-  for (std::size_t i = 0; i < r.frames; ++i) {
-    ds.load(i, f);
-    if (!f.T_WC) throw InputError(ds.root(), fmt::format("frame {} has no ground-truth pose", i));
-    const slam::SlamResult s = slam.track(i, f);
-    gt_traj.T_WC.push_back(*f.T_WC);
-    const cv::Mat ids = ds.loadInstances(i);
-    // The keyframes this frame's optimisation moved move their submaps first, so that the
-    // frame goes into its submap at that submap's current pose (as fa map --poses slam does).
-    if (!s.updated.empty()) {
-      ++r.optimisations;
-      submaps.updateKeyframePoses(s.updated);
-      monolithic.updateKeyframePoses(s.updated);
-    }
-    if (s.odometry.tracked) {
-      ++r.tracked;
-      submaps.integrate(f.depth, &f.colour, &ids, ds.camera(), s.T_WC, s.keyframe_id, s.T_WK);
-      monolithic.integrate(f.depth, &f.colour, &ids, ds.camera(), s.T_WC, s.keyframe_id, s.T_WK);
-    }
-    truth.integrate(f.depth, &f.colour, &ids, ds.camera(), *f.T_WC, 0, Transform::Identity());
-    if (opt.progress) bar.update(i + 1);
+  // The same frame loop three times: the live SLAM into submaps (its placements recorded),
+  // the recorded placements into one map anchored to the first keyframe, the dataset's poses.
+  MapBuildOptions o;
+  o.max_frames = opt.max_frames;
+  o.segmenter = "gt";
+  o.encoder = "none";
+  o.progress = opt.progress;
+  o.load_right = slam.needsRight();
+  SemanticConfig sem;
+  LiveSlamPoses live(slam);
+  RecordingPoses recording(live);
+  o.poses = &recording;
+  o.submap = submap_cfg;
+  o.submap.enabled = true;
+  const auto submaps = buildMap(ds, map_cfg, o, sem);
+  RecordedPoses replay(recording.placements(), true);
+  o.poses = &replay;
+  o.submap.enabled = false;
+  const auto monolithic = buildMap(ds, map_cfg, o, sem);
+  o.poses = nullptr;
+  const auto truth = buildMap(ds, map_cfg, o, sem);
+
+  r.frames = recording.placements().size();
+  for (const auto& p : recording.placements()) {
+    r.tracked += p.T_WC.has_value();
+    r.optimisations += !p.updated.empty();
   }
-  if (opt.progress) bar.finish();
   r.keyframes = slam.slam().keyframes();
   r.loops = slam.slam().loops().size();
-  r.submaps = submaps.size();
-  eval::Trajectory est;
+  r.submaps = submaps.submaps.size();
+  std::vector<double> stamps;
+  std::vector<std::optional<Transform>> gt_poses;
+  eval::Trajectory gt_traj, est;
+  for (std::size_t i = 0; i < r.frames; ++i) {
+    const auto p = ds.pose(i);
+    if (!p) throw InputError(ds.root(), fmt::format("frame {} has no ground-truth pose", i));
+    gt_traj.T_WC.push_back(*p);
+    stamps.push_back(ds.timestamp(i));
+    gt_poses.push_back(p);
+  }
   est.T_WC = slam.slam().trajectory();
   r.slam = eval::evaluateTrajectory(est, gt_traj);
-  const Eigen::Matrix4d S_gt_W = eval::alignSim3WithAxes(est.T_WC, gt_traj.T_WC);
+  const auto report = reportSlamTrajectory(slam, stamps, gt_poses);
+  const Eigen::Matrix4d S_gt_W = report.S_gt_W.value_or(Eigen::Matrix4d::Identity());
+  // Scored as fa eval scores a map (eval::evaluateSubmaps, the findanything protocol: mesh
+  // vertices labelled by their segment), a segment's feature being its instance's class
+  // (one-hot features against one-hot class "text").
   const auto& tables = gt->tables();
   const int classes = int(tables.class_names.size());
   const eval::FeatureMatrix class_text = eval::FeatureMatrix::Identity(classes, classes);
-  const auto p_sub = mapPoints(submaps, S_gt_W, map_cfg.voxel_size, tables);
-  const auto p_mono = mapPoints(monolithic, S_gt_W, map_cfg.voxel_size, tables);
-  const auto p_gt = mapPoints(truth, Eigen::Matrix4d::Identity(), map_cfg.voxel_size, tables);
-  r.points_submaps = p_sub.size(), r.points_monolithic = p_mono.size(), r.points_ground_truth = p_gt.size();
-  r.with_submaps = eval::evaluateFindAnything(p_sub, gt_points, class_text, {}, "submaps");
-  r.monolithic = eval::evaluateFindAnything(p_mono, gt_points, class_text, {}, "monolithic");
-  r.ground_truth_poses = eval::evaluateFindAnything(p_gt, gt_points, class_text, {}, "ground-truth poses");
+  eval::IdFeatures by_id;
+  by_id.features = eval::FeatureMatrix::Zero(Eigen::Index(tables.instance_class.size()), classes);
+  for (std::size_t i = 1; i < tables.instance_class.size(); ++i)
+    if (tables.instance_class[i] > 0 && tables.instance_class[i] < classes) by_id.features(Eigen::Index(i), tables.instance_class[i]) = 1.f;
+  by_id.row_of = [&](std::size_t, std::uint32_t id) -> int {
+    return id < tables.instance_class.size() && tables.classOf(int(id)) > 0 ? int(id) : -1;
+  };
+  const eval::MapEvalOptions eo;
+  const auto e_sub = eval::evaluateSubmaps(submaps.submaps, S_gt_W, gt_points, class_text, eo, "submaps", &by_id);
+  const auto e_mono = eval::evaluateSubmaps(monolithic.submaps, S_gt_W, gt_points, class_text, eo, "monolithic", &by_id);
+  const auto e_gt = eval::evaluateSubmaps(truth.submaps, Eigen::Matrix4d::Identity(), gt_points, class_text, eo, "ground-truth poses", &by_id);
+  r.with_submaps = e_sub.result, r.monolithic = e_mono.result, r.ground_truth_poses = e_gt.result;
+  r.points_submaps = e_sub.predicted, r.points_monolithic = e_mono.predicted, r.points_ground_truth = e_gt.predicted;
   return r;
 }
 

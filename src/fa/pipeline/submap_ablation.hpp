@@ -2,18 +2,19 @@
 // The paper's submap ablation (issue 6): with SLAM poses, is a map of keyframe-anchored
 // submaps more accurate than one monolithic map once loops have been closed?
 //
-// One pass over the frames runs RgbdSlam (with loop closure) and feeds each tracked frame,
-// with the pose the SLAM had for it at that moment, to two SubmapManagers: one with the
-// new-submap rule (submaps) and one without (monolithic: the same code, one submap anchored
-// to the first keyframe). Every keyframe pose the SLAM publishes after an optimisation is
-// applied to both (updateKeyframePoses); nothing is re-integrated, so the monolithic map
-// keeps whatever drift it was built with while the submaps move with their keyframes. A
-// third map with the dataset's poses gives the reference.
+// The per-frame mapper runs three times over the frames. First with the live SLAM (with loop
+// closure) as its pose source: each tracked frame goes, with the pose the SLAM had for it at
+// that moment, into a map of submaps (the new-submap rule), and every placement is recorded.
+// Then the recorded placements are played back into a map without the rule (monolithic: the
+// same code, one submap anchored to the first keyframe). Every keyframe pose the SLAM
+// published after an optimisation is applied to both; nothing is re-integrated, so the
+// monolithic map keeps whatever drift it was built with while the submaps move with their
+// keyframes. A third map with the dataset's poses gives the reference.
 //
 // Segments are the dataset's ground-truth instance ids (an oracle segmenter and encoder), so
-// that the difference between the maps comes from their geometry alone. Scoring: the
-// findanything protocol (semantic_eval.hpp) on the occupied voxel centres of all submaps in W
-// (one point per voxel of W at the map's voxel size, the oldest submap's where submaps overlap), after mapping
+// that the difference between the maps comes from their geometry alone. Scoring: the same
+// function as fa eval (eval::evaluateSubmaps, the findanything protocol on the mesh vertices
+// of every submap), after mapping
 // the SLAM's frame W onto the ground truth's with the Sim(3) alignment of the final
 // trajectory (as the paper aligns the maps before evaluating; fitted to the camera centres
 // and their axes, so that a straight path does not leave the rotation free). A voxel's class is its
@@ -27,7 +28,7 @@
 #include "fa/eval/semantic_eval.hpp"
 #include "fa/eval/trajectory_eval.hpp"
 #include "fa/map/map_config.hpp"
-#include "fa/pipeline/dataset_slam.hpp"
+#include "fa/pipeline/slam_runner.hpp"
 #include "fa/submap/submap_config.hpp"
 
 namespace fa::pipeline {

@@ -46,19 +46,29 @@ TEST(SubmapMapping, PoseSourceAnchorsSubmapsAndMovesThem) {
   MapBuildOptions sub = mono;
   sub.submap.min_frames = 6;
   sub.submap.max_keyframes = 2;
-  sub.pose_source = [&](std::size_t i, const RgbdFrame& f) {
-    FramePose p;
-    p.T_WC = f.T_WC;
-    p.keyframe_id = i / 4;
-    if (i % 4 == 0) keyframes[p.keyframe_id] = *f.T_WC;
-    p.T_WK = keyframes[p.keyframe_id];
-    if (i + 1 == ds->size()) {
-      for (const auto& [id, T_WK] : keyframes) p.updated[id] = dT * T_WK;
-      p.T_WC = dT * *f.T_WC;
-      p.T_WK = dT * p.T_WK;
+  struct EveryFourth : PoseSource {
+    std::map<std::uint64_t, Transform>* keyframes;
+    Transform dT;
+    std::size_t last;
+    FramePlacement place(const SensorFrame& f) override {
+      const std::size_t i = f.index;
+      FramePlacement p;
+      p.T_WC = f.T_WC;
+      p.keyframe_id = i / 4;
+      if (i % 4 == 0) (*keyframes)[p.keyframe_id] = *f.T_WC;
+      p.T_WK = (*keyframes)[p.keyframe_id];
+      if (i == last) {
+        for (const auto& [id, T_WK] : *keyframes) p.updated[id] = dT * T_WK;
+        p.T_WC = dT * *f.T_WC;
+        p.T_WK = dT * p.T_WK;
+      }
+      return p;
     }
-    return p;
-  };
+    bool keyframeAnchored() const override { return true; }
+    std::string name() const override { return "test"; }
+  } source;
+  source.keyframes = &keyframes, source.dT = dT, source.last = ds->size() - 1;
+  sub.poses = &source;
   const auto s = buildMap(*ds, map::MapConfig{}, sub);
   EXPECT_TRUE(s.keyframe_anchored);
   ASSERT_GE(s.submaps.size(), 3u);
@@ -87,9 +97,6 @@ TEST(SubmapMapping, PoseSourceAnchorsSubmapsAndMovesThem) {
   EXPECT_EQ(e_mono2.result.fmIoU, e_mono.result.fmIoU);
   EXPECT_EQ(e_mono2.predicted, e_mono.predicted);
 
-  SemanticConfig online;
-  online.pipeline.mode = "online";
-  EXPECT_THROW(buildMap(*ds, map::MapConfig{}, sub, online), std::invalid_argument);
   sub.dense_baseline = true;
   EXPECT_THROW(buildMap(*ds, map::MapConfig{}, sub), std::invalid_argument);
 }

@@ -42,7 +42,7 @@ SegmentTracker::SegmentTracker(const TrackerConfig& cfg) : cfg_(cfg) {
 }
 
 TrackStats SegmentTracker::track(const MaskSet& masks, const cv::Mat& depth, const cv::Mat& map_ids,
-                                 std::uint32_t& next_id, cv::Mat& K) {
+                                 SegmentIdAllocator& ids, cv::Mat& K) {
   const int W = masks.width, H = masks.height;
   if (W < 0 || H < 0) invalid("negative mask set size");
   if (depth.cols != W || depth.rows != H || depth.dims > 2)
@@ -51,7 +51,6 @@ TrackStats SegmentTracker::track(const MaskSet& masks, const cv::Mat& depth, con
     invalid("map id image size differs from the mask set's");
   if (depth.type() != CV_32FC1) invalid("depth must be CV_32FC1");
   if (map_ids.type() != CV_32SC1) invalid("map ids must be CV_32SC1");
-  if (next_id == kNoId) invalid("next_id must not be kNoId (ids start at 1)");
   const cv::Rect image(0, 0, W, H);
   for (const Mask& m : masks.masks) {
     if (m.box.width < 0 || m.box.height < 0) invalid("mask box with a negative size");
@@ -169,7 +168,7 @@ TrackStats SegmentTracker::track(const MaskSet& masks, const cv::Mat& depth, con
       return a.kept != b.kept ? a.kept > b.kept : a.index < b.index;
     });
 
-  const std::uint32_t start_id = next_id;
+  const std::uint32_t start_id = ids.peek();
   for (const MaskInfo& info : kept_) {
     const Mask& m = masks.masks[std::size_t(info.index)];
     const double e = double(info.kept);
@@ -227,8 +226,7 @@ TrackStats SegmentTracker::track(const MaskSet& masks, const cv::Mat& depth, con
           kp[c] = seg_id_[std::size_t(s)];
         } else {
           if (target == kNoId) {
-            if (next_id == kNotMapped) throw std::overflow_error("SegmentTracker: 32-bit segment ids exhausted");
-            target = next_id++;
+            target = ids.allocate();
           }
           kp[c] = target;
         }
@@ -236,7 +234,7 @@ TrackStats SegmentTracker::track(const MaskSet& masks, const cv::Mat& depth, con
     }
     for (int t = info.tally_begin; t < info.tally_end; ++t) finer_[std::size_t(tallies_[std::size_t(t)].first)] = 0;
   }
-  stats.new_ids = int(next_id - start_id);
+  stats.new_ids = int(ids.peek() - start_id);
   return stats;
 }
 

@@ -41,6 +41,7 @@
 #include <opencv2/core.hpp>
 #include <tsl/robin_map.h>
 
+#include "fa/core/segment_id.hpp"
 #include "fa/segments/segmenter.hpp"
 
 namespace fa::segments {
@@ -85,17 +86,16 @@ class SegmentTracker {
 
   /// Builds the per-pixel id image K (CV_32SC1, 0 = no id) of one frame from the segmenter's masks, the frame's
   /// depth (CV_32FC1 metres, 0 = invalid) and the map ids looked up from that depth before integration
-  /// (CV_32SC1, unsigned bits: kNotMapped, kNoId or a segment id). next_id is the first unused id: every new id
-  /// takes it and increments it (32-bit, never 0 or kNotMapped; throw std::overflow_error before wrapping).
+  /// (CV_32SC1, unsigned bits: kNotMapped, kNoId or a segment id). Every new id comes from `ids`, the map's one
+  /// allocator (32-bit, never 0 or kNotMapped; std::overflow_error once exhausted).
   /// All images must have the mask set's size (throw std::invalid_argument otherwise). Reuses internal buffers.
   ///
   /// Also throws std::invalid_argument if depth or map_ids has another type, if a mask's pixels are
-  /// not CV_8UC1 of its box's size, if a non-empty box is not inside the image (empty boxes are skipped), or if next_id is 0.
-  /// next_id = kNotMapped means "ids exhausted": frames that need no new id still work, the
-  /// first one that needs one throws std::overflow_error (K is then unspecified, next_id stays
-  /// kNotMapped). Mask::area and Mask::score are not read (the pixels are counted). K must not
-  /// share data with depth or map_ids.
-  TrackStats track(const MaskSet& masks, const cv::Mat& depth, const cv::Mat& map_ids, std::uint32_t& next_id,
+  /// not CV_8UC1 of its box's size, or if a non-empty box is not inside the image (empty boxes are skipped).
+  /// An exhausted allocator: frames that need no new id still work, the first one that needs one throws
+  /// std::overflow_error (K is then unspecified). Mask::area and Mask::score are not read (the pixels are
+  /// counted). K must not share data with depth or map_ids.
+  TrackStats track(const MaskSet& masks, const cv::Mat& depth, const cv::Mat& map_ids, SegmentIdAllocator& ids,
                    cv::Mat& K);
 
   const TrackerConfig& config() const { return cfg_; }

@@ -182,7 +182,7 @@ RefResult expectSameAsReference(const TrackerConfig& cfg, SegmentTracker& tracke
                                 const cv::Mat& depth, const cv::Mat& ids, std::uint32_t next_id,
                                 const std::string& label) {
   RefResult ref = referenceTrack(cfg, ms, depth, ids, next_id);
-  std::uint32_t fast_next = next_id;
+  SegmentIdAllocator fast_next(next_id);
   cv::Mat K;
   TrackStats st;
   bool overflow = false;
@@ -192,7 +192,7 @@ RefResult expectSameAsReference(const TrackerConfig& cfg, SegmentTracker& tracke
     overflow = true;
   }
   EXPECT_EQ(overflow, ref.overflow) << label;
-  EXPECT_EQ(fast_next, ref.next_id) << label;
+  EXPECT_EQ(fast_next.peek(), ref.next_id) << label;
   if (overflow || ref.overflow) return ref;
   EXPECT_EQ(K.type(), CV_32SC1) << label;
   EXPECT_EQ(K.size(), cv::Size(ms.width, ms.height)) << label;
@@ -405,14 +405,14 @@ TEST(SegmentTrackerTest, FinerMapSegmentKeepsItsIdInsideALargerMask) {
   paintId(s.ids, cv::Rect(30, 10, 10, 10), 8);          // 100 px, only half inside: not finer
   s.masks.masks.push_back(rectMask({5, 5, 30, 30}));    // 900 px
   SegmentTracker tracker;
-  std::uint32_t next = 50;
+  SegmentIdAllocator next(50);
   cv::Mat K;
   const TrackStats st = tracker.track(s.masks, s.depth, s.ids, next, K);
   EXPECT_EQ(valuesIn(K, {10, 10, 10, 10}), std::set<std::uint32_t>{7});
   // The rest (IoU with 7 = 100 / 900 < 0.25) takes one new id, the half of 8 inside included.
   EXPECT_EQ(valuesIn(K, {30, 10, 5, 10}), std::set<std::uint32_t>{50});
   EXPECT_EQ(valuesIn(K, {5, 5, 30, 5}), std::set<std::uint32_t>{50});
-  EXPECT_EQ(next, 51u);
+  EXPECT_EQ(next.peek(), 51u);
   EXPECT_EQ(st.finer_kept, 1);
   EXPECT_EQ(st.new_ids, 1);
   EXPECT_EQ(st.masks_matched, 0);
@@ -439,7 +439,7 @@ TEST(SegmentTrackerTest, MatchingMaskTakesTheMapIdAndANewMaskANewId) {
   s.masks.masks.push_back(rectMask({35, 40, 10, 10})); // 3: kNoId only
   s.masks.masks.push_back(rectMask({10, 65, 10, 10})); // 4: kNotMapped only
   SegmentTracker tracker;
-  std::uint32_t next = 1000;
+  SegmentIdAllocator next(1000);
   cv::Mat K;
   const TrackStats st = tracker.track(s.masks, s.depth, s.ids, next, K);
   // The sliver of mask 0 joins 42 (finer rule for the 900 px, best IoU 900/960 for the rest).
@@ -450,7 +450,7 @@ TEST(SegmentTrackerTest, MatchingMaskTakesTheMapIdAndANewMaskANewId) {
   EXPECT_EQ(valuesIn(K, {35, 40, 10, 10}), std::set<std::uint32_t>{1000});
   EXPECT_EQ(valuesIn(K, {10, 65, 10, 10}), std::set<std::uint32_t>{1001});
   EXPECT_EQ(valuesIn(K, {70, 20, 20, 20}), std::set<std::uint32_t>{1002});
-  EXPECT_EQ(next, 1003u);
+  EXPECT_EQ(next.peek(), 1003u);
   EXPECT_EQ(st.masks_matched, 2);
   EXPECT_EQ(st.new_ids, 3);
   EXPECT_EQ(st.finer_kept, 1);
@@ -474,14 +474,14 @@ TEST(SegmentTrackerTest, IouTiesGoToTheSmallerSegmentThenTheSmallerId) {
   s.masks.masks.push_back(rectMask({0, 0, 10, 10}));
   s.masks.masks.push_back(rectMask({60, 0, 10, 10}));
   SegmentTracker tracker;
-  std::uint32_t next = 100;
+  SegmentIdAllocator next(100);
   cv::Mat K;
   const TrackStats st = tracker.track(s.masks, s.depth, s.ids, next, K);
   EXPECT_EQ(valuesIn(K, {0, 0, 10, 10}), std::set<std::uint32_t>{20});
   EXPECT_EQ(valuesIn(K, {60, 0, 10, 10}), std::set<std::uint32_t>{30});
   EXPECT_EQ(st.masks_matched, 2);
   EXPECT_EQ(st.finer_kept, 0);
-  EXPECT_EQ(next, 100u);
+  EXPECT_EQ(next.peek(), 100u);
 }
 
 TEST(SegmentTrackerTest, SmallerMasksWinOverlaps) {
@@ -491,14 +491,14 @@ TEST(SegmentTrackerTest, SmallerMasksWinOverlaps) {
   s.masks.masks.push_back(rectMask({50, 0, 10, 10}));   // 2: same size as 3, overlapping it
   s.masks.masks.push_back(rectMask({55, 5, 10, 10}));   // 3
   SegmentTracker tracker;
-  std::uint32_t next = 1;
+  SegmentIdAllocator next(1);
   cv::Mat K;
   tracker.track(s.masks, s.depth, s.ids, next, K);
   EXPECT_EQ(valuesIn(K, {10, 10, 10, 10}), std::set<std::uint32_t>{1});  // mask 1
   EXPECT_EQ(valuesIn(K, {50, 0, 10, 10}), std::set<std::uint32_t>{2});   // mask 2: lower index of a tie
   EXPECT_EQ(valuesIn(K, {60, 10, 5, 5}), std::set<std::uint32_t>{3});    // the rest of mask 3
   EXPECT_EQ(valuesIn(K, {0, 0, 40, 10}), std::set<std::uint32_t>{4});    // the rest of mask 0
-  EXPECT_EQ(next, 5u);
+  EXPECT_EQ(next.peek(), 5u);
 }
 
 TEST(SegmentTrackerTest, NoOversegmentationAblationTakesLargestFirst) {
@@ -509,12 +509,12 @@ TEST(SegmentTrackerTest, NoOversegmentationAblationTakesLargestFirst) {
   TrackerConfig cfg;
   cfg.prefer_smallest = false;
   SegmentTracker tracker(cfg);
-  std::uint32_t next = 1;
+  SegmentIdAllocator next(1);
   cv::Mat K;
   const TrackStats st = tracker.track(s.masks, s.depth, s.ids, next, K);
   EXPECT_EQ(valuesIn(K, {0, 0, 40, 40}), std::set<std::uint32_t>{1});  // the large mask, small one included
   EXPECT_EQ(valuesIn(K, {50, 0, 20, 20}), std::set<std::uint32_t>{2});
-  EXPECT_EQ(next, 3u);  // the small mask had nothing left: no id taken
+  EXPECT_EQ(next.peek(), 3u);  // the small mask had nothing left: no id taken
   EXPECT_EQ(st.new_ids, 2);
   EXPECT_EQ(st.masks_kept, 3);
 }
@@ -526,7 +526,7 @@ TEST(SegmentTrackerTest, UncoveredAndInvalidDepthPixelsStayZero) {
   s.depth.at<float>(16, 16) = std::numeric_limits<float>::quiet_NaN();
   s.masks.masks.push_back(rectMask({10, 10, 20, 20}));
   SegmentTracker tracker;
-  std::uint32_t next = 9;
+  SegmentIdAllocator next(9);
   cv::Mat K;
   tracker.track(s.masks, s.depth, s.ids, next, K);
   EXPECT_EQ(valuesIn(K, {12, 12, 3, 3}), std::set<std::uint32_t>{0});
@@ -540,7 +540,7 @@ TEST(SegmentTrackerTest, UncoveredAndInvalidDepthPixelsStayZero) {
   const TrackStats st = tracker.track(s.masks, s.depth, s.ids, next, K);
   EXPECT_EQ(cv::countNonZero(K), 0);
   EXPECT_EQ(st.masks_in, 0);
-  EXPECT_EQ(next, 10u);
+  EXPECT_EQ(next.peek(), 10u);
 }
 
 TEST(SegmentTrackerTest, DropsSmallAndMostlyInvalidMasksAtTheExactThresholds) {
@@ -572,7 +572,7 @@ TEST(SegmentTrackerTest, DropsSmallAndMostlyInvalidMasksAtTheExactThresholds) {
     expected_kept.push_back(e.kept);
   }
   SegmentTracker tracker;
-  std::uint32_t next = 1;
+  SegmentIdAllocator next(1);
   cv::Mat K;
   const TrackStats st = tracker.track(ms, depth, ids, next, K);
   int n_kept = 0;
@@ -593,18 +593,18 @@ TEST(SegmentTrackerTest, NextIdIncrementsAndOverflowThrows) {
   s.masks.masks.push_back(rectMask({40, 0, 20, 20}));
   SegmentTracker tracker;
   cv::Mat K;
-  std::uint32_t next = 77;
+  SegmentIdAllocator next(77);
   TrackStats st = tracker.track(s.masks, s.depth, s.ids, next, K);
-  EXPECT_EQ(next, 80u);
+  EXPECT_EQ(next.peek(), 80u);
   EXPECT_EQ(st.new_ids, 3);
   EXPECT_EQ(at(K, 20, 0), 77u);  // smallest first
   EXPECT_EQ(at(K, 0, 0), 78u);
   EXPECT_EQ(at(K, 40, 0), 79u);
 
   // The last ids: 0xFFFFFFFE is handed out, the next one would be kNotMapped.
-  next = kNotMapped - 1;
+  next = SegmentIdAllocator(kNotMapped - 1);
   EXPECT_THROW(tracker.track(s.masks, s.depth, s.ids, next, K), std::overflow_error);
-  EXPECT_EQ(next, kNotMapped);
+  EXPECT_EQ(next.peek(), kNotMapped);
   // Exhausted, but a frame needing no new id still works.
   paintId(s.ids, cv::Rect(0, 0, 10, 10), 3);
   MaskSet one = s.masks;
@@ -614,8 +614,7 @@ TEST(SegmentTrackerTest, NextIdIncrementsAndOverflowThrows) {
   EXPECT_EQ(st.new_ids, 0);
   EXPECT_THROW(tracker.track(s.masks, s.depth, s.ids, next, K), std::overflow_error);
   // 0 is never an id.
-  next = 0;
-  EXPECT_THROW(tracker.track(s.masks, s.depth, s.ids, next, K), std::invalid_argument);
+  EXPECT_THROW(SegmentIdAllocator{0}, std::invalid_argument);
 }
 
 TEST(SegmentTrackerTest, SizeAndTypeMismatchesThrow) {
@@ -623,7 +622,7 @@ TEST(SegmentTrackerTest, SizeAndTypeMismatchesThrow) {
   s.masks.masks.push_back(rectMask({0, 0, 10, 10}));
   SegmentTracker tracker;
   cv::Mat K;
-  std::uint32_t next = 1;
+  SegmentIdAllocator next(1);
   const cv::Mat small_depth(kH - 1, kW, CV_32FC1, cv::Scalar(1.f));
   const cv::Mat small_ids = idImage(kW + 1, kH, kNoId);
   EXPECT_THROW(tracker.track(s.masks, small_depth, s.ids, next, K), std::invalid_argument);
@@ -643,7 +642,7 @@ TEST(SegmentTrackerTest, SizeAndTypeMismatchesThrow) {
   bad = s.masks;
   bad.width = kW / 2;  // the mask set's size differs from the images'
   EXPECT_THROW(tracker.track(bad, s.depth, s.ids, next, K), std::invalid_argument);
-  EXPECT_EQ(next, 1u);
+  EXPECT_EQ(next.peek(), 1u);
 
   TrackerConfig cfg;
   cfg.iou_threshold = -0.1;
@@ -740,7 +739,7 @@ TEST(SegmentTrackerTest, TimingOnARealisticFrame) {
   std::vector<double> ms_per_frame;
   TrackStats st;
   for (int rep = 0; rep < 200; ++rep) {
-    std::uint32_t next = 1000;
+    SegmentIdAllocator next(1000);
     const auto t0 = std::chrono::steady_clock::now();
     st = tracker.track(ms, depth, ids, next, K);
     const auto t1 = std::chrono::steady_clock::now();

@@ -140,6 +140,48 @@ std::size_t writeGtPoints(const Scene& scene, double per_m2, std::uint64_t seed,
   return count;
 }
 
+json sceneTablesJson(const Scene& scene) {
+  json j;
+  json classes = json::array();
+  for (std::size_t c = 0; c < scene.class_names.size(); ++c) classes.push_back({{"id", c}, {"name", scene.class_names[c]}});
+  j["classes"] = classes;
+  json parts = json::array();
+  for (const auto& p : scene.parts) parts.push_back({{"id", p.id}, {"class", p.class_name}, {"name", p.name}});
+  j["parts"] = parts;
+  json rooms = json::array();
+  for (std::size_t r = 1; r < scene.rooms.size(); ++r) {
+    const auto& room = scene.rooms[r];
+    rooms.push_back({{"id", room.id}, {"type", room.type}, {"name", room.name}, {"bbox", boxJson(room.box)}});
+  }
+  j["rooms"] = rooms;
+  json insts = json::array();
+  for (std::size_t i = 1; i < scene.instances.size(); ++i) {
+    const auto& in = scene.instances[i];
+    insts.push_back({{"id", in.id},
+                     {"class", scene.class_names[in.class_id]},
+                     {"class_id", in.class_id},
+                     {"room", in.room_id},
+                     {"parts", in.part_ids},
+                     {"bbox", boxJson(in.box)}});
+  }
+  j["instances"] = insts;
+  return j;
+}
+
+void summariseScene(const Scene& scene, SimSummary& sum) {
+  sum.scene_name = scene.name;
+  sum.rooms_list.clear();
+  sum.classes_list.clear();
+  for (std::size_t r = 1; r < scene.rooms.size(); ++r)
+    sum.rooms_list.push_back(scene.rooms[r].name + " (" + scene.rooms[r].type + ")");
+  std::map<std::uint16_t, int> class_count;
+  for (std::size_t i = 1; i < scene.instances.size(); ++i) ++class_count[scene.instances[i].class_id];
+  sum.rooms = scene.rooms.size() - 1;
+  sum.instances = scene.instances.size() - 1;
+  sum.classes_present = class_count.size();
+  for (const auto& [c, n] : class_count) sum.classes_list.push_back(fmt::format("{} x{}", scene.class_names[c], n));
+}
+
 SimSummary writeSyntheticDataset(const SimConfig& cfg, const fs::path& out, bool progress) {
   const auto t_start = std::chrono::steady_clock::now();
   if (cfg.fps <= 0) throw std::invalid_argument("sim.fps must be positive");
@@ -220,7 +262,6 @@ SimSummary writeSyntheticDataset(const SimConfig& cfg, const fs::path& out, bool
   writeFileAtomic(out / "cam_params.json", cam_params.dump(2) + "\n");
 
   // scene.json: the ground-truth tables.
-  std::map<std::uint16_t, int> class_count;
   json j;
   j["generator"] = "fa sim";
   j["name"] = scene.name;
@@ -242,49 +283,21 @@ SimSummary writeSyntheticDataset(const SimConfig& cfg, const fs::path& out, bool
               {"gyr_noise_density", cfg.gyr_noise},
               {"acc_bias_walk", cfg.acc_bias_walk},
               {"gyr_bias_walk", cfg.gyr_bias_walk}};
-  json classes = json::array();
-  for (std::size_t c = 0; c < scene.class_names.size(); ++c) classes.push_back({{"id", c}, {"name", scene.class_names[c]}});
-  j["classes"] = classes;
-  json parts = json::array();
-  for (const auto& p : scene.parts) parts.push_back({{"id", p.id}, {"class", p.class_name}, {"name", p.name}});
-  j["parts"] = parts;
-  json rooms = json::array();
-  SimSummary sum;
-  for (std::size_t r = 1; r < scene.rooms.size(); ++r) {
-    const auto& room = scene.rooms[r];
-    rooms.push_back({{"id", room.id}, {"type", room.type}, {"name", room.name}, {"bbox", boxJson(room.box)}});
-    sum.rooms_list.push_back(room.name + " (" + room.type + ")");
-  }
-  j["rooms"] = rooms;
-  json insts = json::array();
-  for (std::size_t i = 1; i < scene.instances.size(); ++i) {
-    const auto& in = scene.instances[i];
-    insts.push_back({{"id", in.id},
-                     {"class", scene.class_names[in.class_id]},
-                     {"class_id", in.class_id},
-                     {"room", in.room_id},
-                     {"parts", in.part_ids},
-                     {"bbox", boxJson(in.box)}});
-    ++class_count[in.class_id];
-  }
-  j["instances"] = insts;
+  j.update(sceneTablesJson(scene));  // classes, parts, rooms, instances
   writeFileAtomic(out / "scene.json", j.dump(1) + "\n");
 
+  SimSummary sum;
+  summariseScene(scene, sum);
   sum.triangles = writeSceneMesh(scene, out / "mesh.ply");
   sum.gt_points = writeGtPoints(scene, cfg.gt_points_per_m2, cfg.seed, out / "gt_points.ply");
   sum.out = out;
-  sum.scene_name = scene.name;
   sum.frames = n_frames;
-  sum.rooms = scene.rooms.size() - 1;
-  sum.instances = scene.instances.size() - 1;
-  sum.classes_present = class_count.size();
   sum.imu_samples = imu.size();
   sum.duration_s = t_end;
   sum.path_length_m = traj.length();
   sum.loop_period_s = traj.period();
   sum.render_ms_per_frame = n_frames ? 1000 * render_s / n_frames : 0;
   sum.camera = cam;
-  for (const auto& [c, n] : class_count) sum.classes_list.push_back(fmt::format("{} x{}", scene.class_names[c], n));
   sum.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return sum;
 }

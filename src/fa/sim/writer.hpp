@@ -9,6 +9,8 @@
 #include <filesystem>
 #include <string>
 
+#include <nlohmann/json_fwd.hpp>
+
 #include "fa/core/camera.hpp"
 #include "fa/sim/scene.hpp"
 #include "fa/sim/sim_config.hpp"
@@ -33,6 +35,15 @@ PinholeCamera simCamera(const SimConfig& cfg);
 /// Generates the world for cfg and writes the whole dataset to `out` (created if needed;
 /// existing files are replaced atomically). Shows progress on stderr when `progress`.
 SimSummary writeSyntheticDataset(const SimConfig& cfg, const std::filesystem::path& out, bool progress = true);
+
+/// scene.json's label tables, as the readers parse them: "classes" (id, name), "parts" (id,
+/// class, name), "rooms" (id, type, name, bbox), "instances" (id, class, class_id, room,
+/// parts, bbox).
+nlohmann::json sceneTablesJson(const Scene& scene);
+
+/// Fills the summary's scene description: scene_name, rooms, instances, classes_present,
+/// rooms_list, classes_list.
+void summariseScene(const Scene& scene, SimSummary& sum);
 
 /// Writes the ground-truth mesh (binary PLY: vertex x y z r g b; face with instance,
 /// class, part, room) and returns the number of faces written.

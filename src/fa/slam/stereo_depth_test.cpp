@@ -24,7 +24,9 @@ TEST(StereoDepth, MatchesTheRenderedDepth) {
   StereoDepth stereo(StereoDepthConfig{}, ds.camera(), ds.stereoBaseline());
   const RgbdFrame f = ds.load(1);
   cv::Mat depth;
-  stereo.compute(f.colour, ds.loadRight(1), depth);
+  cv::Mat right;
+  ds.loadRight(1, right);
+  stereo.compute(f.colour, right, depth);
   ASSERT_EQ(depth.type(), CV_32FC1);
   std::vector<double> rel;
   std::size_t both = 0, truth = 0;

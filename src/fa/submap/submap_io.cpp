@@ -100,7 +100,7 @@ void SubmapManager::save(const std::filesystem::path& dir) const {
   SubmapConfig cfg = cfg_;
   cfg.visit([&](const char* name, const auto& value, const char*, const char*) { c[name] = value; });
   j["config"] = c;
-  j["next_segment_id"] = next_segment_id_;
+  j["next_segment_id"] = maxSegmentId() + 1;  // what a mapper's id allocator continues from
   j["feature_dim"] = feature_dim_;
   j["submaps"] = nlohmann::json::array();
   std::vector<std::string> written;
@@ -191,7 +191,7 @@ SubmapManager SubmapManager::load(const std::filesystem::path& dir) {
     s.start_overlap = field<double>(e, "start_overlap", std::numeric_limits<double>::quiet_NaN(), index, fmt::format("submap {}: ", i));
     ++i;
   }
-  out->next_segment_id_ = std::max(out->next_segment_id_, field<std::uint32_t>(j, "next_segment_id", 1, index));
+  field<std::uint32_t>(j, "next_segment_id", 1, index);  // checked; the tables' ids decide (maxSegmentId)
   return std::move(*out);
 }
 

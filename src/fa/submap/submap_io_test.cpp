@@ -44,7 +44,7 @@ TEST(SubmapSegments, EachSubmapKeepsItsOwnTableAndIdsAreShared) {
   EXPECT_EQ(m.submap(0).segments.segments()[0].first_frame, 0);
   EXPECT_EQ(m.submap(1).segments.segments()[0].first_frame, 2);
   // Ids come from one counter above every id in any table.
-  EXPECT_GT(m.nextSegmentId(), s.box_id);
+  EXPECT_GE(m.maxSegmentId(), s.box_id);
   EXPECT_EQ(m.segmentCount(), m.submap(0).segments.size() + m.submap(1).segments.size());
 }
 
@@ -91,7 +91,7 @@ TEST(SubmapFiles, SaveLoadKeepsSubmapsPosesMapsAndTables) {
   ASSERT_TRUE(std::filesystem::exists(dir / "submaps.json"));
   const SubmapManager l = SubmapManager::load(dir);
   ASSERT_EQ(l.size(), 2u);
-  EXPECT_EQ(l.nextSegmentId(), m.nextSegmentId());
+  EXPECT_EQ(l.maxSegmentId(), m.maxSegmentId());
   EXPECT_EQ(l.featureDim(), 2);
   EXPECT_EQ(l.config().max_keyframes, 0);
   for (std::size_t i = 0; i < 2; ++i) {

@@ -10,6 +10,8 @@
 
 #include <fmt/format.h>
 
+#include "fa/core/voxel_key.hpp"
+
 namespace fa::submap {
 
 void SubmapConfig::validate() const {
@@ -85,7 +87,7 @@ const Submap* SubmapManager::findByKeyframe(std::uint64_t keyframe_id) const {
 }
 
 Submap& SubmapManager::startSubmap(std::uint64_t keyframe_id, const Transform& T_WK, StartReason reason, double overlap) {
-  auto s = std::make_unique<Submap>(map_cfg_, feature_dim_, fusion_);
+  auto s = std::make_shared<Submap>(map_cfg_, feature_dim_, fusion_);
   s->id = submaps_.size();
   s->keyframe_id = keyframe_id;
   s->T_WK = T_WK;
@@ -95,8 +97,24 @@ Submap& SubmapManager::startSubmap(std::uint64_t keyframe_id, const Transform& T
   by_keyframe_.emplace(keyframe_id, submaps_.size());
   submaps_.push_back(std::move(s));
   bounds_.emplace_back();
+  changed_blocks_.emplace_back();
+  changed_voxels_.emplace_back();
   last_keyframe_id_ = keyframe_id;
   return *submaps_.back();
+}
+
+Submap& SubmapManager::mutableSubmap(std::size_t submap_id, const char* who) {
+  if (submap_id >= submaps_.size())
+    throw std::out_of_range(fmt::format("{}: no submap {} (there are {})", who, submap_id, submaps_.size()));
+  return *submaps_[submap_id];
+}
+
+void SubmapManager::noteIntegration(std::size_t i, const map::OccupancyMap& map) {
+  ++submaps_[i]->content_version;
+  if (!track_changes_) return;
+  auto& set = changed_blocks_[i];
+  for (const Eigen::Vector3i& b : map.lastChangedBlocks()) set.insert(packVoxelKey(b));
+  changed_voxels_[i].extend(map.lastChangedVoxels());
 }
 
 const Submap& SubmapManager::addSubmap(std::uint64_t keyframe_id, const Transform& T_WK, map::OccupancyMap&& map,
@@ -114,7 +132,6 @@ const Submap& SubmapManager::addSubmap(std::uint64_t keyframe_id, const Transfor
                           std::numeric_limits<double>::quiet_NaN());
   s.map = std::move(map);
   s.segments = std::move(segments);
-  for (const auto& info : s.segments.segments()) next_segment_id_ = std::max(next_segment_id_, info.id + 1);
   return s;
 }
 
@@ -201,8 +218,18 @@ void SubmapManager::integrateSelected(const SubmapInput& in, FrameResult& r) {
   r.stats = act.map.integrate(mi);
   ++act.frames;
   if (r.stats.blocks_allocated > 0) bounds_.back().dirty = true;
+  noteIntegration(act.id, act.map);
   r.submap_id = act.id;
   r.anchor_id = act.keyframe_id;
+}
+
+map::IntegrationStats SubmapManager::integrateInto(std::size_t submap_id, const map::IntegrationInput& in) {
+  Submap& s = mutableSubmap(submap_id, "SubmapManager::integrateInto");
+  const auto stats = s.map.integrate(in);
+  ++s.frames;
+  if (stats.blocks_allocated > 0) bounds_[submap_id].dirty = true;
+  noteIntegration(submap_id, s.map);
+  return stats;
 }
 
 FrameResult SubmapManager::integrate(const SubmapInput& in) {
@@ -222,25 +249,89 @@ void SubmapManager::lookupSegments(const cv::Mat& depth, const PinholeCamera& ca
   act.map.lookupSegments(depth, cam, act.T_KW * T_WC, ids);
 }
 
+void SubmapManager::lookupSegmentsIn(std::size_t submap_id, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC,
+                                     cv::Mat& ids) const {
+  checkDepth(&depth, cam, "SubmapManager::lookupSegmentsIn");
+  if (submap_id >= submaps_.size())
+    throw std::out_of_range(fmt::format("SubmapManager::lookupSegmentsIn: no submap {}", submap_id));
+  submaps_[submap_id]->map.lookupSegments(depth, cam, T_KC, ids);
+}
+
 features::FusionStats SubmapManager::fuseSegments(const cv::Mat& ids, const features::PatchFeatures& F, int frame) {
   if (submaps_.empty()) throw std::logic_error("SubmapManager::fuseSegments before the first submap");
-  auto& table = submaps_.back()->segments;
-  const auto stats = table.fuse(ids, F, frame);
-  next_segment_id_ = std::max(next_segment_id_, table.nextId());  // an id fused here is taken in every submap
-  return stats;
+  return fuseSegmentsInto(submaps_.size() - 1, ids, F, frame);
+}
+
+features::FusionStats SubmapManager::fuseSegmentsInto(std::size_t submap_id, const cv::Mat& ids, const features::PatchFeatures& F,
+                                                      int frame) {
+  Submap& s = mutableSubmap(submap_id, "SubmapManager::fuseSegmentsInto");
+  ++s.content_version;
+  return s.segments.fuse(ids, F, frame);
 }
 
 void SubmapManager::updateSegmentGeometry(bool all) {
-  for (std::size_t i = all ? 0 : (submaps_.empty() ? 0 : submaps_.size() - 1); i < submaps_.size(); ++i)
-    submaps_[i]->segments.updateGeometry(submaps_[i]->map);
+  for (std::size_t i = all ? 0 : (submaps_.empty() ? 0 : submaps_.size() - 1); i < submaps_.size(); ++i) updateSegmentGeometryOf(i);
+}
+
+void SubmapManager::updateSegmentGeometryOf(std::size_t submap_id) {
+  Submap& s = mutableSubmap(submap_id, "SubmapManager::updateSegmentGeometryOf");
+  s.segments.updateGeometry(s.map);
+  ++s.content_version;
 }
 
 void SubmapManager::insertMapSegments() {
-  for (auto& s : submaps_)
+  for (auto& s : submaps_) {
     s->map.forEachOccupiedCell([&](const Vec3&, double, const map::VoxelData& d) {
       if (d.segment != map::kNoId && d.segment != map::kNotMapped) s->segments.insert(d.segment, 0);
     });
-  for (const auto& s : submaps_) next_segment_id_ = std::max(next_segment_id_, s->segments.nextId());
+    ++s->content_version;
+  }
+}
+
+SegmentId SubmapManager::maxSegmentId() const {
+  SegmentId m = kNoSegment;
+  for (const auto& s : submaps_)
+    for (const auto& info : s->segments.segments()) m = std::max(m, info.id);
+  return m;
+}
+
+std::shared_ptr<const SubmapManager> SubmapManager::snapshot(const SubmapManager* previous, SubmapChanges& changes) {
+  changes = SubmapChanges{};
+  auto snap = std::make_shared<SubmapManager>(cfg_, map_cfg_, feature_dim_, fusion_);
+  snap->by_keyframe_ = by_keyframe_;
+  snap->last_keyframe_id_ = last_keyframe_id_;
+  snap->submaps_.reserve(submaps_.size());
+  for (std::size_t i = 0; i < submaps_.size(); ++i) {
+    const Submap& live = *submaps_[i];
+    const Submap* before = previous && i < previous->submaps_.size() ? previous->submaps_[i].get() : nullptr;
+    const bool same_content = before && before->content_version == live.content_version;
+    const bool same_pose = before && before->pose_version == live.pose_version;
+    if (!before) changes.added.push_back(i);
+    if (!same_content) changes.changed.push_back(i);
+    if (before && !same_pose) changes.moved.push_back(i);
+    if (same_content && same_pose) {
+      snap->submaps_.push_back(previous->submaps_[i]);  // unchanged: shared
+    } else if (same_content) {
+      auto moved = std::make_shared<Submap>(*before);  // the previous copy's content (its map shared), the new pose
+      moved->T_WK = live.T_WK, moved->T_KW = live.T_KW, moved->pose_version = live.pose_version;
+      snap->submaps_.push_back(std::move(moved));
+    } else {
+      snap->submaps_.push_back(std::make_shared<Submap>(live));  // the map shared copy-on-write, the table copied
+    }
+    if (!same_content && track_changes_) {
+      auto& keys = changed_blocks_[i];
+      auto& out = changes.blocks[i];
+      out.reserve(keys.size());
+      for (const std::uint64_t k : keys) out.push_back(unpackVoxelKey(k));
+      keys.clear();
+      changes.voxels[i] = changed_voxels_[i];
+      changed_voxels_[i].setEmpty();
+    }
+  }
+  // Culling boxes computed now: a snapshot's const queries never write.
+  snap->bounds_.resize(snap->submaps_.size());
+  for (std::size_t i = 0; i < snap->submaps_.size(); ++i) snap->computeBounds(i);
+  return snap;
 }
 
 std::size_t SubmapManager::blockCount() const { return sumOver([](const Submap& s) { return s.map.blockCount(); }); }
@@ -256,6 +347,7 @@ std::size_t SubmapManager::updateKeyframePoses(const std::map<std::uint64_t, Tra
   auto apply = [&](Submap& s, const Transform& pose) {
     s.T_WK = pose;
     s.T_KW = pose.inverse();
+    ++s.pose_version;
     ++moved;
   };
   if (T_WK.size() <= submaps_.size()) {
@@ -278,11 +370,28 @@ map::Occupancy SubmapManager::state(const Vec3& point_W, int scale) const {
   return free ? map::Occupancy::Free : map::Occupancy::Unknown;
 }
 
+// Culling box: the submap's allocated blocks (the ray cast hits occupied cells only, and
+// they live in blocks), padded by one block edge for the zero crossing interpolated just in
+// front of the hit cell.
+void SubmapManager::computeBounds(std::size_t i) const {
+  const double block_edge = map::kBlockSize * map_cfg_.voxel_size, pad = block_edge;
+  Bounds& b = bounds_[i];
+  b.box_K.setEmpty();
+  const int half = map_cfg_.map_size / 2;
+  submaps_[i]->map.forEachBlock([&](const map::BlockView& view) {
+    const Vec3 lo_K = (view.coord * map::kBlockSize - Eigen::Vector3i::Constant(half)).cast<double>() * map_cfg_.voxel_size;
+    b.box_K.extend(lo_K);
+    b.box_K.extend(lo_K + Vec3::Constant(block_edge));
+  });
+  if (!b.box_K.isEmpty()) {
+    b.box_K.min() -= Vec3::Constant(pad);
+    b.box_K.max() += Vec3::Constant(pad);
+  }
+  b.dirty = false;
+}
+
 void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map::RenderOutput& out) const {
   const double near = map_cfg_.near_plane, far = map_cfg_.far_plane;
-  // Culling box: the submap's allocated blocks (the ray cast hits occupied cells only, and
-  // they live in blocks), padded by one block edge for the zero crossing interpolated just in
-  // front of the hit cell.
   const double block_edge = map::kBlockSize * map_cfg_.voxel_size, pad = block_edge;
   const float tol = float(4 * map_cfg_.voxel_size);  // a scale-2 cell: surfaces this close are the same surface
   bool first = true;
@@ -290,23 +399,8 @@ void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map:
     const Submap& s = *submaps_[i];
     const Transform T_KC = s.T_KW * T_WC;
     if (submaps_.size() > 1) {
-      Bounds& b = bounds_[i];
-      if (b.dirty) {
-        b.box_K.setEmpty();
-        const int half = map_cfg_.map_size / 2;
-        s.map.forEachBlock([&](const map::BlockView& view) {
-          const Vec3 lo_K = (view.coord * map::kBlockSize - Eigen::Vector3i::Constant(half)).cast<double>() *
-                            map_cfg_.voxel_size;
-          b.box_K.extend(lo_K);
-          b.box_K.extend(lo_K + Vec3::Constant(block_edge));
-        });
-        if (!b.box_K.isEmpty()) {
-          b.box_K.min() -= Vec3::Constant(pad);
-          b.box_K.max() += Vec3::Constant(pad);
-        }
-        b.dirty = false;
-      }
-      if (!mayBeVisible(b.box_K, T_KC.inverse(), cam, near - pad, far + pad)) continue;
+      if (bounds_[i].dirty) computeBounds(i);
+      if (!mayBeVisible(bounds_[i].box_K, T_KC.inverse(), cam, near - pad, far + pad)) continue;
     }
     if (first) {
       s.map.render(cam, T_KC, out);

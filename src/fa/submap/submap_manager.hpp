@@ -18,10 +18,10 @@
 // Queries (state, render, mesh) combine every submap at its current pose, in W.
 //
 // Segments: every submap has its own segment table (fa::features::SegmentTable, centroids and
-// boxes in K). Tracked ids come from one counter shared by all submaps (nextSegmentId), so a
+// boxes in K). Tracked ids come from the mapper's one allocator (fa::SegmentIdAllocator), so a
 // tracked id names one segment of one submap (ids given from outside, e.g. a dataset's
 // instance ids, may repeat across submaps: a segment is (submap, id)); tracking runs against
-// the active submap only (a new submap's
+// the submap the frame goes into (a new submap's
 // lookup is all "not mapped", so its segments are new: reference-notes.md, "The released
 // FindAnything code"). The same object seen from two submaps is two segments; queries merge
 // them in 3-D (fa/query/query.hpp, searchSubmaps).
@@ -33,10 +33,17 @@
 // (atomically), then removes the older generation's files: an interrupted save leaves the
 // previous set whole.
 //
-// Thread safety: integrate(), select(), integrateSelected(), fuseSegments(),
+// Thread safety: integrate(), select(), integrateSelected(), integrateInto(), fuseSegments(),
 // updateSegmentGeometry(), insertMapSegments(), addSubmap() and updateKeyframePoses() are
-// exclusive (no other call meanwhile). The other const queries may run concurrently with each other, except render(),
-// which reuses member scratch images and therefore must not run concurrently with itself.
+// exclusive (no other call meanwhile). The other const queries may run concurrently with each
+// other, except render(), which reuses member scratch images and therefore must not run
+// concurrently with itself.
+//
+// Snapshots (snapshot()): an immutable copy for reader threads. Submaps whose content and
+// pose did not change since the previous snapshot are shared with it; a changed one is copied
+// (its occupancy map copy-on-write: the writer pays the copy at its next integration, see
+// fa/map/occupancy_map.hpp). The writer keeps integrating while readers query, mesh or render
+// a snapshot; a snapshot never changes.
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -49,8 +56,11 @@
 
 #include <Eigen/Geometry>
 #include <opencv2/core.hpp>
+#include <tsl/robin_set.h>
 
 #include "fa/core/camera.hpp"
+#include "fa/core/segment_id.hpp"
+#include "fa/core/voxel_key.hpp"
 #include "fa/core/transform.hpp"
 #include "fa/map/map_config.hpp"
 #include "fa/map/mesher.hpp"
@@ -107,9 +117,25 @@ struct Submap {
   /// Overlap with the previously active submap of the frame that started this one (NaN for the
   /// first submap).
   double start_overlap = std::numeric_limits<double>::quiet_NaN();
+  /// Bumped by every change of the map or the segment table (content) and of T_WK (pose):
+  /// what snapshots compare to share unchanged submaps.
+  std::uint64_t content_version = 0, pose_version = 0;
 
   Submap(const map::MapConfig& cfg, int feature_dim, const features::FusionConfig& fusion)
       : map(cfg), segments(feature_dim, fusion) {}
+};
+
+/// What changed between two snapshots (SubmapManager::snapshot), by submap id.
+struct SubmapChanges {
+  std::vector<std::size_t> added;    ///< submaps that did not exist in the previous snapshot
+  std::vector<std::size_t> changed;  ///< map or segments changed (added ones included)
+  std::vector<std::size_t> moved;    ///< T_WK changed (a SLAM optimisation moved the anchor)
+  /// Per changed submap, the blocks integrations changed (block coordinates, each once, in no
+  /// particular order), and the voxel box of every octree node they touched (coarse free space
+  /// included; map grid indices, empty when nothing was integrated).
+  std::map<std::size_t, std::vector<Eigen::Vector3i>> blocks;
+  std::map<std::size_t, Eigen::AlignedBox3i> voxels;
+  bool empty() const { return added.empty() && changed.empty() && moved.empty(); }
 };
 
 /// What integrate() did with a frame.
@@ -138,6 +164,14 @@ class SubmapManager {
   SubmapManager(const SubmapManager&) = delete;
   SubmapManager& operator=(const SubmapManager&) = delete;
 
+  /// An immutable copy for readers (see the top of this file): submaps unchanged since
+  /// `previous` (the last snapshot, or nullptr) are shared with it. `changes` receives what
+  /// changed since `previous` (blocks only while trackChanges() is on). Writer thread only.
+  std::shared_ptr<const SubmapManager> snapshot(const SubmapManager* previous, SubmapChanges& changes);
+  /// Keep the blocks every integration changes, per submap, until the next snapshot() (off by
+  /// default: a batch run takes no snapshot and keeps nothing).
+  void trackChanges(bool on) { track_changes_ = on; }
+
   const SubmapConfig& config() const { return cfg_; }
   const map::MapConfig& mapConfig() const { return map_cfg_; }
 
@@ -156,22 +190,34 @@ class SubmapManager {
   /// The second half: integrates the frame selected by select() (with its result) into the
   /// active submap, with T_KC = T_WK^-1 T_WC.
   void integrateSelected(const SubmapInput& in, FrameResult& r);
+  /// Integrates a frame into submap `submap_id`, active or not, with the pose in.T_KC relative
+  /// to that submap's anchor: a frame whose segments came back late goes into the submap it
+  /// was selected for, at its pose relative to that keyframe, whatever moved since. Throws
+  /// std::out_of_range for an unknown submap, std::invalid_argument for a bad frame.
+  map::IntegrationStats integrateInto(std::size_t submap_id, const map::IntegrationInput& in);
 
   // ---- segments of the active submap ------------------------------------------------
-  /// The first unused segment id of all submaps (ids start at 1); tracking increments it, and
-  /// fusing or inserting an id at or above it moves it past that id.
-  std::uint32_t& nextSegmentId() { return next_segment_id_; }
-  std::uint32_t nextSegmentId() const { return next_segment_id_; }
+  /// The largest segment id in any submap's table (0 when none): a mapper continuing this map
+  /// allocates from one past it.
+  SegmentId maxSegmentId() const;
   /// Per pixel, the segment id of the active submap at the measured point
   /// (fa::map::OccupancyMap::lookupSegments with T_KC = T_WK^-1 T_WC); all "not mapped"
   /// before the first submap.
   void lookupSegments(const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC, cv::Mat& ids) const;
+  /// The same in submap `submap_id` with the pose T_KC relative to its anchor.
+  void lookupSegmentsIn(std::size_t submap_id, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_KC,
+                        cv::Mat& ids) const;
   /// Equation (1) into the active submap's segment table (SegmentTable::fuse). Throws
   /// std::logic_error before the first submap.
   features::FusionStats fuseSegments(const cv::Mat& ids, const features::PatchFeatures& F, int frame);
+  /// The same into submap `submap_id`'s table (std::out_of_range for an unknown one).
+  features::FusionStats fuseSegmentsInto(std::size_t submap_id, const cv::Mat& ids, const features::PatchFeatures& F,
+                                         int frame);
   /// Refreshes voxel counts, centroids and boxes of the active submap's segments from its
   /// map (all submaps' with all = true).
   void updateSegmentGeometry(bool all = false);
+  /// The same for one submap.
+  void updateSegmentGeometryOf(std::size_t submap_id);
   /// Adds every id held by an occupied cell of each submap to that submap's table (the
   /// dataset's instance ids used as segments: a table of ids without features).
   void insertMapSegments();
@@ -246,6 +292,9 @@ class SubmapManager {
 
  private:
   Submap& startSubmap(std::uint64_t keyframe_id, const Transform& T_WK, StartReason reason, double overlap);
+  Submap& mutableSubmap(std::size_t submap_id, const char* who);
+  void noteIntegration(std::size_t submap_id, const map::OccupancyMap& map);
+  void computeBounds(std::size_t i) const;
   double overlapWith(const Submap& s, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const;
   template <class F>
   std::size_t sumOver(F&& f) const {
@@ -258,8 +307,13 @@ class SubmapManager {
   map::MapConfig map_cfg_;
   int feature_dim_ = 0;
   features::FusionConfig fusion_;
-  std::uint32_t next_segment_id_ = 1;
-  std::vector<std::unique_ptr<Submap>> submaps_;               // creation order; the last is active
+  // Creation order; the last is active. Shared pointers: a snapshot shares the submaps that
+  // did not change since the one before it (never the writer's own, see snapshot()).
+  std::vector<std::shared_ptr<Submap>> submaps_;
+  bool track_changes_ = false;
+  // Per submap, while tracking: block keys changed since the last snapshot, and the voxel box.
+  std::vector<tsl::robin_set<std::uint64_t, VoxelKeyHash>> changed_blocks_;
+  std::vector<Eigen::AlignedBox3i> changed_voxels_;
   std::unordered_map<std::uint64_t, std::size_t> by_keyframe_;  // anchor keyframe id -> index
   std::uint64_t last_keyframe_id_ = 0;                         // latest keyframe seen by the active submap
   // Render culling: per submap the box of its allocated blocks in K, recomputed lazily after

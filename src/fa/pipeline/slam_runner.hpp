@@ -1,11 +1,13 @@
 #pragma once
-// The SLAM run over a dataset's frames, shared by `fa slam`, `fa map --poses slam|slam-final`
-// and `fa bench submaps`: picks the SLAM's depth input (the dataset's depth images, or depth
-// from the simulator's rectified stereo pair with slam.input=stereo), runs
-// fa::slam::RgbdSlam on each frame (with the dataset's IMU samples up to the frame's time when
-// it has them and imu.enabled), and keeps the per-frame costs the paper's table reports
-// (frontend, backend) with the lost frames and loop closures.
+// The SLAM over a frame source's frames, shared by `fa slam`, `fa map --poses slam|slam-final`,
+// `fa bench submaps` and the live pose source (pose_sources.hpp): picks the SLAM's depth
+// input (the frame's depth, or depth from the frame's rectified stereo pair with
+// slam.input=stereo), runs fa::slam::RgbdSlam on each frame (with the frame's IMU samples when
+// the rig has an IMU and imu.enabled), and keeps the per-frame costs the paper's table reports
+// (frontend, backend) with the lost frames and loop closures. It reads frames only, never a
+// concrete reader.
 #include <cstddef>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
@@ -15,14 +17,9 @@
 #include <opencv2/core.hpp>
 
 #include "fa/core/frame.hpp"
-#include "fa/dataset/dataset.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
 #include "fa/slam/rgbd_slam.hpp"
 #include "fa/slam/stereo_depth.hpp"
-
-namespace fa::dataset {
-class SyntheticDataset;
-}
 
 namespace fa::pipeline {
 
@@ -69,34 +66,36 @@ struct SlamStats {
 /// "loop closure: keyframe A -> B (I inliers of M matches), K keyframes moved".
 std::string loopNote(const slam::SlamResult& r, const slam::LoopClosure& lc);
 
-class DatasetSlam {
+class SlamRunner {
  public:
-  /// Throws fa::InputError when slam.input=stereo and the dataset has no right images, and
-  /// std::invalid_argument for bad settings.
-  DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s);
-  ~DatasetSlam();
+  /// `source` names the input in errors (the dataset folder). Throws fa::InputError when
+  /// slam.input=stereo and the rig has no stereo pair, and std::invalid_argument for bad
+  /// settings.
+  SlamRunner(const PinholeCamera& camera, const SensorRig& rig, const SlamSettings& s, std::filesystem::path source);
+  ~SlamRunner();
 
-  /// Tracks frame `index` of the dataset (its colour and depth in `frame`, loaded by the
-  /// caller; frames in order). With stereo input the right image is read and the SLAM runs
-  /// on the stereo depth. Throws fa::InputError naming the dataset for a frame the SLAM
+  /// Tracks one frame (frames in order): its IMU samples first, then the frame with its
+  /// time. With stereo input (slam.input=stereo) the SLAM runs on depth matched from the
+  /// frame's right image. Throws fa::InputError naming the source for a frame the SLAM
   /// rejects.
-  slam::SlamResult track(std::size_t index, const RgbdFrame& frame);
+  slam::SlamResult track(const SensorFrame& frame);
+  /// Whether the SLAM needs the frames' right images.
+  bool needsRight() const { return stereo_ != nullptr; }
 
   const slam::RgbdSlam& slam() const { return slam_; }
   const SlamStats& stats() const { return stats_; }
   const std::string& input() const { return input_; }
-  /// The SLAM reads the dataset's IMU.
-  bool usesImu() const { return imu_ != nullptr; }
+  /// The SLAM reads the frames' IMU samples.
+  bool usesImu() const { return use_imu_; }
 
  private:
-  const dataset::Dataset& ds_;
+  std::filesystem::path source_;
   slam::RgbdSlam slam_;
   std::unique_ptr<slam::StereoDepth> stereo_;
-  const dataset::SyntheticDataset* synthetic_ = nullptr;
   cv::Mat stereo_depth_;
-  const std::vector<ImuSample>* imu_ = nullptr;  // the dataset's samples, when used
-  std::size_t next_imu_ = 0;
-  std::optional<Transform> first_pose_;  // with a synthetic IMU (its world is z-up): frame 0's T_WC
+  bool use_imu_ = false;
+  bool first_ = true;
+  std::optional<Transform> first_pose_;  // with an IMU and ground truth (a z-up world): frame 0's T_WC
   std::string input_;
   SlamStats stats_;
 };

@@ -1,4 +1,4 @@
-#include "fa/pipeline/dataset_slam.hpp"
+#include "fa/pipeline/slam_runner.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -8,7 +8,6 @@
 #include <fmt/format.h>
 
 #include "fa/core/error.hpp"
-#include "fa/dataset/synthetic.hpp"
 #include "fa/pipeline/map_builder.hpp"
 
 namespace fa::pipeline {
@@ -20,42 +19,44 @@ double mean(const std::vector<double>& v) {
 }
 }  // namespace
 
-DatasetSlam::DatasetSlam(const dataset::Dataset& ds, const SlamSettings& s)
-    : ds_(ds), slam_(s.odometry, s.loop, ds.camera(), s.ba, s.imu), input_(s.odometry.input) {
-  if (const auto* syn = dynamic_cast<const dataset::SyntheticDataset*>(&ds); syn && s.imu.enabled && !syn->imu().empty()) {
-    imu_ = &syn->imu();
-    slam_.setImuExtrinsics(syn->T_SC());
-    first_pose_ = ds.size() > 0 ? ds.pose(0) : std::nullopt;
+SlamRunner::SlamRunner(const PinholeCamera& camera, const SensorRig& rig, const SlamSettings& s, std::filesystem::path source)
+    : source_(std::move(source)), slam_(s.odometry, s.loop, camera, s.ba, s.imu), input_(s.odometry.input) {
+  if (rig.imu && s.imu.enabled) {
+    use_imu_ = true;
+    slam_.setImuExtrinsics(rig.T_SC);
   }
   if (input_ == "stereo") {
-    synthetic_ = dynamic_cast<const dataset::SyntheticDataset*>(&ds);
-    if (!synthetic_ || !synthetic_->hasStereo())
-      throw InputError(ds.root(), "slam.input=stereo needs a sequence with right images (fa sim with sim.stereo=true)");
-    stereo_ = std::make_unique<slam::StereoDepth>(s.stereo, ds.camera(), synthetic_->stereoBaseline());
+    if (!rig.stereo) throw InputError(source_, "slam.input=stereo needs a sequence with right images (fa sim with sim.stereo=true, or a stereo layout)");
+    stereo_ = std::make_unique<slam::StereoDepth>(s.stereo, camera, rig.stereo_baseline);
   }
 }
 
-DatasetSlam::~DatasetSlam() = default;
+SlamRunner::~SlamRunner() = default;
 
-slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
+slam::SlamResult SlamRunner::track(const SensorFrame& frame) {
   slam::SlamResult r;
+  const std::size_t index = frame.index;
+  if (first_) {
+    first_ = false;
+    if (use_imu_) first_pose_ = frame.T_WC;
+  }
   try {
     if (stereo_) {
-      const cv::Mat right = synthetic_->loadRight(index);
+      if (frame.right.empty()) throw std::invalid_argument("slam.input=stereo: the frame has no right image");
       const auto t0 = std::chrono::steady_clock::now();
-      stereo_->compute(frame.colour, right, stereo_depth_);
+      stereo_->compute(frame.colour, frame.right, stereo_depth_);
       stats_.stereo_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     }
-    if (imu_) {
+    const cv::Mat& depth = stereo_ ? stereo_depth_ : frame.depth;
+    if (use_imu_) {
       // The IMU samples up to this frame's time, then the frame with its time.
-      const double t = ds_.timestamp(index);
-      while (next_imu_ < imu_->size() && (*imu_)[next_imu_].timestamp <= t) slam_.addImu((*imu_)[next_imu_++]);
-      r = slam_.track(frame.colour, stereo_ ? stereo_depth_ : frame.depth, t);
+      for (const ImuSample& m : frame.imu) slam_.addImu(m);
+      r = slam_.track(frame.colour, depth, frame.timestamp);
     } else {
-      r = slam_.track(frame.colour, stereo_ ? stereo_depth_ : frame.depth);
+      r = slam_.track(frame.colour, depth);
     }
   } catch (const std::invalid_argument& e) {
-    throw InputError(ds_.root(), fmt::format("frame {}: {}", index, e.what()));
+    throw InputError(source_, fmt::format("frame {}: {}", index, e.what()));
   }
   SlamStats& st = stats_;
   st.frontend_ms.push_back(r.frontend_ms), st.backend_ms.push_back(r.backend_ms);
@@ -76,7 +77,7 @@ slam::SlamResult DatasetSlam::track(std::size_t index, const RgbdFrame& frame) {
     st.gravity_W = slam_.gravityW();
     st.gravity_unconstrained = slam_.initResult().gravity_unconstrained;
     // The SLAM's world is the first frame's camera: the true gravity there is R_WC0^T (0, 0, -1)
-    // for the simulator's z-up world.
+    // for a z-up ground-truth world (the simulator's, EuRoC's).
     if (first_pose_) {
       const Vec3 g_true = first_pose_->linear().transpose() * Vec3(0, 0, -1);
       st.gravity_error_deg = std::acos(std::clamp(g_true.dot(st.gravity_W.normalized()), -1.0, 1.0)) * 180.0 / M_PI;

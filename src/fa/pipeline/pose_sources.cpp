@@ -1,0 +1,128 @@
+#include "fa/pipeline/pose_sources.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include <fmt/format.h>
+
+#include "fa/core/error.hpp"
+#include "fa/core/progress.hpp"
+#include "fa/eval/trajectory_eval.hpp"
+#include "fa/pipeline/frame_source.hpp"
+
+namespace fa::pipeline {
+
+FramePlacement DatasetPoses::place(const SensorFrame& frame) {
+  FramePlacement p;
+  p.T_WC = frame.T_WC;
+  return p;
+}
+
+FramePlacement TrajectoryPoses::place(const SensorFrame& frame) {
+  FramePlacement p;
+  if (frame.index < T_WC_.size()) p.T_WC = T_WC_[frame.index];
+  return p;
+}
+
+std::vector<std::optional<Transform>> associatePoses(const dataset::Dataset& ds, const std::filesystem::path& file, double max_dt) {
+  const auto t = eval::readTrajectory(file);
+  std::vector<std::optional<Transform>> poses(ds.size());
+  if (t.timestamps.empty()) {
+    if (t.T_WC.size() < ds.size())
+      throw InputError(file, fmt::format("{} poses for {} frames (a file without timestamps lists one pose per frame)",
+                                         t.T_WC.size(), ds.size()));
+    for (std::size_t i = 0; i < ds.size(); ++i) poses[i] = t.T_WC[i];
+    return poses;
+  }
+  std::vector<std::size_t> order(t.T_WC.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return t.timestamps[a] < t.timestamps[b]; });
+  std::size_t matched = 0;
+  for (std::size_t i = 0; i < ds.size(); ++i) {
+    const double ts = ds.timestamp(i);
+    const auto it = std::lower_bound(order.begin(), order.end(), ts, [&](std::size_t k, double v) { return t.timestamps[k] < v; });
+    double best = max_dt;
+    for (auto c : {it, it == order.begin() ? order.end() : it - 1})
+      if (c != order.end() && std::abs(t.timestamps[*c] - ts) <= best) best = std::abs(t.timestamps[*c] - ts), poses[i] = t.T_WC[*c];
+    matched += poses[i].has_value();
+  }
+  if (matched == 0) throw InputError(file, fmt::format("no pose within {} s of any frame's timestamp", max_dt));
+  return poses;
+}
+
+FramePlacement LiveSlamPoses::place(const SensorFrame& frame) {
+  const slam::SlamResult r = slam_.track(frame);
+  FramePlacement p;
+  if (r.odometry.tracked) p.T_WC = r.T_WC;  // the lost-frame rule: a lost frame is not absorbed into the map
+  p.keyframe_id = r.keyframe_id;
+  p.T_WK = r.T_WK;
+  p.updated = r.updated;
+  if (note_)
+    for (const auto& lc : r.loops) note_(loopNote(r, lc));
+  return p;
+}
+
+FramePlacement RecordedPoses::place(const SensorFrame&) {
+  if (next_ >= p_.size()) throw std::logic_error("RecordedPoses: more frames than recorded placements");
+  return p_[next_++];
+}
+
+void SlamTrajectoryReport::addTo(nlohmann::json& extra) const {
+  if (S_gt_W) {
+    extra["S_gt_W"] = std::vector<double>(S_gt_W->data(), S_gt_W->data() + 16);  // column-major 4x4
+    extra["S_gt_W_scale"] = scale;
+  }
+  if (has_ate) {
+    extra["slam"]["ate_rmse_m"] = ate_rmse_m;
+    extra["slam"]["path_length_m"] = path_length_m;
+  }
+}
+
+SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam, const std::vector<double>& timestamps,
+                                          const std::vector<std::optional<Transform>>& gt_T_WC) {
+  SlamTrajectoryReport r;
+  r.timestamps = timestamps;
+  r.T_WC = slam.slam().trajectory();
+  std::vector<Transform> est, gt;
+  for (std::size_t k = 0; k < r.T_WC.size() && k < gt_T_WC.size(); ++k)
+    if (gt_T_WC[k]) est.push_back(r.T_WC[k]), gt.push_back(*gt_T_WC[k]);
+  if (est.size() >= 3) {
+    r.S_gt_W = eval::alignSim3WithAxes(est, gt);
+    r.scale = std::cbrt(r.S_gt_W->topLeftCorner<3, 3>().determinant());
+    eval::Trajectory e, g;
+    e.T_WC = est, g.T_WC = gt;
+    const auto err = eval::evaluateTrajectory(e, g);
+    r.ate_rmse_m = err.ate_rmse_m;
+    r.path_length_m = err.path_length_m;
+    r.has_ate = true;
+  }
+  return r;
+}
+
+SlamPass runSlamPass(FrameSource& source, SlamRunner& slam, bool progress) {
+  SlamPass pass;
+  Progress bar("slam", source.size());
+  SensorFrame frame;
+  while (source.next(frame)) {
+    const slam::SlamResult r = slam.track(frame);
+    pass.timestamps.push_back(frame.timestamp);
+    pass.ground_truth.push_back(frame.T_WC);
+    pass.indices.push_back(frame.index);
+    pass.tracked.push_back(r.odometry.tracked);
+    for (const auto& lc : r.loops)
+      if (progress) bar.note(loopNote(r, lc));
+    if (progress) bar.update(pass.indices.size());
+  }
+  if (progress) bar.finish();
+  return pass;
+}
+
+std::vector<std::optional<Transform>> finalSlamPoses(const SlamPass& pass, const SlamRunner& slam, std::size_t dataset_size) {
+  std::vector<std::optional<Transform>> poses(dataset_size);
+  const auto T = slam.slam().trajectory();
+  for (std::size_t k = 0; k < pass.indices.size() && k < T.size(); ++k)
+    if (pass.tracked[k] && pass.indices[k] < dataset_size) poses[pass.indices[k]] = T[k];
+  return poses;
+}
+
+}  // namespace fa::pipeline

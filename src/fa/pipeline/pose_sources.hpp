@@ -1,0 +1,155 @@
+#pragma once
+// Pose sources: where each frame's camera pose comes from (system.md steps 1-2). The mapper
+// asks its pose source once per frame, in order, for every frame (a live SLAM sees them all);
+// the answer places the frame: its pose T_WC, its keyframe and that keyframe's current pose,
+// and the keyframe poses an optimisation changed since the previous frame.
+//   DatasetPoses     the frames' ground-truth poses (one map in W)
+//   TrajectoryPoses  a pose per frame from a file or from the final SLAM trajectory
+//   LiveSlamPoses    the SLAM's pose at that moment; frames anchored to keyframes (submaps)
+//   RecordedPoses    a live run's placements played back (one SLAM run feeds several maps)
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "fa/core/frame.hpp"
+#include "fa/core/transform.hpp"
+#include "fa/dataset/dataset.hpp"
+#include "fa/pipeline/slam_runner.hpp"
+
+namespace fa::pipeline {
+
+class FrameSource;
+
+/// Where a frame goes.
+struct FramePlacement {
+  std::optional<Transform> T_WC;  ///< nullopt: no pose (none in the source, or tracking lost): left out of the map
+  std::uint64_t keyframe_id = 0;  ///< the frame's (latest) keyframe; 0 for a map in W
+  Transform T_WK = Transform::Identity();  ///< that keyframe's current pose
+  /// Keyframe poses moved by an optimisation since the previous frame: applied to their
+  /// submaps before the frame is integrated.
+  std::map<std::uint64_t, Transform> updated;
+};
+
+class PoseSource {
+ public:
+  virtual ~PoseSource() = default;
+  /// Called once per frame, in order.
+  virtual FramePlacement place(const SensorFrame& frame) = 0;
+  /// Frames are anchored to keyframes: the map is a set of submaps moved by pose updates
+  /// (false: one map in W).
+  virtual bool keyframeAnchored() const { return false; }
+  virtual std::string name() const = 0;
+};
+
+/// The frames' own (ground-truth) poses.
+class DatasetPoses : public PoseSource {
+ public:
+  FramePlacement place(const SensorFrame& frame) override;
+  std::string name() const override { return "dataset"; }
+};
+
+/// One pose per dataset index (nullopt: none), e.g. a trajectory file or the final SLAM
+/// trajectory; frames are looked up by SensorFrame::index.
+class TrajectoryPoses : public PoseSource {
+ public:
+  TrajectoryPoses(std::vector<std::optional<Transform>> T_WC, std::string name)
+      : T_WC_(std::move(T_WC)), name_(std::move(name)) {}
+  FramePlacement place(const SensorFrame& frame) override;
+  std::string name() const override { return name_; }
+  const std::vector<std::optional<Transform>>& poses() const { return T_WC_; }
+
+ private:
+  std::vector<std::optional<Transform>> T_WC_;
+  std::string name_;
+};
+
+/// Poses of a trajectory file matched to the dataset's frames: by timestamp within
+/// `max_dt` seconds when the file has timestamps (TUM), else one pose per frame in order
+/// (Replica). Throws fa::InputError naming the file when it matches no frame or has too few
+/// poses.
+std::vector<std::optional<Transform>> associatePoses(const dataset::Dataset& ds, const std::filesystem::path& file,
+                                                     double max_dt = 0.02);
+
+/// The live SLAM: each frame gets the pose the SLAM has for it at that moment, in the submap
+/// of its keyframe; a lost frame gets none (it is not absorbed into the map). `note`, when
+/// given, receives the progress note of each loop closure.
+class LiveSlamPoses : public PoseSource {
+ public:
+  explicit LiveSlamPoses(SlamRunner& slam, std::function<void(const std::string&)> note = {}) : slam_(slam), note_(std::move(note)) {}
+  FramePlacement place(const SensorFrame& frame) override;
+  bool keyframeAnchored() const override { return true; }
+  std::string name() const override { return "slam"; }
+
+ private:
+  SlamRunner& slam_;
+  std::function<void(const std::string&)> note_;
+};
+
+/// Placements recorded from another pose source (Recorder), played back in order: the same
+/// SLAM run feeds several maps (fa bench submaps).
+class RecordedPoses : public PoseSource {
+ public:
+  RecordedPoses(std::vector<FramePlacement> placements, bool anchored) : p_(std::move(placements)), anchored_(anchored) {}
+  FramePlacement place(const SensorFrame& frame) override;
+  bool keyframeAnchored() const override { return anchored_; }
+  std::string name() const override { return "recorded"; }
+
+ private:
+  std::vector<FramePlacement> p_;
+  bool anchored_;
+  std::size_t next_ = 0;
+};
+
+/// Wraps a pose source and keeps every placement it gave.
+class RecordingPoses : public PoseSource {
+ public:
+  explicit RecordingPoses(PoseSource& inner) : inner_(inner) {}
+  FramePlacement place(const SensorFrame& frame) override {
+    placements_.push_back(inner_.place(frame));
+    return placements_.back();
+  }
+  bool keyframeAnchored() const override { return inner_.keyframeAnchored(); }
+  std::string name() const override { return inner_.name(); }
+  const std::vector<FramePlacement>& placements() const { return placements_; }
+
+ private:
+  PoseSource& inner_;
+  std::vector<FramePlacement> placements_;
+};
+
+/// A SLAM run's trajectory against the frames' ground truth.
+struct SlamTrajectoryReport {
+  std::vector<double> timestamps;             ///< of every frame the SLAM saw
+  std::vector<Transform> T_WC;                ///< the final trajectory
+  std::optional<Eigen::Matrix4d> S_gt_W;      ///< point_gt = S_gt_W point_W (Sim(3), >= 3 poses with ground truth)
+  double scale = 1, ate_rmse_m = 0, path_length_m = 0;
+  bool has_ate = false;
+  /// "S_gt_W", "S_gt_W_scale" and slam.ate_rmse_m / path_length_m, as map.json keeps them.
+  void addTo(nlohmann::json& extra) const;
+};
+/// The SLAM's final trajectory for the frames it saw (timestamps and ground-truth poses of
+/// those frames, in order; a ground-truth entry may be nullopt), aligned to the ground truth
+/// (alignSim3WithAxes) and scored (ATE after SE(3) alignment).
+SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam, const std::vector<double>& timestamps,
+                                          const std::vector<std::optional<Transform>>& gt_T_WC);
+
+/// The whole SLAM run over a frame source (fa slam, and --poses slam-final): every frame
+/// tracked in order, loop closures noted, progress shown. Returns, per dataset index seen, the
+/// final trajectory's pose of every tracked frame (nullopt for lost frames), sized `size`.
+struct SlamPass {
+  std::vector<double> timestamps;
+  std::vector<std::optional<Transform>> ground_truth;
+  std::vector<std::size_t> indices;  ///< the frames' dataset indices
+  std::vector<bool> tracked;
+};
+SlamPass runSlamPass(FrameSource& source, SlamRunner& slam, bool progress);
+/// The final-SLAM poses of a pass, per dataset index (sized dataset_size).
+std::vector<std::optional<Transform>> finalSlamPoses(const SlamPass& pass, const SlamRunner& slam, std::size_t dataset_size);
+
+}  // namespace fa::pipeline
