@@ -22,7 +22,7 @@ find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
-find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev)
+find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboctomap-dev), linked by the bench library only
 find_package(Torch REQUIRED)  # the clip backend's TorchScript models (Debian libtorch-dev 1.13)
 find_package(ZLIB REQUIRED)  # gzip-compressed CLIP merges file (Debian zlib1g-dev)
 find_package(Ceres REQUIRED)  # SLAM backend: pose-graph optimisation (Debian libceres-dev)
@@ -31,27 +31,37 @@ find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian 
 # Root of the shared, read-only data (../shared/data from the project root).
 set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared RGB-D data")
 
-# The library: one folder per pipeline stage under src/fa/.
+# The library: one folder per pipeline stage under src/fa/ (the benchmarks and their peers
+# are a library of their own, below: the core does not link OctoMap).
 file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
   src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp
   src/fa/slam/*.cpp src/fa/submap/*.cpp src/fa/segments/*.cpp src/fa/features/*.cpp src/fa/query/*.cpp src/fa/pipeline/*.cpp
   src/fa/viz/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 add_library(findanything ${FA_LIB_SOURCES})
-target_include_directories(findanything PUBLIC ${CMAKE_SOURCE_DIR}/src)
+add_library(FindAnything::findanything ALIAS findanything)
+target_include_directories(findanything PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src> $<INSTALL_INTERFACE:include>)
 target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)
-target_include_directories(findanything PRIVATE ${OCTOMAP_INCLUDE_DIRS})
-target_link_libraries(findanything PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres)
+target_link_libraries(findanything PRIVATE nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres)
 # Reported by the benchmarks (fa bench).
 target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
+
+# Benchmarks, their peers (OctoMap) and the demo report and ablations: src/fa/bench/.
+file(GLOB FA_BENCH_LIB_SOURCES CONFIGURE_DEPENDS src/fa/bench/*.cpp)
+list(FILTER FA_BENCH_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
+add_library(findanything_bench ${FA_BENCH_LIB_SOURCES})
+target_link_libraries(findanything_bench PUBLIC findanything)
+target_include_directories(findanything_bench PRIVATE ${OCTOMAP_INCLUDE_DIRS})
+target_link_libraries(findanything_bench PRIVATE ${OCTOMAP_LIBRARIES} nanoflann::nanoflann)
+target_compile_definitions(findanything_bench PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 
 # The command-line tool.
 file(GLOB FA_APP_SOURCES CONFIGURE_DEPENDS apps/fa/*.cpp)
 add_executable(fa ${FA_APP_SOURCES})
-target_link_libraries(fa PRIVATE findanything CLI11::CLI11)
-target_compile_definitions(fa PRIVATE FA_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
+target_link_libraries(fa PRIVATE findanything_bench findanything CLI11::CLI11)
+target_compile_definitions(fa PRIVATE FA_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config" FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 
 if(FA_BUILD_TESTS)
   enable_testing()
@@ -59,12 +69,17 @@ if(FA_BUILD_TESTS)
   include(GoogleTest)
   file(GLOB_RECURSE FA_TEST_SOURCES CONFIGURE_DEPENDS src/fa/*_test.cpp)
   add_executable(fa_tests ${FA_TEST_SOURCES})
-  target_link_libraries(fa_tests PRIVATE findanything GTest::gtest GTest::gtest_main)
+  target_link_libraries(fa_tests PRIVATE findanything_bench findanything GTest::gtest GTest::gtest_main)
   target_compile_definitions(fa_tests PRIVATE
     FA_SHARED_DATA_DIR="${FA_SHARED_DATA_DIR}"
     FA_BINARY="$<TARGET_FILE:fa>")
   add_dependencies(fa_tests fa)
   gtest_discover_tests(fa_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # The installed package works for a project outside the tree (find_package(FindAnything));
+  # not in the sanitizer builds (the consumer is built without the sanitizers' runtimes).
+  if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+    add_test(NAME InstallExport.FindPackageBuildsAConsumer COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-install.sh ${CMAKE_BINARY_DIR})
+  endif()
 endif()
 
 if(FA_BUILD_BENCHMARKS)
@@ -73,7 +88,22 @@ if(FA_BUILD_BENCHMARKS)
   foreach(src ${FA_BENCH_SOURCES})
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
-    target_link_libraries(${name} PRIVATE findanything benchmark::benchmark)
+    target_link_libraries(${name} PRIVATE findanything_bench findanything benchmark::benchmark)
     target_compile_definitions(${name} PRIVATE FA_SHARED_DATA_DIR="${FA_SHARED_DATA_DIR}")
   endforeach()
 endif()
+
+# Installation with an exported package: another CMake project finds the library with
+#   find_package(FindAnything REQUIRED)   target_link_libraries(app PRIVATE FindAnything::findanything)
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS findanything EXPORT FindAnythingTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY src/fa DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.hpp"
+        PATTERN "bench" EXCLUDE PATTERN "*_test*" EXCLUDE PATTERN "test_util.hpp" EXCLUDE)
+install(EXPORT FindAnythingTargets NAMESPACE FindAnything:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/FindAnything)
+configure_package_config_file(cmake/FindAnythingConfig.cmake.in ${CMAKE_BINARY_DIR}/FindAnythingConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/FindAnything)
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/FindAnythingConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/FindAnythingConfig.cmake ${CMAKE_BINARY_DIR}/FindAnythingConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/FindAnything)

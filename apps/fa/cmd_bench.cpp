@@ -2,7 +2,13 @@
 // our occupancy map against OctoMap on the same frames, interleaved per frame.
 // fa bench submaps DATASET [--frames N] [--json FILE]: the submap ablation with SLAM poses
 // (pipeline/submap_ablation.hpp).
+// fa bench snapshots DATASET [--every N] [--frames N] [--json FILE]: the cost of readers while
+// mapping: the same frames mapped without and with snapshots, a reader thread querying and
+// re-meshing the changed blocks of every new snapshot.
+#include <atomic>
+#include <chrono>
 #include <cstdio>
+#include <thread>
 #include <memory>
 #include <optional>
 #include <string>
@@ -10,9 +16,18 @@
 #include <opencv2/core/utility.hpp>
 
 #include "app.hpp"
+#include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
-#include "fa/eval/integration_bench.hpp"
-#include "fa/pipeline/submap_ablation.hpp"
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include "fa/bench/integration_bench.hpp"
+#include "fa/dataset/ground_truth.hpp"
+#include "fa/features/encoders.hpp"
+#include "fa/map/mesher.hpp"
+#include "fa/pipeline/semantic_mapper.hpp"
+#include "fa/bench/submap_ablation.hpp"
+#include "fa/query/query.hpp"
 
 namespace fa::app {
 
@@ -67,6 +82,103 @@ void runBenchSubmaps(Settings& s, const BenchSubmapsOptions& o) {
   }
 }
 
+struct BenchSnapshotsOptions {
+  std::string dataset, json, query = "chair";
+  std::size_t frames = 0, every = 1;
+  int snapshot_every = 1;
+  ConfigOptions config;
+};
+
+void runBenchSnapshots(Settings& s, const BenchSnapshotsOptions& o) {
+  resolveConfig(s, o.config, dataset::detectFormat(o.dataset));
+  printConfig(s, o.config);
+  const auto ds = dataset::openDataset(o.dataset, s.dataset);
+  const auto gt = dataset::openGroundTruth(*ds);
+  if (!gt) throw InputError(ds->root(), "fa bench snapshots maps with the sim backends: it needs a dataset with labels (fa sim)");
+  auto text = features::makeTextEncoder("sim", s.semantic.sim_encoder, &gt->tables());
+  const std::vector<float> q = text->embed(o.query);
+  pipeline::MapBuildOptions mo;
+  mo.segmenter = "sim", mo.encoder = "sim", mo.max_frames = o.frames, mo.every = o.every, mo.progress = !o.config.quiet;
+  // 1. Without snapshots: the integration cost to compare with.
+  pipeline::SemanticConfig sem = s.semantic;
+  sem.pipeline.snapshot_every = 0;
+  const auto plain = pipeline::buildMap(*ds, s.map, mo, sem);
+  // 2. With a snapshot every n frames and a reader on each new one.
+  sem.pipeline.snapshot_every = o.snapshot_every;
+  std::atomic<bool> stop{false};
+  std::thread reader;
+  std::vector<double> query_ms, mesh_ms, block_counts;
+  std::size_t extra_bytes_max = 0;
+  mo.on_mapper = [&](pipeline::SemanticMapper* mapper) {
+    if (!mapper) {
+      stop = true;
+      reader.join();
+      return;
+    }
+    reader = std::thread([&, mapper] {
+      std::uint64_t seen = 0;
+      while (!stop) {
+        const auto snap = mapper->latest();
+        if (!snap || snap->version == seen) {
+          std::this_thread::sleep_for(std::chrono::microseconds(200));
+          continue;
+        }
+        seen = snap->version;
+        auto t0 = std::chrono::steady_clock::now();
+        const auto act = query::activations(*snap->submaps, q);
+        (void)query::searchSubmaps(*snap->submaps, act, 5, s.query);
+        auto t1 = std::chrono::steady_clock::now();
+        std::size_t blocks = 0, extra = 0;
+        for (const std::size_t i : snap->changes.changed) {
+          const auto& sm = snap->submaps->submap(i);
+          const auto parts = map::extractBlockMeshes(sm.map, snap->meshBlocks(i));
+          blocks += parts.size();
+          extra += sm.map.memoryBytes() + sm.segments.memoryBytes();  // copied for this snapshot
+        }
+        auto t2 = std::chrono::steady_clock::now();
+        query_ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+        mesh_ms.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
+        block_counts.push_back(double(blocks));
+        extra_bytes_max = std::max(extra_bytes_max, extra);
+      }
+    });
+  };
+  const auto live = pipeline::buildMap(*ds, s.map, mo, sem);
+  using pipeline::median;
+  auto med = [](const pipeline::MapBuildResult& r, const char* k) {
+    return r.timing_ms.count(k) ? median(r.timing_ms.at(k)) : 0.0;
+  };
+  std::printf("%s", fmt::format("snapshots of {} ({} frames, {}x{}, voxel {} m, range {} m, {} thread(s), {}):\n"
+                                "  integration median {:.2f} ms without snapshots, {:.2f} ms with one every {} frame(s) "
+                                "(the copy-on-write copy of the changed submap is paid here)\n"
+                                "  publish median {:.3f} ms ({} snapshots); largest copy held by one snapshot {:.2f} MiB (map {:.2f} MiB)\n"
+                                "  reader: query \"{}\" median {:.2f} ms ({} snapshots read), re-mesh of the changed blocks median {:.2f} ms "
+                                "({:.0f} blocks)\n",
+                                o.dataset, live.frames, ds->camera().width, ds->camera().height, s.map.voxel_size, s.map.far_plane,
+                                s.map.threads, FA_BUILD_TYPE, med(plain, "integrate"), med(live, "integrate"), o.snapshot_every,
+                                med(live, "publish"), live.snapshots, extra_bytes_max / 1048576.0, live.submaps.mapBytes() / 1048576.0,
+                                o.query, median(query_ms), query_ms.size(), median(mesh_ms), median(block_counts))
+                        .c_str());
+  if (o.json.empty()) return;
+  nlohmann::json j;
+  j["dataset"] = o.dataset;
+  j["frames"] = live.frames;
+  j["width"] = ds->camera().width, j["height"] = ds->camera().height;
+  j["voxel_size_m"] = s.map.voxel_size, j["far_plane_m"] = s.map.far_plane, j["threads"] = s.map.threads;
+  j["snapshot_every"] = o.snapshot_every;
+  j["integrate_ms_median_without"] = med(plain, "integrate");
+  j["integrate_ms_median_with"] = med(live, "integrate");
+  j["publish_ms_median"] = med(live, "publish");
+  j["snapshots"] = live.snapshots;
+  j["snapshot_copy_bytes_max"] = extra_bytes_max;
+  j["map_bytes"] = live.submaps.mapBytes();
+  j["reader_query_ms_median"] = median(query_ms);
+  j["reader_snapshots"] = query_ms.size();
+  j["reader_remesh_ms_median"] = median(mesh_ms);
+  writeFileAtomic(o.json, j.dump(2) + "\n");
+  std::printf("  wrote %s\n", o.json.c_str());
+}
+
 }  // namespace
 
 void registerBench(CLI::App& app, Settings& s) {
@@ -96,6 +208,19 @@ void registerBench(CLI::App& app, Settings& s) {
   sub->add_option("--json", so->json, "also write the results as JSON to FILE (atomically)");
   addConfigOptions(sub, so->config);
   sub->callback([&s, so] { runBenchSubmaps(s, *so); });
+
+  auto sn = std::make_shared<BenchSnapshotsOptions>();
+  auto* snap = bench->add_subcommand("snapshots",
+                                     "readers while mapping: integration without and with snapshots, publish cost, a reader's query and "
+                                     "per-block re-mesh latency");
+  snap->add_option("dataset", sn->dataset, "a dataset with labels (fa sim): mapped with the sim backends")->required();
+  snap->add_option("--frames", sn->frames, "the first N frames (0 = all)")->capture_default_str();
+  snap->add_option("--every", sn->every, "map every n-th frame")->capture_default_str();
+  snap->add_option("--snapshot-every", sn->snapshot_every, "a snapshot every n frames")->capture_default_str()->check(CLI::PositiveNumber);
+  snap->add_option("--query", sn->query, "the reader's query text")->capture_default_str();
+  snap->add_option("--json", sn->json, "also write the results as JSON to FILE (atomically)");
+  addConfigOptions(snap, sn->config);
+  snap->callback([&s, sn] { runBenchSnapshots(s, *sn); });
 }
 
 }  // namespace fa::app

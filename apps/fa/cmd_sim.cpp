@@ -7,7 +7,7 @@
 
 #include "app.hpp"
 #include "fa/core/image_io.hpp"
-#include "fa/pipeline/demo_report.hpp"
+#include "fa/bench/demo_report.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/sim/asl_writer.hpp"
 #include "fa/sim/writer.hpp"

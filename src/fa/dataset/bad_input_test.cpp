@@ -13,6 +13,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using test::TempDir;
+using test::expectInputError;
 
 constexpr int kInputErrorExitCode = 2;  // main.cpp: fa::InputError
 
@@ -23,18 +24,6 @@ void openAndLoadAll(const fs::path& root) {
   for (std::size_t i = 0; i < ds->size(); ++i) ds->load(i, frame);
 }
 
-// Expects an InputError naming `file` (and every `also` fragment) from `action`.
-void expectInputError(const std::function<void()>& action, const fs::path& file,
-                      const std::vector<std::string>& also = {}) {
-  try {
-    action();
-    ADD_FAILURE() << "expected an InputError naming " << file;
-  } catch (const InputError& e) {
-    const std::string what = e.what();
-    EXPECT_NE(what.find(file.string()), std::string::npos) << what;
-    for (const auto& s : also) EXPECT_NE(what.find(s), std::string::npos) << "'" << s << "' not in: " << what;
-  }
-}
 
 // Runs `fa info` on the folder and expects exit code 2 with `file` on stderr.
 void expectInfoFails(const fs::path& root, const fs::path& file) {

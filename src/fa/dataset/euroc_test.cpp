@@ -27,6 +27,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using test::TempDir;
+using test::expectInputError;
 
 sim::SimConfig aslSim() {
   auto cfg = sim::test::smallScene(160, 120, 12);
@@ -67,17 +68,6 @@ void replaceInFile(const fs::path& file, const std::string& from, const std::str
   test::writeText(file, text);
 }
 
-// Expects an InputError naming `file` (and every `also` fragment) from `action`.
-void expectInputError(const std::function<void()>& action, const fs::path& file, const std::vector<std::string>& also = {}) {
-  try {
-    action();
-    ADD_FAILURE() << "expected an InputError naming " << file;
-  } catch (const InputError& e) {
-    const std::string what = e.what();
-    EXPECT_NE(what.find(file.string()), std::string::npos) << what;
-    for (const auto& s : also) EXPECT_NE(what.find(s), std::string::npos) << "'" << s << "' not in: " << what;
-  }
-}
 
 // Median and 90th percentile of |a - b| over the pixels where `mask` is set (CV_8UC1 grey images).
 std::pair<double, double> greyDifference(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {

@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -21,9 +22,23 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "fa/core/camera.hpp"
+#include "fa/core/error.hpp"
 #include "fa/core/frame.hpp"
 
 namespace fa::dataset::test {
+
+/// Expects an InputError naming `file` (and every `also` fragment) from `action`.
+inline void expectInputError(const std::function<void()>& action, const std::filesystem::path& file,
+                             const std::vector<std::string>& also = {}) {
+  try {
+    action();
+    ADD_FAILURE() << "expected an InputError naming " << file;
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(file.string()), std::string::npos) << what;
+    for (const auto& s : also) EXPECT_NE(what.find(s), std::string::npos) << "'" << s << "' not in: " << what;
+  }
+}
 namespace fs = std::filesystem;
 
 inline fs::path sharedDataDir() { return FA_SHARED_DATA_DIR; }

@@ -4,9 +4,21 @@
 #include <chrono>
 
 #include "fa/core/error.hpp"
+#include "fa/core/progress.hpp"
 #include "fa/slam/stereo_depth.hpp"
 
 namespace fa::pipeline {
+
+void forEachFrame(FrameSource& source, const char* label, bool progress, const std::function<void(const SensorFrame&)>& step) {
+  Progress bar(label, source.size());
+  SensorFrame frame;  // buffers kept across frames
+  std::size_t done = 0;
+  while (source.next(frame)) {
+    step(frame);
+    if (progress) bar.update(++done);
+  }
+  if (progress) bar.finish();
+}
 
 DatasetSource::DatasetSource(const dataset::Dataset& ds, const DatasetSelection& sel, const slam::StereoDepthConfig& stereo)
     : ds_(ds), every_(std::max<std::size_t>(1, sel.every)), right_(sel.right), rig_(ds.rig()) {

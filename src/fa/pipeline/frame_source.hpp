@@ -5,6 +5,7 @@
 // dataset is one source (DatasetSource); the simulator's closed loop and a live driver are
 // others.
 #include <cstddef>
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -32,6 +33,12 @@ class FrameSource {
   /// fa::InputError naming the file for a frame that cannot be read.
   virtual bool next(SensorFrame& frame) = 0;
 };
+
+/// The frame loop: every frame of `source`, in order, through `step` (buffers kept across
+/// frames), with progress (frames done, rate, ETA) on stderr under `label` when `progress`.
+/// The schedules (scheduler.hpp) and the SLAM pass (pose_sources.hpp) are written on it; no
+/// other loop over frames exists.
+void forEachFrame(FrameSource& source, const char* label, bool progress, const std::function<void(const SensorFrame&)>& step);
 
 /// Which frames of a recorded dataset, and what to load with them.
 struct DatasetSelection {

@@ -126,7 +126,7 @@ TEST(FaMap, BadInputNamesTheFileAndExitsNonZero) {
 }  // namespace
 }  // namespace fa::pipeline
 
-#include "fa/pipeline/demo_report.hpp"
+#include "fa/bench/demo_report.hpp"
 
 namespace fa::pipeline {
 namespace {

@@ -2,11 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include <fmt/format.h>
 
 #include "fa/core/error.hpp"
-#include "fa/core/progress.hpp"
 #include "fa/eval/trajectory_eval.hpp"
 #include "fa/pipeline/frame_source.hpp"
 
@@ -101,19 +101,15 @@ SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam, const std::vec
 
 SlamPass runSlamPass(FrameSource& source, SlamRunner& slam, bool progress) {
   SlamPass pass;
-  Progress bar("slam", source.size());
-  SensorFrame frame;
-  while (source.next(frame)) {
+  forEachFrame(source, "slam", progress, [&](const SensorFrame& frame) {
     const slam::SlamResult r = slam.track(frame);
     pass.timestamps.push_back(frame.timestamp);
     pass.ground_truth.push_back(frame.T_WC);
     pass.indices.push_back(frame.index);
     pass.tracked.push_back(r.odometry.tracked);
     for (const auto& lc : r.loops)
-      if (progress) bar.note(loopNote(r, lc));
-    if (progress) bar.update(pass.indices.size());
-  }
-  if (progress) bar.finish();
+      if (progress) std::fprintf(stderr, "\n%s\n", loopNote(r, lc).c_str());
+  });
   return pass;
 }
 

@@ -4,7 +4,6 @@
 #include <stdexcept>
 #include <thread>
 
-#include "fa/core/progress.hpp"
 #include "fa/pipeline/map_builder.hpp"
 
 namespace fa::pipeline {
@@ -14,14 +13,7 @@ void WallClock::waitUntil(double t) {
 }
 
 void runSequential(FrameSource& source, SemanticMapper& mapper, bool progress) {
-  Progress bar("map", source.size());
-  SensorFrame frame;  // buffers kept across frames
-  std::size_t done = 0;
-  while (source.next(frame)) {
-    mapper.step(frame);
-    if (progress) bar.update(++done);
-  }
-  if (progress) bar.finish();
+  forEachFrame(source, "map", progress, [&](const SensorFrame& frame) { mapper.step(frame); });
   mapper.finish();
 }
 
@@ -42,12 +34,10 @@ void runOnline(FrameSource& source, SemanticMapper& mapper, const PipelineConfig
     worker.release();
     in_flight = false;
   };
-  Progress bar("map", source.size());
-  SensorFrame frame;
   std::size_t done = 0;
   double first_ts = 0, prev_ts = 0, last_depth_only = -1e300;
   const double latency_s = cfg.network_latency_ms * 1e-3;
-  while (source.next(frame)) {
+  forEachFrame(source, "map", progress, [&](const SensorFrame& frame) {
     if (done == 0) first_ts = prev_ts = frame.timestamp;
     const double speed = clock.simulated() ? 1.0 : cfg.speed;
     const double arrival = (frame.timestamp - first_ts) / speed, period = (frame.timestamp - prev_ts) / speed;
@@ -78,11 +68,10 @@ void runOnline(FrameSource& source, SemanticMapper& mapper, const PipelineConfig
         mapper.skip();
       }
     }
-    if (progress) bar.update(done);
-  }
+    mapper.endFrame();
+  });
   if (in_flight && clock.simulated()) clock.waitUntil(worker.slot().ready_s);
   collect(true);  // the last frame the networks took
-  if (progress) bar.finish();
   mapper.finish();
 }
 

@@ -52,7 +52,7 @@ SemanticMapper::~SemanticMapper() = default;
 // The sequential step: every stage in order on this frame.
 void SemanticMapper::step(const SensorFrame& frame) {
   const auto placed = place(frame);  // 1. pose source; the keyframes it moved move their submaps
-  if (!placed) return;               //    no pose: the frame is left out
+  if (!placed) return endFrame();    //    no pose: the frame is left out
   auto& T = result_->timing_ms;
   Stopwatch sw;
   Selected sel = select(frame, *placed);  // 2. the submap the frame goes into (its ids are the ones tracked against)
@@ -74,9 +74,8 @@ void SemanticMapper::step(const SensorFrame& frame) {
     T["fuse"].push_back(sw.lap());
   }
   integrate(frame, K, sel, "integrate");  // 7. depth, colour and ids into the submap
-  if (ids_.tracked() || ids_.external()) afterSemantic(sel.fr.submap_id, frame.depth, sel.T_WC, job_.patches);
-  else if (result_->dense) afterSemantic(sel.fr.submap_id, frame.depth, sel.T_WC, job_.patches);
-  maybePublish();
+  afterSemantic(sel.fr.submap_id, frame.depth, sel.T_WC, job_.patches);  // 8. segment statistics, the dense baseline
+  endFrame();  // 9. a snapshot for readers, when due
 }
 
 std::optional<FramePlacement> SemanticMapper::place(const SensorFrame& frame) {
@@ -92,7 +91,6 @@ std::optional<FramePlacement> SemanticMapper::place(const SensorFrame& frame) {
   }
   if (!p.T_WC) {
     ++r.skipped_no_pose;
-    maybePublish();
     return std::nullopt;
   }
   r.poses_T_WC.push_back(*p.T_WC);
@@ -184,7 +182,7 @@ void SemanticMapper::finish() {
   if (opt_.snapshot_every > 0) publish();
 }
 
-void SemanticMapper::maybePublish() {
+void SemanticMapper::endFrame() {
   if (opt_.snapshot_every > 0 && placed_ % opt_.snapshot_every == 0) publish();
 }
 

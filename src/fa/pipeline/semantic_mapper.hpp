@@ -69,6 +69,8 @@ class SemanticMapper {
   void integrateDepthOnly(const SensorFrame& frame, const FramePlacement& placed);
   /// A placed frame left out (stale, or the depth rate used up); its pose is kept.
   void skip();
+  /// The end of a frame's handling: publishes a snapshot every pipeline.snapshot_every frames.
+  void endFrame();
 
   /// After the last frame: external segments into their tables, segment geometry refreshed,
   /// a last snapshot published.
@@ -96,7 +98,6 @@ class SemanticMapper {
   Selected select(const SensorFrame& frame, const FramePlacement& placed);
   void integrate(const SensorFrame& frame, const cv::Mat* ids, Selected& sel, const char* key);
   void afterSemantic(std::size_t submap_id, const cv::Mat& depth, const Transform& T_WC, const features::PatchFeatures& F);
-  void maybePublish();
 
   PinholeCamera cam_;
   PoseSource& poses_;

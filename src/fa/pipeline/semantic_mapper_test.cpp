@@ -89,6 +89,7 @@ OnlineRun mapOnline(const dataset::Dataset& ds, const std::string& mode) {
   sem.pipeline.mode = mode;
   sem.pipeline.clock = "sim";
   sem.pipeline.network_latency_ms = 150;  // 4.5 frames at 30 fps
+  sem.pipeline.snapshot_every = 5;        // readers are served online too
   OnlineRun run;
   run.r = std::make_unique<MapBuildResult>(buildMap(ds, map::MapConfig{}, o, sem));
   run.slam_frames = slam.stats().frames;
@@ -125,6 +126,7 @@ TEST(OnlineMapping, LiveSlamWithSlowNetworksIsDeterministicOnTheSimulatedClock) 
   for (std::size_t i = 0; i < r.submaps.size(); ++i) per_submap += r.submaps.submap(i).frames;
   EXPECT_EQ(per_submap, r.frames);
   EXPECT_GT(r.submaps.segmentCount(), 0u);
+  EXPECT_GE(r.snapshots, 8u);
   // Deterministic: the same run again gives the same map.
   const auto b = mapOnline(*ds, "online");
   EXPECT_EQ(b.r->frames_semantic, r.frames_semantic);

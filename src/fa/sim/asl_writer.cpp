@@ -302,18 +302,7 @@ SimSummary writeAslDataset(const SimConfig& cfg, const fs::path& out, bool progr
   j.update(sceneTablesJson(scene));
   writeFileAtomic(mav0 / "fa_labels" / "scene.json", j.dump(1) + "\n");
 
-  SimSummary sum;
-  summariseScene(scene, sum);
-  sum.triangles = writeSceneMesh(scene, out / "mesh.ply");
-  sum.gt_points = writeGtPoints(scene, cfg.gt_points_per_m2, cfg.seed, out / "gt_points.ply");
-  sum.out = out;
-  sum.frames = n_frames;
-  sum.imu_samples = imu.size();
-  sum.duration_s = t_end;
-  sum.path_length_m = traj.length();
-  sum.loop_period_s = traj.period();
-  sum.render_ms_per_frame = n_frames ? 1000 * render_s / n_frames : 0;
-  sum.camera = rig.cam0.K;
+  SimSummary sum = finishSequence(scene, cfg, out, traj, n_frames, imu.size(), t_end, render_s, rig.cam0.K);
   sum.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return sum;
 }

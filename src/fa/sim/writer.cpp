@@ -286,19 +286,25 @@ SimSummary writeSyntheticDataset(const SimConfig& cfg, const fs::path& out, bool
   j.update(sceneTablesJson(scene));  // classes, parts, rooms, instances
   writeFileAtomic(out / "scene.json", j.dump(1) + "\n");
 
+  SimSummary sum = finishSequence(scene, cfg, out, traj, n_frames, imu.size(), t_end, render_s, cam);
+  sum.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  return sum;
+}
+
+SimSummary finishSequence(const Scene& scene, const SimConfig& cfg, const std::filesystem::path& out, const Trajectory& traj,
+                          std::size_t n_frames, std::size_t imu_samples, double t_end, double render_s, const PinholeCamera& cam) {
   SimSummary sum;
   summariseScene(scene, sum);
   sum.triangles = writeSceneMesh(scene, out / "mesh.ply");
   sum.gt_points = writeGtPoints(scene, cfg.gt_points_per_m2, cfg.seed, out / "gt_points.ply");
   sum.out = out;
   sum.frames = n_frames;
-  sum.imu_samples = imu.size();
+  sum.imu_samples = imu_samples;
   sum.duration_s = t_end;
   sum.path_length_m = traj.length();
   sum.loop_period_s = traj.period();
-  sum.render_ms_per_frame = n_frames ? 1000 * render_s / n_frames : 0;
+  sum.render_ms_per_frame = n_frames ? 1000 * render_s / double(n_frames) : 0;
   sum.camera = cam;
-  sum.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return sum;
 }
 

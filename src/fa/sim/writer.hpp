@@ -45,6 +45,13 @@ nlohmann::json sceneTablesJson(const Scene& scene);
 /// rooms_list, classes_list.
 void summariseScene(const Scene& scene, SimSummary& sum);
 
+class Trajectory;
+/// What both layouts write beside the frames (mesh.ply, gt_points.ply in `out`) and the
+/// summary of a written sequence: `n_frames` frames rendered in `render_s` seconds over
+/// [0, t_end] of `traj`, `imu_samples` IMU samples, images from `cam`.
+SimSummary finishSequence(const Scene& scene, const SimConfig& cfg, const std::filesystem::path& out, const Trajectory& traj,
+                          std::size_t n_frames, std::size_t imu_samples, double t_end, double render_s, const PinholeCamera& cam);
+
 /// Writes the ground-truth mesh (binary PLY: vertex x y z r g b; face with instance,
 /// class, part, room) and returns the number of faces written.
 std::size_t writeSceneMesh(const Scene& scene, const std::filesystem::path& file);

@@ -1,7 +1,7 @@
 // The submap ablation harness on a short synthetic sequence: both maps are built from the
 // same SLAM run, the submap rule splits one of them, and over a short path (little drift)
 // both score near the reference built with the dataset's poses.
-#include "fa/pipeline/submap_ablation.hpp"
+#include "fa/bench/submap_ablation.hpp"
 
 #include <gtest/gtest.h>
 

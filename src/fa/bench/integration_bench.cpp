@@ -1,4 +1,4 @@
-#include "fa/eval/integration_bench.hpp"
+#include "fa/bench/integration_bench.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -12,7 +12,7 @@
 #include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/core/progress.hpp"
-#include "fa/eval/octomap_peer.hpp"
+#include "fa/bench/octomap_peer.hpp"
 #include "fa/map/occupancy_map.hpp"
 
 #ifndef FA_BUILD_TYPE

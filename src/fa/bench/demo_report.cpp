@@ -1,4 +1,4 @@
-#include "fa/pipeline/demo_report.hpp"
+#include "fa/bench/demo_report.hpp"
 
 #include <sys/resource.h>
 

@@ -1,4 +1,4 @@
-#include "fa/pipeline/submap_ablation.hpp"
+#include "fa/bench/submap_ablation.hpp"
 
 #include <cmath>
 #include <stdexcept>

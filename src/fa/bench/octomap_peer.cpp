@@ -1,4 +1,4 @@
-#include "fa/eval/octomap_peer.hpp"
+#include "fa/bench/octomap_peer.hpp"
 
 #include <stdexcept>
 

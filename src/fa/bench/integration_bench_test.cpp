@@ -1,6 +1,6 @@
 // fa bench integrate's driver on a tiny synthetic dataset: every field is filled and the JSON
 // record has every key. No timing assertions (shared machines).
-#include "fa/eval/integration_bench.hpp"
+#include "fa/bench/integration_bench.hpp"
 
 #include <unistd.h>
 
