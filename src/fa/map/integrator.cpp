@@ -71,6 +71,7 @@ class Integrator {
     m_.update_list.clear();
     free_blocks_.clear();
     m_.touched_nodes.clear();
+    m_.changed_nodes.clear();
     const Verdict root = classify(m_.nodes[0].corner, m_.nodes[0].size);
     if (root == Verdict::Free) freeOctant(0);
     else if (root == Verdict::Descend) carve(0);
@@ -84,6 +85,7 @@ class Integrator {
     m_.changed_blocks.clear();
     for (const auto bi : m_.update_list) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
     for (const auto bi : free_blocks_) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
+    if (m_.track_changes) addBlocksNextToChangedNodes();
     m_.changed_voxels.setEmpty();
     for (const auto ni : m_.touched_nodes) {
       const Node& n = m_.nodes[std::size_t(ni)];
@@ -145,6 +147,7 @@ class Integrator {
     if (!m_.nodes[std::size_t(ni)].hasChildren()) {
       updateCell(m_.nodes[std::size_t(ni)].data, m_.cfg.log_odd_min, m_.cfg.max_weight);
       ++m_.stats.nodes_freed_coarse;
+      if (m_.track_changes) m_.changed_nodes.push_back(ni);
       return;
     }
     for (int c = 0; c < 8; ++c) {
@@ -300,6 +303,37 @@ class Integrator {
         ++m_.stats.nodes_pruned;
       }
     }
+  }
+
+  // A block's mesh part samples the voxels of its neighbours: the allocated blocks next to a
+  // coarse node whose free space changed changed too (only their border cubes; listed whole).
+  void addBlocksNextToChangedNodes() {
+    std::vector<std::uint64_t> seen;
+    seen.reserve(m_.changed_blocks.size());
+    for (const auto& b : m_.changed_blocks) seen.push_back(blockKey(b));
+    std::sort(seen.begin(), seen.end());
+    const std::size_t listed = seen.size();
+    for (const auto ni : m_.changed_nodes) {
+      const Node& n = m_.nodes[std::size_t(ni)];
+      const Eigen::Vector3i lo = n.corner / kBlockSize - Eigen::Vector3i::Ones();
+      const int e = n.size / kBlockSize + 2;  // the node's blocks and a shell of one around them
+      for (int z = 0; z < e; ++z)
+        for (int y = 0; y < e; ++y)
+          for (int x = 0; x < e; ++x) {
+            if (x > 0 && y > 0 && z > 0 && x < e - 1 && y < e - 1 && z < e - 1) continue;  // inside: no blocks
+            const Eigen::Vector3i b = lo + Eigen::Vector3i(x, y, z);
+            if (!m_.block_of.count(blockKey(b))) continue;
+            const std::uint64_t k = blockKey(b);
+            if (std::binary_search(seen.begin(), seen.begin() + std::ptrdiff_t(listed), k)) continue;
+            seen.push_back(k);
+            m_.changed_blocks.push_back(b);
+          }
+    }
+    // Blocks found twice (next to two nodes) once.
+    std::sort(m_.changed_blocks.begin(), m_.changed_blocks.end(), [](const Eigen::Vector3i& a, const Eigen::Vector3i& b) {
+      return blockKey(a) < blockKey(b);
+    });
+    m_.changed_blocks.erase(std::unique(m_.changed_blocks.begin(), m_.changed_blocks.end()), m_.changed_blocks.end());
   }
 
   // A fully observed block whose every cell is confidently free becomes a size-8 node.

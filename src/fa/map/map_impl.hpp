@@ -117,6 +117,8 @@ struct OccupancyMap::Impl {
   // What the last integration changed (OccupancyMap::lastChangedBlocks / lastChangedVoxels).
   std::vector<Eigen::Vector3i> changed_blocks;
   Eigen::AlignedBox3i changed_voxels;
+  bool track_changes = false;  ///< also list the blocks next to coarse free space that changed
+  std::vector<std::int32_t> changed_nodes;  ///< childless nodes updated at node level (track_changes)
 
   explicit Impl(const MapConfig& c);
 

@@ -372,6 +372,11 @@ OccupancyMap& OccupancyMap::operator=(const OccupancyMap&) = default;
 const std::vector<Eigen::Vector3i>& OccupancyMap::lastChangedBlocks() const { return impl_->changed_blocks; }
 Eigen::AlignedBox3i OccupancyMap::lastChangedVoxels() const { return impl_->changed_voxels; }
 bool OccupancyMap::shared() const { return impl_.use_count() > 1; }
+void OccupancyMap::trackChanges(bool on) {
+  if (impl_->track_changes == on) return;
+  if (impl_.use_count() > 1) impl_ = std::make_shared<Impl>(*impl_);  // copy-on-write
+  impl_->track_changes = on;
+}
 
 const MapConfig& OccupancyMap::config() const { return impl_->cfg; }
 double OccupancyMap::voxelSize() const { return impl_->v; }

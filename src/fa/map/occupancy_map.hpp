@@ -137,6 +137,9 @@ class OccupancyMap {
   Eigen::AlignedBox3i lastChangedVoxels() const;
   /// Whether this map's data is shared with a copy (the next integrate() copies it first).
   bool shared() const;
+  /// lastChangedBlocks() also lists the allocated blocks next to coarse free space the
+  /// integration changed (their mesh parts read it); costs a little per frame, off by default.
+  void trackChanges(bool on);
 
   // ---- queries ---------------------------------------------------------------------
   /// State of the point at the given scale (0 = finest): Unknown if never observed.

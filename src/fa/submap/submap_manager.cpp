@@ -94,6 +94,7 @@ Submap& SubmapManager::startSubmap(std::uint64_t keyframe_id, const Transform& T
   s->T_KW = T_WK.inverse();
   s->reason = reason;
   s->start_overlap = overlap;
+  s->map.trackChanges(track_changes_);
   by_keyframe_.emplace(keyframe_id, submaps_.size());
   submaps_.push_back(std::move(s));
   bounds_.emplace_back();
@@ -101,6 +102,11 @@ Submap& SubmapManager::startSubmap(std::uint64_t keyframe_id, const Transform& T
   changed_voxels_.emplace_back();
   last_keyframe_id_ = keyframe_id;
   return *submaps_.back();
+}
+
+void SubmapManager::trackChanges(bool on) {
+  track_changes_ = on;
+  for (auto& s : submaps_) s->map.trackChanges(on);
 }
 
 Submap& SubmapManager::mutableSubmap(std::size_t submap_id, const char* who) {
@@ -131,6 +137,7 @@ const Submap& SubmapManager::addSubmap(std::uint64_t keyframe_id, const Transfor
   Submap& s = startSubmap(keyframe_id, T_WK, submaps_.empty() ? StartReason::First : StartReason::Keyframes,
                           std::numeric_limits<double>::quiet_NaN());
   s.map = std::move(map);
+  s.map.trackChanges(track_changes_);
   s.segments = std::move(segments);
   return s;
 }

@@ -170,7 +170,7 @@ class SubmapManager {
   std::shared_ptr<const SubmapManager> snapshot(const SubmapManager* previous, SubmapChanges& changes);
   /// Keep the blocks every integration changes, per submap, until the next snapshot() (off by
   /// default: a batch run takes no snapshot and keeps nothing).
-  void trackChanges(bool on) { track_changes_ = on; }
+  void trackChanges(bool on);
 
   const SubmapConfig& config() const { return cfg_; }
   const map::MapConfig& mapConfig() const { return map_cfg_; }
