@@ -68,12 +68,20 @@ if(FA_BUILD_TESTS)
   find_package(GTest REQUIRED)
   include(GoogleTest)
   file(GLOB_RECURSE FA_TEST_SOURCES CONFIGURE_DEPENDS src/fa/*_test.cpp)
+  # A sanitizer build may build only some test files (make check-sanitize's ThreadSanitizer
+  # build: the tests that run threads).
+  set(FA_TEST_FILTER "" CACHE STRING "regex of the test files to build (empty: all)")
+  if(FA_TEST_FILTER)
+    list(FILTER FA_TEST_SOURCES INCLUDE REGEX "${FA_TEST_FILTER}")
+  endif()
   add_executable(fa_tests ${FA_TEST_SOURCES})
   target_link_libraries(fa_tests PRIVATE findanything_bench findanything GTest::gtest GTest::gtest_main)
   target_compile_definitions(fa_tests PRIVATE
     FA_SHARED_DATA_DIR="${FA_SHARED_DATA_DIR}"
     FA_BINARY="$<TARGET_FILE:fa>")
-  add_dependencies(fa_tests fa)
+  if(NOT FA_TEST_FILTER)
+    add_dependencies(fa_tests fa)
+  endif()
   gtest_discover_tests(fa_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
   # The installed package works for a project outside the tree (find_package(FindAnything));
   # not in the sanitizer builds (the consumer is built without the sanitizers' runtimes).

@@ -24,7 +24,10 @@ void addConfigOptions(CLI::App* cmd, ConfigOptions& opts) {
 
 void addSetFlag(CLI::App* cmd, ConfigOptions& opts, const std::string& name, const std::string& help, std::vector<std::string> sets) {
   cmd->add_flag_function(
-         name, [&opts, sets](std::int64_t) { opts.overrides.insert(opts.overrides.end(), sets.begin(), sets.end()); },
+         name,
+         [&opts, sets](std::int64_t count) {
+           if (count > 0) opts.overrides.insert(opts.overrides.end(), sets.begin(), sets.end());  // --flag=false: nothing
+         },
          help + " (the same as --set " + sets.front() + (sets.size() > 1 ? " ..." : "") + ")")
       ->trigger_on_parse();
 }

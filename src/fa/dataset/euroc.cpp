@@ -87,6 +87,7 @@ double parseValue(const std::string& s, const fs::path& file, std::size_t line, 
   const auto [ptr, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), v);
   if (digits.empty() || ec != std::errc() || ptr != digits.data() + digits.size())
     throw InputError(file, fmt::format("line {}: column {} ('{}') is not a number", line, column + 1, s));
+  if (!std::isfinite(v)) throw InputError(file, fmt::format("line {}: column {} ('{}') is not finite", line, column + 1, s));
   return v;
 }
 

@@ -80,12 +80,12 @@ class Integrator {
     updateBlocks();
     m_.stats.update_ms = msSince(t0);
     t0 = Clock::now();
-    // What this frame changes, for snapshots: the blocks updated or carved free here (pruned
-    // ones are added by pruneFreeBlocks), and the voxel box of every touched node.
+    // What this frame changes, for snapshots: the blocks updated or carved free here, the
+    // voxel box of every touched node; pruning (propagate) adds the blocks it removes.
     m_.changed_blocks.clear();
+    pruned_.clear();
     for (const auto bi : m_.update_list) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
     for (const auto bi : free_blocks_) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
-    if (m_.track_changes) addBlocksNextToChangedNodes();
     m_.changed_voxels.setEmpty();
     for (const auto ni : m_.touched_nodes) {
       const Node& n = m_.nodes[std::size_t(ni)];
@@ -93,6 +93,8 @@ class Integrator {
       m_.changed_voxels.extend(n.corner + Eigen::Vector3i::Constant(n.size));
     }
     propagate();
+    m_.changed_blocks.insert(m_.changed_blocks.end(), pruned_.begin(), pruned_.end());
+    if (m_.track_changes) addBlocksNextToChangedNodes();  // after pruning: the blocks that are left
     m_.stats.propagate_ms = msSince(t0);
   }
 
@@ -294,6 +296,10 @@ class Integrator {
       m_.summariseNode(m_.nodes[std::size_t(ni)]);
       Node& nn = m_.nodes[std::size_t(ni)];
       if (nn.hasChildren() && nn.observed && nn.max_field < m_.cfg.prune_threshold) {
+        if (m_.track_changes) {
+          collectBlocks(ni, pruned_);  // gone with the subtree: their mesh parts go too
+          m_.changed_nodes.push_back(ni);
+        }
         m_.freeSubtree(ni);
         Node& p = m_.nodes[std::size_t(ni)];
         p.data.weight = std::uint8_t(m_.cfg.max_weight);
@@ -307,33 +313,38 @@ class Integrator {
 
   // A block's mesh part samples the voxels of its neighbours: the allocated blocks next to a
   // coarse node whose free space changed changed too (only their border cubes; listed whole).
+  // Also removes duplicates from the list.
   void addBlocksNextToChangedNodes() {
-    std::vector<std::uint64_t> seen;
-    seen.reserve(m_.changed_blocks.size());
-    for (const auto& b : m_.changed_blocks) seen.push_back(blockKey(b));
-    std::sort(seen.begin(), seen.end());
-    const std::size_t listed = seen.size();
     for (const auto ni : m_.changed_nodes) {
       const Node& n = m_.nodes[std::size_t(ni)];
-      const Eigen::Vector3i lo = n.corner / kBlockSize - Eigen::Vector3i::Ones();
+      const Eigen::Vector3i lo = Eigen::Vector3i(n.corner.x() >> 3, n.corner.y() >> 3, n.corner.z() >> 3) - Eigen::Vector3i::Ones();
       const int e = n.size / kBlockSize + 2;  // the node's blocks and a shell of one around them
-      for (int z = 0; z < e; ++z)
-        for (int y = 0; y < e; ++y)
-          for (int x = 0; x < e; ++x) {
-            if (x > 0 && y > 0 && z > 0 && x < e - 1 && y < e - 1 && z < e - 1) continue;  // inside: no blocks
-            const Eigen::Vector3i b = lo + Eigen::Vector3i(x, y, z);
-            if (!m_.block_of.count(blockKey(b))) continue;
-            const std::uint64_t k = blockKey(b);
-            if (std::binary_search(seen.begin(), seen.begin() + std::ptrdiff_t(listed), k)) continue;
-            seen.push_back(k);
-            m_.changed_blocks.push_back(b);
-          }
+      auto visit = [&](int x, int y, int z) {
+        const Eigen::Vector3i b = lo + Eigen::Vector3i(x, y, z);
+        if (m_.block_of.count(blockKey(b))) m_.changed_blocks.push_back(b);
+      };
+      // The shell's six faces only (the node itself holds no blocks).
+      for (int a = 0; a < e; ++a)
+        for (int c = 0; c < e; ++c) {
+          visit(0, a, c), visit(e - 1, a, c);
+          if (a > 0 && a < e - 1) visit(a, 0, c), visit(a, e - 1, c);
+          if (a > 0 && a < e - 1 && c > 0 && c < e - 1) visit(a, c, 0), visit(a, c, e - 1);
+        }
     }
-    // Blocks found twice (next to two nodes) once.
-    std::sort(m_.changed_blocks.begin(), m_.changed_blocks.end(), [](const Eigen::Vector3i& a, const Eigen::Vector3i& b) {
-      return blockKey(a) < blockKey(b);
-    });
+    std::sort(m_.changed_blocks.begin(), m_.changed_blocks.end(),
+              [](const Eigen::Vector3i& a, const Eigen::Vector3i& b) { return blockKey(a) < blockKey(b); });
     m_.changed_blocks.erase(std::unique(m_.changed_blocks.begin(), m_.changed_blocks.end()), m_.changed_blocks.end());
+  }
+
+  // The coordinates of every block under node ni.
+  void collectBlocks(std::int32_t ni, std::vector<Eigen::Vector3i>& out) const {
+    const Node& n = m_.nodes[std::size_t(ni)];
+    for (int c = 0; c < 8; ++c) {
+      const std::int32_t ci = n.child[std::size_t(c)];
+      if (ci < 0) continue;
+      if (n.child_is_block & (1u << c)) out.push_back(m_.blocks[std::size_t(ci)].coord);
+      else collectBlocks(ci, out);
+    }
   }
 
   // A fully observed block whose every cell is confidently free becomes a size-8 node.
@@ -349,8 +360,7 @@ class Integrator {
       data.occ_q = std::int16_t(std::lround(b.max_field / m_.cfg.max_weight * kOccScale));
       data.observed = 1;
       const Eigen::Vector3i corner = b.coord * kBlockSize;
-      if (std::find(m_.changed_blocks.begin(), m_.changed_blocks.end(), b.coord) == m_.changed_blocks.end())
-        m_.changed_blocks.push_back(b.coord);  // usually already there (updated this frame)
+      pruned_.push_back(b.coord);  // usually updated this frame too; duplicates go at the end
       m_.block_of.erase(blockKey(b.coord));
       Block& dead = m_.blocks[std::size_t(bi)];
       dead.alive = false;
@@ -371,6 +381,7 @@ class Integrator {
   const IntegrationInput& in_;
   FrameContext ctx_;
   std::vector<std::int32_t> free_blocks_;
+  std::vector<Eigen::Vector3i> pruned_;  // blocks pruning removed this frame
 };
 
 }  // namespace

@@ -66,6 +66,8 @@ std::unique_ptr<IdSource> makeIdSource(const std::string& segmenter, const std::
       // Checked like the tracked path: an unknown name is reported before the missing segments.
       features::makeImageEncoder(encoder, sem.sim_encoder, gt ? &gt->tables() : nullptr, sem.clip);
       if (segmenter == "none") throw std::invalid_argument("an image encoder needs segments: choose a segmenter other than 'none'");
+      // The dataset's ids come without features: an encoder would give a table of zero features.
+      throw std::invalid_argument("segmenter 'gt' (the dataset's instance ids) fuses no features: use --encoder none with it");
     }
     if (segmenter == "none") return std::make_unique<NoIds>();
     if (!ds.hasInstances())

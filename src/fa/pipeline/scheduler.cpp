@@ -29,7 +29,9 @@ void runOnline(FrameSource& source, SemanticMapper& mapper, const PipelineConfig
     const bool back = clock.simulated() ? (wait || clock.now() >= worker.slot().ready_s) : (wait || worker.finished());
     if (!back) return;
     PendingFrame& p = worker.take();
-    r.timing_ms["inference_latency"].push_back((std::max(clock.now(), p.ready_s) - p.submitted_s) * 1e3);
+    // Simulated: the configured latency (collected at the first frame after it); wall: as measured.
+    const double back_s = clock.simulated() ? std::max(clock.now(), p.ready_s) : clock.now();
+    r.timing_ms["inference_latency"].push_back((back_s - p.submitted_s) * 1e3);
     mapper.integrateLate(p);
     worker.release();
     in_flight = false;

@@ -188,6 +188,9 @@ void SemanticMapper::endFrame() {
 
 void SemanticMapper::publish() {
   Stopwatch sw;
+  // Blocks are tracked from the first snapshot on (a first snapshot lists every submap as
+  // added: a reader meshes those whole).
+  result_->submaps.trackChanges(true);
   auto snap = std::make_shared<MapSnapshot>();
   const std::shared_ptr<const MapSnapshot> prev = latest();
   snap->submaps = result_->submaps.snapshot(prev ? prev->submaps.get() : nullptr, snap->changes);

@@ -2,6 +2,7 @@
 // from a second thread while mapping (run these under ThreadSanitizer: make check-sanitize),
 // per-block meshes, and the printed configuration of a flagged fa map run.
 #include <atomic>
+#include <cstdlib>
 #include <regex>
 #include <set>
 #include <tuple>
@@ -10,6 +11,7 @@
 #include <fstream>
 
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 #include <nlohmann/json.hpp>
 
 #include "fa/dataset/ground_truth.hpp"
@@ -28,6 +30,16 @@
 
 namespace fa::pipeline {
 namespace {
+
+// Under ThreadSanitizer (make check-tsan sets FA_TBB_SERIAL=1) TBB's worker pool, which is not
+// instrumented, would report its own hand-offs as races, and suppressing libtbb would hide
+// races inside our parallel loops too. Serial TBB runs every parallel loop on its calling
+// thread, so TSan sees exactly our own threads: the mapper, the readers, the networks.
+const bool kTbbSerial = [] {
+  if (!std::getenv("FA_TBB_SERIAL")) return false;
+  static tbb::global_control serial(tbb::global_control::max_allowed_parallelism, 1);
+  return true;
+}();
 
 using dataset::test::quoted;
 using dataset::test::runFa;

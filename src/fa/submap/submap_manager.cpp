@@ -335,9 +335,15 @@ std::shared_ptr<const SubmapManager> SubmapManager::snapshot(const SubmapManager
       changed_voxels_[i].setEmpty();
     }
   }
-  // Culling boxes computed now: a snapshot's const queries never write.
+  // Culling boxes computed now (a snapshot's const queries never write), or taken from the
+  // previous snapshot where the content did not change.
   snap->bounds_.resize(snap->submaps_.size());
-  for (std::size_t i = 0; i < snap->submaps_.size(); ++i) snap->computeBounds(i);
+  for (std::size_t i = 0; i < snap->submaps_.size(); ++i) {
+    const bool same = previous && i < previous->submaps_.size() && previous->submaps_[i]->content_version == submaps_[i]->content_version &&
+                      !previous->bounds_[i].dirty;
+    if (same) snap->bounds_[i] = previous->bounds_[i];
+    else snap->computeBounds(i);
+  }
   return snap;
 }
 
@@ -414,12 +420,15 @@ void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map:
       first = false;
       continue;
     }
-    s.map.render(cam, T_KC, scratch_);
+    // One submap's render, merged into the output: per thread, so that readers may render one
+    // snapshot at the same time (kept between calls: no per-frame allocation).
+    thread_local map::RenderOutput scratch;
+    s.map.render(cam, T_KC, scratch);
     for (int v = 0; v < cam.height; ++v) {
-      const float* zs = scratch_.depth.ptr<float>(v);
-      const auto* ns = scratch_.normals.ptr<cv::Vec3f>(v);
-      const auto* cs = scratch_.colour.ptr<cv::Vec3b>(v);
-      const auto* is = scratch_.segments.ptr<std::int32_t>(v);
+      const float* zs = scratch.depth.ptr<float>(v);
+      const auto* ns = scratch.normals.ptr<cv::Vec3f>(v);
+      const auto* cs = scratch.colour.ptr<cv::Vec3b>(v);
+      const auto* is = scratch.segments.ptr<std::int32_t>(v);
       float* zo = out.depth.ptr<float>(v);
       auto* no = out.normals.ptr<cv::Vec3f>(v);
       auto* co = out.colour.ptr<cv::Vec3b>(v);
