@@ -133,7 +133,9 @@ void runBenchSnapshots(Settings& s, const BenchSnapshotsOptions& o) {
           const auto& sm = snap->submaps->submap(i);
           const auto parts = map::extractBlockMeshes(sm.map, snap->meshBlocks(i));
           blocks += parts.size();
-          extra += sm.map.memoryBytes() + sm.segments.memoryBytes();  // copied for this snapshot
+          // What this snapshot keeps apart from the live map: the writer copies it (copy-on-write)
+          // at its next integration into that submap.
+          extra += sm.map.memoryBytes() + sm.segments.memoryBytes();
         }
         auto t2 = std::chrono::steady_clock::now();
         query_ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());

@@ -61,34 +61,19 @@ void runMap(Settings& s, const MapOptions& o) {
   // later move their submaps, system.md step 2).
   std::unique_ptr<pipeline::SlamRunner> slam;
   std::unique_ptr<pipeline::PoseSource> poses;
-  std::vector<double> slam_stamps;
-  std::vector<std::optional<Transform>> slam_gt;
   if (live_slam || final_slam) {
     slam = std::make_unique<pipeline::SlamRunner>(ds->camera(), ds->rig(), slamSettings(s), ds->root());
     opts.load_right = slam->needsRight();
   }
   if (live_slam) {
     opts.submap = s.submap;
-    struct Recorded : pipeline::LiveSlamPoses {
-      using LiveSlamPoses::LiveSlamPoses;
-      std::vector<double>* stamps = nullptr;
-      std::vector<std::optional<Transform>>* gt = nullptr;
-      pipeline::FramePlacement place(const SensorFrame& f) override {
-        stamps->push_back(f.timestamp);
-        gt->push_back(f.T_WC);
-        return LiveSlamPoses::place(f);
-      }
-    };
-    auto live = std::make_unique<Recorded>(*slam, [q = o.cfg.quiet](const std::string& n) {
+    poses = std::make_unique<pipeline::LiveSlamPoses>(*slam, [q = o.cfg.quiet](const std::string& n) {
       if (!q) std::fprintf(stderr, "\n%s\n", n.c_str());
     });
-    live->stamps = &slam_stamps, live->gt = &slam_gt;
-    poses = std::move(live);
   } else if (final_slam) {
     pipeline::DatasetSource pass_source(*ds, {o.frames, o.every, slam->needsRight()}, s.stereo);
-    const auto pass = pipeline::runSlamPass(pass_source, *slam, !o.cfg.quiet);
-    slam_stamps = pass.timestamps, slam_gt = pass.ground_truth;
-    poses = std::make_unique<pipeline::TrajectoryPoses>(pipeline::finalSlamPoses(pass, *slam, ds->size()), "slam-final");
+    pipeline::runSlamPass(pass_source, *slam, !o.cfg.quiet);
+    poses = std::make_unique<pipeline::TrajectoryPoses>(pipeline::finalSlamPoses(*slam, ds->size()), "slam-final");
   } else if (o.poses != "gt") {
     poses = std::make_unique<pipeline::TrajectoryPoses>(pipeline::associatePoses(*ds, o.poses, s.dataset.tum_max_time_diff), "file");
   }
@@ -108,7 +93,7 @@ void runMap(Settings& s, const MapOptions& o) {
     // ground-truth poses the Sim(3) that aligns the map to them (fa eval applies it).
     extra["slam"] = slam->stats().toJson(false);
     extra["slam"]["input"] = s.slam.input;
-    const auto report = pipeline::reportSlamTrajectory(*slam, slam_stamps, slam_gt);
+    const auto report = pipeline::reportSlamTrajectory(*slam);
     std::vector<dataset::StampedPose> traj;
     for (std::size_t k = 0; k < report.T_WC.size() && k < report.timestamps.size(); ++k) traj.push_back({report.timestamps[k], report.T_WC[k]});
     std::filesystem::create_directories(o.out);

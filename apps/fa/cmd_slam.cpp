@@ -33,10 +33,10 @@ void runSlam(Settings& s, const SlamOptions& o) {
   cv::setNumThreads(1);  // the frontend's stated cost is one core's (OpenCV would use them all)
   pipeline::SlamRunner run(ds->camera(), ds->rig(), slamSettings(s), ds->root());
   pipeline::DatasetSource source(*ds, {o.frames, 1, run.needsRight()}, s.stereo);
-  const auto pass = pipeline::runSlamPass(source, run, !o.cfg.quiet);
+  pipeline::runSlamPass(source, run, !o.cfg.quiet);
   const auto T = run.slam().trajectory();
   std::vector<dataset::StampedPose> poses;
-  for (std::size_t i = 0; i < T.size() && i < pass.timestamps.size(); ++i) poses.push_back({pass.timestamps[i], T[i]});
+  for (std::size_t i = 0; i < T.size() && i < run.frames().size(); ++i) poses.push_back({run.frames()[i].timestamp, T[i]});
   dataset::writeTumTrajectory(o.out, poses);
   std::printf("%s", fmt::format("tracked {} ({}x{}, slam.input={}): {}\n  wrote {}\n", o.dataset, ds->camera().width,
                                 ds->camera().height, s.slam.input, run.stats().summary(), o.out)

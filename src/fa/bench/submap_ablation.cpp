@@ -58,19 +58,14 @@ SubmapAblationResult runSubmapAblation(const dataset::Dataset& ds, const map::Ma
   r.keyframes = slam.slam().keyframes();
   r.loops = slam.slam().loops().size();
   r.submaps = submaps.submaps.size();
-  std::vector<double> stamps;
-  std::vector<std::optional<Transform>> gt_poses;
   eval::Trajectory gt_traj, est;
-  for (std::size_t i = 0; i < r.frames; ++i) {
-    const auto p = ds.pose(i);
-    if (!p) throw InputError(ds.root(), fmt::format("frame {} has no ground-truth pose", i));
-    gt_traj.T_WC.push_back(*p);
-    stamps.push_back(ds.timestamp(i));
-    gt_poses.push_back(p);
+  for (const auto& f : slam.frames()) {
+    if (!f.ground_truth) throw InputError(ds.root(), fmt::format("frame {} has no ground-truth pose", f.index));
+    gt_traj.T_WC.push_back(*f.ground_truth);
   }
   est.T_WC = slam.slam().trajectory();
   r.slam = eval::evaluateTrajectory(est, gt_traj);
-  const auto report = reportSlamTrajectory(slam, stamps, gt_poses);
+  const auto report = reportSlamTrajectory(slam);
   const Eigen::Matrix4d S_gt_W = report.S_gt_W.value_or(Eigen::Matrix4d::Identity());
   // Scored as fa eval scores a map (eval::evaluateSubmaps, the findanything protocol: mesh
   // vertices labelled by their segment), a segment's feature being its instance's class

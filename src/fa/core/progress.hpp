@@ -1,10 +1,26 @@
 #pragma once
-// Progress on stderr for long work: items done, rate and ETA.
+// Progress on stderr for long work: items done, rate and ETA; and the stopwatch that times
+// the stages.
 #include <chrono>
 #include <cstddef>
 #include <string>
 
 namespace fa {
+
+/// Milliseconds between laps (steady clock).
+class Stopwatch {
+ public:
+  /// Milliseconds since the last lap (or construction).
+  double lap() {
+    const auto t = std::chrono::steady_clock::now();
+    const double ms = std::chrono::duration<double, std::milli>(t - t0_).count();
+    t0_ = t;
+    return ms;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
+};
 
 /// Prints "[label] done/total unit, rate/s, ETA" at most every `interval_s` seconds
 /// (more rarely when stderr is not a terminal). Not thread safe: call from one thread.

@@ -80,21 +80,26 @@ class Integrator {
     updateBlocks();
     m_.stats.update_ms = msSince(t0);
     t0 = Clock::now();
-    // What this frame changes, for snapshots: the blocks updated or carved free here, the
-    // voxel box of every touched node; pruning (propagate) adds the blocks it removes.
+    // What this frame changes, for snapshots (only while tracked: a batch run keeps nothing):
+    // the blocks updated or carved free here, the voxel box of every touched node; pruning
+    // (propagate) adds the blocks it removes.
     m_.changed_blocks.clear();
-    pruned_.clear();
-    for (const auto bi : m_.update_list) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
-    for (const auto bi : free_blocks_) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
     m_.changed_voxels.setEmpty();
-    for (const auto ni : m_.touched_nodes) {
-      const Node& n = m_.nodes[std::size_t(ni)];
-      m_.changed_voxels.extend(n.corner);
-      m_.changed_voxels.extend(n.corner + Eigen::Vector3i::Constant(n.size));
+    pruned_.clear();
+    if (m_.track_changes) {
+      for (const auto bi : m_.update_list) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
+      for (const auto bi : free_blocks_) m_.changed_blocks.push_back(m_.blocks[std::size_t(bi)].coord);
+      for (const auto ni : m_.touched_nodes) {
+        const Node& n = m_.nodes[std::size_t(ni)];
+        m_.changed_voxels.extend(n.corner);
+        m_.changed_voxels.extend(n.corner + Eigen::Vector3i::Constant(n.size));
+      }
     }
     propagate();
-    m_.changed_blocks.insert(m_.changed_blocks.end(), pruned_.begin(), pruned_.end());
-    if (m_.track_changes) addBlocksNextToChangedNodes();  // after pruning: the blocks that are left
+    if (m_.track_changes) {
+      m_.changed_blocks.insert(m_.changed_blocks.end(), pruned_.begin(), pruned_.end());
+      addBlocksNextToChangedNodes();  // after pruning: the blocks that are left
+    }
     m_.stats.propagate_ms = msSince(t0);
   }
 
@@ -360,7 +365,7 @@ class Integrator {
       data.occ_q = std::int16_t(std::lround(b.max_field / m_.cfg.max_weight * kOccScale));
       data.observed = 1;
       const Eigen::Vector3i corner = b.coord * kBlockSize;
-      pruned_.push_back(b.coord);  // usually updated this frame too; duplicates go at the end
+      if (m_.track_changes) pruned_.push_back(b.coord);  // usually updated this frame too; duplicates go at the end
       m_.block_of.erase(blockKey(b.coord));
       Block& dead = m_.blocks[std::size_t(bi)];
       dead.alive = false;

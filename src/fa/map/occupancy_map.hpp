@@ -128,17 +128,18 @@ class OccupancyMap {
   /// the surface crosses, then propagation and pruning. Reuses its buffers across frames.
   IntegrationStats integrate(const IntegrationInput& in);
 
-  /// The blocks the last integrate() changed (updated, carved free or pruned into free
-  /// space), as block coordinates (voxel index / 8), each once; and the box of voxel indices
-  /// (map grid, [min, max)) of every node it touched, coarse free space included (empty before
-  /// the first integration). A mesh is re-extracted per changed block (extractBlockMesh); a
-  /// planner re-examines the box.
+  /// While trackChanges() is on: the blocks the last integrate() changed (updated, carved
+  /// free, pruned into free space, or next to coarse free space it changed, whose voxels
+  /// their mesh parts sample), as block coordinates (voxel index / 8), each once; and the box
+  /// of voxel indices (map grid, [min, max)) of every node it touched, coarse free space
+  /// included. Empty while off and before the first integration. A mesh is re-extracted per
+  /// changed block (extractBlockMeshes); a planner re-examines the box.
   const std::vector<Eigen::Vector3i>& lastChangedBlocks() const;
   Eigen::AlignedBox3i lastChangedVoxels() const;
   /// Whether this map's data is shared with a copy (the next integrate() copies it first).
   bool shared() const;
-  /// lastChangedBlocks() also lists the allocated blocks next to coarse free space the
-  /// integration changed (their mesh parts read it); costs a little per frame, off by default.
+  /// Record what each integration changes (lastChangedBlocks); costs a little per frame, off
+  /// by default.
   void trackChanges(bool on);
 
   // ---- queries ---------------------------------------------------------------------

@@ -1,7 +1,6 @@
 #include "fa/pipeline/frame_source.hpp"
 
 #include <algorithm>
-#include <chrono>
 
 #include "fa/core/error.hpp"
 #include "fa/core/progress.hpp"
@@ -53,9 +52,9 @@ bool DatasetSource::next(SensorFrame& frame) {
   if (right_) ds_.loadRight(i, frame.right);
   else frame.right.release();
   if (stereo_) {
-    const auto t0 = std::chrono::steady_clock::now();
+    Stopwatch sw;
     stereo_->compute(frame.colour, frame.right, frame.depth);
-    stereo_ms_.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    stereo_ms_.push_back(sw.lap());
   }
   ++next_;
   return true;

@@ -1,20 +1,10 @@
 #include "fa/pipeline/map_builder.hpp"
 
 #include <algorithm>
-#include <chrono>
-#include <fstream>
-#include <thread>
 
 #include <fmt/format.h>
-#include <nlohmann/json.hpp>
-#include <opencv2/imgproc.hpp>
 
-#include "fa/core/error.hpp"
-#include "fa/core/image_io.hpp"
-#include "fa/core/progress.hpp"
 #include "fa/dataset/ground_truth.hpp"
-#include "fa/features/encoders.hpp"
-#include "fa/map/mesher.hpp"
 #include "fa/pipeline/frame_source.hpp"
 #include "fa/pipeline/id_sources.hpp"
 #include "fa/pipeline/scheduler.hpp"

@@ -1,12 +1,12 @@
 #include "fa/pipeline/map_folder.hpp"
 
-#include <chrono>
 #include <fstream>
 
 #include <fmt/format.h>
 #include <opencv2/imgproc.hpp>
 
 #include "fa/core/error.hpp"
+#include "fa/core/progress.hpp"
 #include "fa/core/image_io.hpp"
 #include "fa/map/mesher.hpp"
 #include "fa/viz/mesh_render.hpp"
@@ -48,9 +48,9 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   o.integrate_ms_median = median(r.timing_ms.count("integrate") ? r.timing_ms.at("integrate") : std::vector<double>{});
   if (r.frames) {
     map::RenderOutput view;
-    const auto t0 = std::chrono::steady_clock::now();
+    Stopwatch sw;
     r.submaps.render(ds.camera(), r.last_T_WC, view);
-    o.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    o.render_ms = sw.lap();
     cv::Mat d8, dcol, seg(view.segments.size(), CV_8UC3, cv::Scalar(0, 0, 0)), both;
     view.depth.convertTo(d8, CV_8U, 255.0 / cfg.far_plane);
     cv::applyColorMap(d8, dcol, cv::COLORMAP_TURBO);

@@ -21,8 +21,8 @@ struct MapSnapshot {
   double timestamp = 0;           ///< of the newest frame placed
   std::optional<Transform> T_WC;  ///< the newest camera pose (nullopt: none yet, or tracking lost)
   /// The map: every submap at its current pose, with its segment table. Query it with
-  /// fa::query::searchSubmaps, mesh it with mesh(), render it with render() (one thread at a
-  /// time per snapshot: render() reuses scratch images).
+  /// fa::query::searchSubmaps, mesh it with mesh(), render it with render() (from any
+  /// number of threads at once).
   std::shared_ptr<const submap::SubmapManager> submaps;
   /// What changed since version - 1: submaps added, changed, moved, and per changed submap
   /// the blocks its integrations changed.

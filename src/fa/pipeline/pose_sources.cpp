@@ -78,14 +78,15 @@ void SlamTrajectoryReport::addTo(nlohmann::json& extra) const {
   }
 }
 
-SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam, const std::vector<double>& timestamps,
-                                          const std::vector<std::optional<Transform>>& gt_T_WC) {
+SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam) {
   SlamTrajectoryReport r;
-  r.timestamps = timestamps;
   r.T_WC = slam.slam().trajectory();
   std::vector<Transform> est, gt;
-  for (std::size_t k = 0; k < r.T_WC.size() && k < gt_T_WC.size(); ++k)
-    if (gt_T_WC[k]) est.push_back(r.T_WC[k]), gt.push_back(*gt_T_WC[k]);
+  const auto& frames = slam.frames();
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    r.timestamps.push_back(frames[k].timestamp);
+    if (k < r.T_WC.size() && frames[k].ground_truth) est.push_back(r.T_WC[k]), gt.push_back(*frames[k].ground_truth);
+  }
   if (est.size() >= 3) {
     r.S_gt_W = eval::alignSim3WithAxes(est, gt);
     r.scale = std::cbrt(r.S_gt_W->topLeftCorner<3, 3>().determinant());
@@ -99,25 +100,20 @@ SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam, const std::vec
   return r;
 }
 
-SlamPass runSlamPass(FrameSource& source, SlamRunner& slam, bool progress) {
-  SlamPass pass;
+void runSlamPass(FrameSource& source, SlamRunner& slam, bool progress) {
   forEachFrame(source, "slam", progress, [&](const SensorFrame& frame) {
     const slam::SlamResult r = slam.track(frame);
-    pass.timestamps.push_back(frame.timestamp);
-    pass.ground_truth.push_back(frame.T_WC);
-    pass.indices.push_back(frame.index);
-    pass.tracked.push_back(r.odometry.tracked);
     for (const auto& lc : r.loops)
       if (progress) std::fprintf(stderr, "\n%s\n", loopNote(r, lc).c_str());
   });
-  return pass;
 }
 
-std::vector<std::optional<Transform>> finalSlamPoses(const SlamPass& pass, const SlamRunner& slam, std::size_t dataset_size) {
+std::vector<std::optional<Transform>> finalSlamPoses(const SlamRunner& slam, std::size_t dataset_size) {
   std::vector<std::optional<Transform>> poses(dataset_size);
   const auto T = slam.slam().trajectory();
-  for (std::size_t k = 0; k < pass.indices.size() && k < T.size(); ++k)
-    if (pass.tracked[k] && pass.indices[k] < dataset_size) poses[pass.indices[k]] = T[k];
+  const auto& frames = slam.frames();
+  for (std::size_t k = 0; k < frames.size() && k < T.size(); ++k)
+    if (frames[k].tracked && frames[k].index < dataset_size) poses[frames[k].index] = T[k];
   return poses;
 }
 

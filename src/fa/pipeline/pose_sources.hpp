@@ -126,30 +126,22 @@ class RecordingPoses : public PoseSource {
 /// A SLAM run's trajectory against the frames' ground truth.
 struct SlamTrajectoryReport {
   std::vector<double> timestamps;             ///< of every frame the SLAM saw
-  std::vector<Transform> T_WC;                ///< the final trajectory
+  std::vector<Transform> T_WC;                ///< the final trajectory, one pose per such frame
   std::optional<Eigen::Matrix4d> S_gt_W;      ///< point_gt = S_gt_W point_W (Sim(3), >= 3 poses with ground truth)
   double scale = 1, ate_rmse_m = 0, path_length_m = 0;
   bool has_ate = false;
   /// "S_gt_W", "S_gt_W_scale" and slam.ate_rmse_m / path_length_m, as map.json keeps them.
   void addTo(nlohmann::json& extra) const;
 };
-/// The SLAM's final trajectory for the frames it saw (timestamps and ground-truth poses of
-/// those frames, in order; a ground-truth entry may be nullopt), aligned to the ground truth
-/// (alignSim3WithAxes) and scored (ATE after SE(3) alignment).
-SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam, const std::vector<double>& timestamps,
-                                          const std::vector<std::optional<Transform>>& gt_T_WC);
+/// The SLAM's final trajectory for the frames it tracked (SlamRunner::frames()), aligned to
+/// their ground truth (alignSim3WithAxes) and scored (ATE after SE(3) alignment).
+SlamTrajectoryReport reportSlamTrajectory(const SlamRunner& slam);
 
 /// The whole SLAM run over a frame source (fa slam, and --poses slam-final): every frame
-/// tracked in order, loop closures noted, progress shown. Returns, per dataset index seen, the
-/// final trajectory's pose of every tracked frame (nullopt for lost frames), sized `size`.
-struct SlamPass {
-  std::vector<double> timestamps;
-  std::vector<std::optional<Transform>> ground_truth;
-  std::vector<std::size_t> indices;  ///< the frames' dataset indices
-  std::vector<bool> tracked;
-};
-SlamPass runSlamPass(FrameSource& source, SlamRunner& slam, bool progress);
-/// The final-SLAM poses of a pass, per dataset index (sized dataset_size).
-std::vector<std::optional<Transform>> finalSlamPoses(const SlamPass& pass, const SlamRunner& slam, std::size_t dataset_size);
+/// tracked in order, loop closures noted, progress shown; the frames are in slam.frames().
+void runSlamPass(FrameSource& source, SlamRunner& slam, bool progress);
+/// The final trajectory's pose of every frame the SLAM tracked, per dataset index (sized
+/// dataset_size; nullopt for frames lost or not seen).
+std::vector<std::optional<Transform>> finalSlamPoses(const SlamRunner& slam, std::size_t dataset_size);
 
 }  // namespace fa::pipeline

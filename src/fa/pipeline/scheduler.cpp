@@ -39,9 +39,9 @@ void runOnline(FrameSource& source, SemanticMapper& mapper, const PipelineConfig
   std::size_t done = 0;
   double first_ts = 0, prev_ts = 0, last_depth_only = -1e300;
   const double latency_s = cfg.network_latency_ms * 1e-3;
+  const double speed = clock.simulated() ? 1.0 : cfg.speed;  // a simulated clock runs at the sequence's rate
   forEachFrame(source, "map", progress, [&](const SensorFrame& frame) {
     if (done == 0) first_ts = prev_ts = frame.timestamp;
-    const double speed = clock.simulated() ? 1.0 : cfg.speed;
     const double arrival = (frame.timestamp - first_ts) / speed, period = (frame.timestamp - prev_ts) / speed;
     prev_ts = frame.timestamp;
     // Behind the clock by more than a frame: a live driver would have dropped it. The SLAM

@@ -3,27 +3,10 @@
 #include <chrono>
 #include <stdexcept>
 
+#include "fa/core/progress.hpp"
 #include "fa/pipeline/map_builder.hpp"
 
 namespace fa::pipeline {
-namespace {
-
-class Stopwatch {
- public:
-  /// Milliseconds since the last lap (or construction).
-  double lap() {
-    const auto t = std::chrono::steady_clock::now();
-    const double ms = std::chrono::duration<double, std::milli>(t - t0_).count();
-    t0_ = t;
-    return ms;
-  }
-
- private:
-  std::chrono::steady_clock::time_point t0_ = std::chrono::steady_clock::now();
-};
-
-}  // namespace
-
 SemanticMapper::SemanticMapper(const PinholeCamera& camera, const map::MapConfig& map_cfg, const submap::SubmapConfig& submap_cfg,
                                const features::FusionConfig& fusion, PoseSource& poses, IdSource& ids, const MapperOptions& opt)
     : cam_(camera), poses_(poses), ids_(ids), opt_(opt), geometry_every_(std::max(1, fusion.geometry_every)),

@@ -105,10 +105,7 @@ OnlineRun mapOnline(const dataset::Dataset& ds, const std::string& mode) {
   OnlineRun run;
   run.r = std::make_unique<MapBuildResult>(buildMap(ds, map::MapConfig{}, o, sem));
   run.slam_frames = slam.stats().frames;
-  std::vector<double> stamps;
-  std::vector<std::optional<Transform>> gt;
-  for (std::size_t i = 0; i < ds.size(); ++i) stamps.push_back(ds.timestamp(i)), gt.push_back(ds.pose(i));
-  const auto rep = reportSlamTrajectory(slam, stamps, gt);
+  const auto rep = reportSlamTrajectory(slam);
   run.S_gt_W = rep.S_gt_W.value();
   run.ate_m = rep.ate_rmse_m;
   return run;

@@ -1,13 +1,13 @@
 #include "fa/pipeline/slam_runner.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <stdexcept>
 
 #include <fmt/format.h>
 
 #include "fa/core/error.hpp"
+#include "fa/core/progress.hpp"
 #include "fa/pipeline/map_builder.hpp"
 
 namespace fa::pipeline {
@@ -27,7 +27,9 @@ SlamRunner::SlamRunner(const PinholeCamera& camera, const SensorRig& rig, const 
   }
   if (input_ == "stereo") {
     if (!rig.stereo) throw InputError(source_, "slam.input=stereo needs a sequence with right images (fa sim with sim.stereo=true, or a stereo layout)");
-    stereo_ = std::make_unique<slam::StereoDepth>(s.stereo, camera, rig.stereo_baseline);
+    // A rig without depth has its frames' depth matched from the same pair already
+    // (DatasetSource): the SLAM uses that one instead of matching again.
+    if (rig.depth) stereo_ = std::make_unique<slam::StereoDepth>(s.stereo, camera, rig.stereo_baseline);
   }
 }
 
@@ -43,9 +45,9 @@ slam::SlamResult SlamRunner::track(const SensorFrame& frame) {
   try {
     if (stereo_) {
       if (frame.right.empty()) throw std::invalid_argument("slam.input=stereo: the frame has no right image");
-      const auto t0 = std::chrono::steady_clock::now();
+      Stopwatch sw;
       stereo_->compute(frame.colour, frame.right, stereo_depth_);
-      stats_.stereo_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      stats_.stereo_ms.push_back(sw.lap());
     }
     const cv::Mat& depth = stereo_ ? stereo_depth_ : frame.depth;
     if (use_imu_) {
@@ -58,6 +60,7 @@ slam::SlamResult SlamRunner::track(const SensorFrame& frame) {
   } catch (const std::invalid_argument& e) {
     throw InputError(source_, fmt::format("frame {}: {}", index, e.what()));
   }
+  frames_.push_back({frame.timestamp, index, frame.T_WC, r.odometry.tracked});
   SlamStats& st = stats_;
   st.frontend_ms.push_back(r.frontend_ms), st.backend_ms.push_back(r.backend_ms);
   if (r.odometry.keyframe) st.keyframe_backend_ms.push_back(r.backend_ms), st.ba_ms.push_back(r.ba_ms);

@@ -82,6 +82,16 @@ class SlamRunner {
   /// Whether the SLAM needs the frames' right images.
   bool needsRight() const { return stereo_ != nullptr; }
 
+  /// Every frame tracked so far, in order (entry k belongs to the trajectory's pose k): its
+  /// time, index, ground-truth pose (where the frame had one) and whether it was tracked.
+  struct FrameRecord {
+    double timestamp = 0;
+    std::size_t index = 0;
+    std::optional<Transform> ground_truth;
+    bool tracked = false;
+  };
+  const std::vector<FrameRecord>& frames() const { return frames_; }
+
   const slam::RgbdSlam& slam() const { return slam_; }
   const SlamStats& stats() const { return stats_; }
   const std::string& input() const { return input_; }
@@ -96,6 +106,7 @@ class SlamRunner {
   bool use_imu_ = false;
   bool first_ = true;
   std::optional<Transform> first_pose_;  // with an IMU and ground truth (a z-up world): frame 0's T_WC
+  std::vector<FrameRecord> frames_;
   std::string input_;
   SlamStats stats_;
 };

@@ -115,14 +115,6 @@ Submap& SubmapManager::mutableSubmap(std::size_t submap_id, const char* who) {
   return *submaps_[submap_id];
 }
 
-void SubmapManager::noteIntegration(std::size_t i, const map::OccupancyMap& map) {
-  ++submaps_[i]->content_version;
-  if (!track_changes_) return;
-  auto& set = changed_blocks_[i];
-  for (const Eigen::Vector3i& b : map.lastChangedBlocks()) set.insert(packVoxelKey(b));
-  changed_voxels_[i].extend(map.lastChangedVoxels());
-}
-
 const Submap& SubmapManager::addSubmap(std::uint64_t keyframe_id, const Transform& T_WK, map::OccupancyMap&& map,
                                        features::SegmentTable&& segments) {
   const auto& mc = map.config();
@@ -219,13 +211,10 @@ FrameResult SubmapManager::select(const SubmapInput& in) {
 
 void SubmapManager::integrateSelected(const SubmapInput& in, FrameResult& r) {
   if (submaps_.empty()) throw std::logic_error("SubmapManager::integrateSelected before select");
-  Submap& act = *submaps_.back();
+  const Submap& act = *submaps_.back();
   map::IntegrationInput mi = in.frame;
   mi.T_KC = act.T_KW * in.T_WC;  // T_KC = T_WK^-1 T_WC
-  r.stats = act.map.integrate(mi);
-  ++act.frames;
-  if (r.stats.blocks_allocated > 0) bounds_.back().dirty = true;
-  noteIntegration(act.id, act.map);
+  r.stats = integrateInto(act.id, mi);
   r.submap_id = act.id;
   r.anchor_id = act.keyframe_id;
 }
@@ -235,7 +224,13 @@ map::IntegrationStats SubmapManager::integrateInto(std::size_t submap_id, const 
   const auto stats = s.map.integrate(in);
   ++s.frames;
   if (stats.blocks_allocated > 0) bounds_[submap_id].dirty = true;
-  noteIntegration(submap_id, s.map);
+  // Snapshots compare content versions; the blocks this frame changed are kept for the next.
+  ++s.content_version;
+  if (track_changes_) {
+    auto& set = changed_blocks_[submap_id];
+    for (const Eigen::Vector3i& b : s.map.lastChangedBlocks()) set.insert(packVoxelKey(b));
+    changed_voxels_[submap_id].extend(s.map.lastChangedVoxels());
+  }
   return stats;
 }
 
@@ -316,6 +311,9 @@ std::shared_ptr<const SubmapManager> SubmapManager::snapshot(const SubmapManager
     if (!before) changes.added.push_back(i);
     if (!same_content) changes.changed.push_back(i);
     if (before && !same_pose) changes.moved.push_back(i);
+    // Culling boxes computed now (a snapshot's const queries never write), or taken from the
+    // previous snapshot where the content did not change.
+    snap->bounds_.push_back(same_content && !previous->bounds_[i].dirty ? previous->bounds_[i] : Bounds{});
     if (same_content && same_pose) {
       snap->submaps_.push_back(previous->submaps_[i]);  // unchanged: shared
     } else if (same_content) {
@@ -335,15 +333,8 @@ std::shared_ptr<const SubmapManager> SubmapManager::snapshot(const SubmapManager
       changed_voxels_[i].setEmpty();
     }
   }
-  // Culling boxes computed now (a snapshot's const queries never write), or taken from the
-  // previous snapshot where the content did not change.
-  snap->bounds_.resize(snap->submaps_.size());
-  for (std::size_t i = 0; i < snap->submaps_.size(); ++i) {
-    const bool same = previous && i < previous->submaps_.size() && previous->submaps_[i]->content_version == submaps_[i]->content_version &&
-                      !previous->bounds_[i].dirty;
-    if (same) snap->bounds_[i] = previous->bounds_[i];
-    else snap->computeBounds(i);
-  }
+  for (std::size_t i = 0; i < snap->submaps_.size(); ++i)
+    if (snap->bounds_[i].dirty) snap->computeBounds(i);
   return snap;
 }
 

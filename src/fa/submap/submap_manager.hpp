@@ -36,8 +36,7 @@
 // Thread safety: integrate(), select(), integrateSelected(), integrateInto(), fuseSegments(),
 // updateSegmentGeometry(), insertMapSegments(), addSubmap() and updateKeyframePoses() are
 // exclusive (no other call meanwhile). The other const queries may run concurrently with each
-// other, except render(), which reuses member scratch images and therefore must not run
-// concurrently with itself.
+// other (render() keeps its scratch images per thread).
 //
 // Snapshots (snapshot()): an immutable copy for reader threads. Submaps whose content and
 // pose did not change since the previous snapshot are shared with it; a changed one is copied
@@ -293,7 +292,6 @@ class SubmapManager {
  private:
   Submap& startSubmap(std::uint64_t keyframe_id, const Transform& T_WK, StartReason reason, double overlap);
   Submap& mutableSubmap(std::size_t submap_id, const char* who);
-  void noteIntegration(std::size_t submap_id, const map::OccupancyMap& map);
   void computeBounds(std::size_t i) const;
   double overlapWith(const Submap& s, const cv::Mat& depth, const PinholeCamera& cam, const Transform& T_WC) const;
   template <class F>
@@ -323,7 +321,6 @@ class SubmapManager {
     bool dirty = true;
   };
   mutable std::vector<Bounds> bounds_;
-  mutable map::RenderOutput scratch_;  // one submap's render, merged into the output
 };
 
 }  // namespace fa::submap
