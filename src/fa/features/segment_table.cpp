@@ -314,10 +314,11 @@ SegmentTable SegmentTable::load(const std::filesystem::path& file) {
     t.addSegment(s.id, s.first_frame);
     t.info_.back() = s;
   }
-  if (t.fp16_) {
-    std::memcpy(t.mean16_.data(), bytes.data() + r.pos, feature_bytes);
-  } else {
-    std::memcpy(t.mean32_.data(), bytes.data() + r.pos, feature_bytes);
+  // No features (dim 0 or no segment): the vector may have no storage, and memcpy's pointers
+  // must not be null even for zero bytes.
+  if (feature_bytes > 0) {
+    if (t.fp16_) std::memcpy(t.mean16_.data(), bytes.data() + r.pos, feature_bytes);
+    else std::memcpy(t.mean32_.data(), bytes.data() + r.pos, feature_bytes);
   }
   t.next_id_ = std::max(next_id, t.next_id_);
   return t;

@@ -93,7 +93,7 @@ class Reader {
   void getArray(std::vector<T>& v, std::size_t count) {
     need(count * sizeof(T));
     v.resize(count);
-    std::memcpy(v.data(), data_ + pos_, count * sizeof(T));
+    if (count > 0) std::memcpy(v.data(), data_ + pos_, count * sizeof(T));  // an empty vector's data() may be null
     pos_ += count * sizeof(T);
   }
   std::string getString(std::uint32_t max_bytes) {
