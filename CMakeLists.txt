@@ -26,6 +26,10 @@ find_package(octomap REQUIRED)  # the integration benchmark's peer (Debian liboc
 find_package(Torch REQUIRED)  # the clip backend's TorchScript models (Debian libtorch-dev 1.13)
 find_package(ZLIB REQUIRED)  # gzip-compressed CLIP merges file (Debian zlib1g-dev)
 find_package(Ceres REQUIRED)  # SLAM backend: pose-graph optimisation (Debian libceres-dev)
+find_package(ompl REQUIRED)  # exploration paths: informed RRT* (Debian libompl-dev 1.5; variables, no imported target)
+# OMPL_LIBRARIES also lists Boost's .so files (whose -dev packages OMPL does not pull in) and
+# "ode": libompl.so alone is linked, it carries its own dependencies.
+find_library(FA_OMPL_LIBRARY NAMES ompl PATHS ${OMPL_LIBRARY_DIRS} REQUIRED)
 find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian libnanoflann-dev, header-only)
 
 # Root of the shared, read-only data (../shared/data from the project root).
@@ -36,7 +40,7 @@ set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared R
 file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
   src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp
   src/fa/slam/*.cpp src/fa/submap/*.cpp src/fa/segments/*.cpp src/fa/features/*.cpp src/fa/query/*.cpp src/fa/pipeline/*.cpp
-  src/fa/viz/*.cpp)
+  src/fa/explore/*.cpp src/fa/viz/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 add_library(findanything ${FA_LIB_SOURCES})
 add_library(FindAnything::findanything ALIAS findanything)
@@ -44,7 +48,10 @@ target_include_directories(findanything PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_
 target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)
-target_link_libraries(findanything PRIVATE nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres)
+target_link_libraries(findanything PRIVATE nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres ${FA_OMPL_LIBRARY})
+# OMPL's config lists /usr/include among its include dirs (and its pkg-config adds -std=c++14):
+# only its own folder is used.
+target_include_directories(findanything SYSTEM PRIVATE ${OMPL_INCLUDE_DIR})
 # Reported by the benchmarks (fa bench).
 target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 

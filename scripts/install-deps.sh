@@ -24,6 +24,7 @@ PACKAGES=(
   libtorch-dev           # TorchScript models of the clip backend (libtorch 1.13, CPU)
   libopenblas0-pthread   # a fast BLAS for libtorch (Debian's default reference BLAS is 10x slower)
   libceres-dev           # SLAM backend: bundle adjustment and pose-graph optimisation
+  libompl-dev            # exploration paths: informed RRT* (OMPL 1.5)
 )
 
 missing=()

@@ -8,7 +8,9 @@
 
 #include "fa/core/config.hpp"
 #include "fa/dataset/dataset.hpp"
+#include "fa/explore/explore_config.hpp"
 #include "fa/map/map_config.hpp"
+#include "fa/pipeline/mission.hpp"
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/pipeline/map_folder.hpp"
 #include "fa/query/query.hpp"
@@ -34,6 +36,9 @@ struct Settings {
   slam::ImuConfig imu;
   submap::SubmapConfig submap;
   query::QueryConfig query;
+  explore::MavConfig mav;
+  explore::PlannerConfig planner;
+  pipeline::MissionConfig mission;
   ConfigSchema schema;
 
   Settings() {
@@ -55,6 +60,9 @@ struct Settings {
     schema.section("imu", imu);
     schema.section("submap", submap);
     schema.section("query", query);
+    schema.section("mav", mav);
+    schema.section("planner", planner);
+    schema.section("mission", mission);
   }
   Settings(const Settings&) = delete;
 };
@@ -95,6 +103,7 @@ void registerQuery(CLI::App& app, Settings& s);  // fa query
 void registerEval(CLI::App& app, Settings& s);   // fa eval
 void registerEvalTraj(CLI::App& app, Settings& s);  // fa eval-traj
 void registerSlam(CLI::App& app, Settings& s);   // fa slam
+void registerExplore(CLI::App& app, Settings& s);  // fa explore
 void registerTokenize(CLI::App& app);            // fa tokenize
 void registerModels(CLI::App& app);              // fa models tiny
 

@@ -71,6 +71,7 @@ int main(int argc, char** argv) {
   fa::app::registerEval(app, settings);
   fa::app::registerEvalTraj(app, settings);
   fa::app::registerSlam(app, settings);
+  fa::app::registerExplore(app, settings);
   fa::app::registerTokenize(app);
   fa::app::registerModels(app);
   try {

@@ -24,6 +24,11 @@ cv::Vec3b idColour(std::uint32_t id) {
 
 MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out,
                            const nlohmann::json& extra) {
+  return writeMapOutputs(r, MapOrigin{ds.camera(), ds.root().string(), ds.format()}, out, extra);
+}
+
+MapOutputs writeMapOutputs(const MapBuildResult& r, const MapOrigin& ds, const std::filesystem::path& out,
+                           const nlohmann::json& extra) {
   std::filesystem::create_directories(out);
   const auto& cfg = r.submaps.mapConfig();
   const bool as_submaps = r.keyframe_anchored;
@@ -49,7 +54,7 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   if (r.frames) {
     map::RenderOutput view;
     Stopwatch sw;
-    r.submaps.render(ds.camera(), r.last_T_WC, view);
+    r.submaps.render(ds.camera, r.last_T_WC, view);
     o.render_ms = sw.lap();
     cv::Mat d8, dcol, seg(view.segments.size(), CV_8UC3, cv::Scalar(0, 0, 0)), both;
     view.depth.convertTo(d8, CV_8U, 255.0 / cfg.far_plane);
@@ -64,8 +69,8 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
     writeImage(out / "render.png", both);
   }
   nlohmann::json j;
-  j["dataset"] = ds.root().string();
-  j["format"] = ds.format();
+  j["dataset"] = ds.root;
+  j["format"] = ds.format;
   j["segmenter"] = r.segmenter;
   j["encoder"] = r.encoder;
   j["layout"] = as_submaps ? "submaps" : "monolithic";
@@ -76,8 +81,8 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, 
   j["frames_semantic"] = r.frames_semantic;
   j["frames_depth_only"] = r.frames_depth_only;
   j["frames_not_integrated"] = r.frames_not_integrated;
-  j["width"] = ds.camera().width;
-  j["height"] = ds.camera().height;
+  j["width"] = ds.camera.width;
+  j["height"] = ds.camera.height;
   j["voxel_size_m"] = cfg.voxel_size;
   j["far_plane_m"] = cfg.far_plane;
   j["threads"] = cfg.threads;

@@ -30,6 +30,14 @@ struct MapOutputs {
 /// ground truth "S_gt_W").
 MapOutputs writeMapOutputs(const MapBuildResult& r, const dataset::Dataset& ds, const std::filesystem::path& out,
                            const nlohmann::json& extra = {});
+/// Where a map's frames came from, for a source that is no recorded dataset (the simulator's
+/// closed loop): its camera, and what map.json records as "dataset" and "format".
+struct MapOrigin {
+  PinholeCamera camera;
+  std::string root, format;
+};
+MapOutputs writeMapOutputs(const MapBuildResult& r, const MapOrigin& origin, const std::filesystem::path& out,
+                           const nlohmann::json& extra = {});
 
 /// A saved map folder: its submaps (one for a monolithic map), map.json's up direction and,
 /// for a SLAM map of a dataset with ground truth, the Sim(3) from W to the ground truth.

@@ -283,12 +283,46 @@ SimSummary writeSyntheticDataset(const SimConfig& cfg, const fs::path& out, bool
               {"gyr_noise_density", cfg.gyr_noise},
               {"acc_bias_walk", cfg.acc_bias_walk},
               {"gyr_bias_walk", cfg.gyr_bias_walk}};
+  j["generator_config"] = simConfigJson(cfg);
   j.update(sceneTablesJson(scene));  // classes, parts, rooms, instances
   writeFileAtomic(out / "scene.json", j.dump(1) + "\n");
 
   SimSummary sum = finishSequence(scene, cfg, out, traj, n_frames, imu.size(), t_end, render_s, cam);
   sum.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return sum;
+}
+
+json simConfigJson(const SimConfig& cfg_in) {
+  SimConfig cfg = cfg_in;
+  json j = json::object();
+  cfg.visit([&](const char* key, auto& value, const char*, const char*) { j[key] = value; });
+  return j;
+}
+
+SimConfig readSceneConfig(const std::filesystem::path& scene_dir) {
+  const auto file = scene_dir / "scene.json";
+  std::ifstream in(file);
+  if (!in) throw InputError(file, "cannot be read (not a scene folder written by fa sim?)");
+  json j;
+  try {
+    j = json::parse(in);
+  } catch (const json::exception& e) {
+    throw InputError(file, fmt::format("not valid JSON ({})", e.what()));
+  }
+  if (!j.is_object() || j.value("generator", "") != "fa sim") throw InputError(file, "not a scene written by fa sim");
+  if (!j.contains("generator_config") || !j["generator_config"].is_object())
+    throw InputError(file, "records no generator_config (written by an older fa sim): run fa sim again for this scene");
+  SimConfig cfg;
+  const json& g = j["generator_config"];
+  cfg.visit([&](const char* key, auto& value, const char*, const char*) {
+    if (!g.contains(key)) return;  // a setting added later keeps its default
+    try {
+      value = g[key].get<std::decay_t<decltype(value)>>();
+    } catch (const json::exception&) {
+      throw InputError(file, fmt::format("generator_config.{} has the wrong type", key));
+    }
+  });
+  return cfg;
 }
 
 SimSummary finishSequence(const Scene& scene, const SimConfig& cfg, const std::filesystem::path& out, const Trajectory& traj,

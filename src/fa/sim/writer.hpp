@@ -52,6 +52,14 @@ class Trajectory;
 SimSummary finishSequence(const Scene& scene, const SimConfig& cfg, const std::filesystem::path& out, const Trajectory& traj,
                           std::size_t n_frames, std::size_t imu_samples, double t_end, double render_s, const PinholeCamera& cam);
 
+/// Every generator setting of cfg (SimConfig::visit's names), as scene.json records it under
+/// "generator_config": what rebuilds the world (fa explore).
+nlohmann::json simConfigJson(const SimConfig& cfg);
+/// The settings a scene folder was generated with (scene.json's "generator_config"). Throws
+/// fa::InputError naming the file when it is missing, foreign, or from an fa sim that did not
+/// record them (generate the scene again).
+SimConfig readSceneConfig(const std::filesystem::path& scene_dir);
+
 /// Writes the ground-truth mesh (binary PLY: vertex x y z r g b; face with instance,
 /// class, part, room) and returns the number of faces written.
 std::size_t writeSceneMesh(const Scene& scene, const std::filesystem::path& file);

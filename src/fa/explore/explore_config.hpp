@@ -1,0 +1,92 @@
+#pragma once
+// Every tunable of the exploration planner and the simulated MAV (fa explore), with default
+// and unit. The reference planner's values (reference-notes.md, "Exploration") are the defaults.
+#include <cstdint>
+#include <string>
+
+namespace fa::explore {
+
+/// The simulated multirotor (mav.hpp) and its camera.
+struct MavConfig {
+  double v_max = 1.5;          ///< m/s, speed limit
+  double a_max = 1.0;          ///< m/s^2, acceleration limit (trapezoidal speed profile)
+  double yaw_rate_max = 0.75;  ///< rad/s, yaw-rate limit
+  double radius = 0.25;        ///< m, robot radius (the simulator's doors are 0.78 m clear)
+  double safety_margin = 0.07; ///< m, added to the radius in every collision check (sensor noise, sampling gaps)
+  double camera_rate_hz = 5;   ///< Hz, frames rendered with ground-truth poses (the mapping rate)
+  double slam_camera_rate_hz = 10;  ///< Hz, frames rendered when the SLAM is in the loop
+  double pitch_deg = -8;       ///< camera pitch (negative looks down)
+  double z_min = 0.7;          ///< m, lowest flight height (centre)
+  double z_max = 1.9;          ///< m, highest flight height (centre)
+  double start_free_radius = 0.6;  ///< m, sphere around the start taken as free at launch
+
+  template <class V>
+  void visit(V&& v) {
+    v("v_max", v_max, "m/s", "speed limit");
+    v("a_max", a_max, "m/s^2", "acceleration limit");
+    v("yaw_rate_max", yaw_rate_max, "rad/s", "yaw-rate limit");
+    v("radius", radius, "m", "robot radius (a run closer than this to the true geometry has collided)");
+    v("safety_margin", safety_margin, "m", "added to the radius in collision checks");
+    v("camera_rate_hz", camera_rate_hz, "Hz", "camera rate with ground-truth poses (mapping rate)");
+    v("slam_camera_rate_hz", slam_camera_rate_hz, "Hz", "camera rate with the SLAM in the loop");
+    v("pitch_deg", pitch_deg, "deg", "camera pitch (negative = down)");
+    v("z_min", z_min, "m", "lowest flight height of the robot's centre");
+    v("z_max", z_max, "m", "highest flight height of the robot's centre");
+    v("start_free_radius", start_free_radius, "m", "sphere around the start that is free at launch");
+  }
+  void validate() const;
+};
+
+/// The planner (planner.hpp): frontiers, candidates, gain, utility, paths, semantics.
+struct PlannerConfig {
+  std::string planner = "semantic";  ///< semantic (FindAnything), geometric (the reference), nearest-frontier
+  int candidates = 20;         ///< n_c, candidate views per replanning (plus turning in place)
+  int max_tries_factor = 3;    ///< candidates tried at most: max_tries_factor x n_c
+  double frontier_cell = 0.2;  ///< m, edge of a frontier cell (4 voxels at 5 cm; a map scale)
+  double frontier_margin = 1.0;///< m, margin around the updated region re-examined for frontiers
+  int gain_azimuth = 36;       ///< rays around (10 degree steps)
+  int gain_polar = 10;         ///< rays over the vertical field of view
+  double gain_step = 0.1;      ///< m, ray step of the entropy sum
+  double gain_range = 4.0;     ///< m, ray length (the map's far plane)
+  double goal_tolerance = 0.15;///< m, the goal is reached within this distance
+  double replan_period = 2.0;  ///< s of sim time between replannings while flying to a goal
+  double rrt_time = 0.05;      ///< s (wall), OMPL budget per path
+  double path_step = 0.05;     ///< m, spacing of the collision samples along a path
+  int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")
+  /// Cosine above which a segment makes a semantic cube (eq. 2). 0.5 for the sim encoder: on
+  /// the demo building the queried objects score 0.6-0.75 and the best other segments
+  /// 0.30-0.40 (fa query on an exploration map); set it per encoder (see the README).
+  double beta = 0.5;
+  double cube_size = 1.0;      ///< m, edge of a semantic cube
+  double cube_nms_iou = 0.3;   ///< 3-D NMS: a cube overlapping a better one by this IoU is dropped
+  int found_min_voxels = 30;   ///< a query is found when a segment above beta holds this many voxels
+  double min_gain = 0.02;      ///< candidates with less information gain are not worth flying to
+  double min_time = 1.0;       ///< s, least time of a candidate in the utility (turning in place by a hair is not free)
+
+  template <class V>
+  void visit(V&& v) {
+    v("planner", planner, "", "semantic (FindAnything), geometric (reference) or nearest-frontier (Yamauchi)");
+    v("candidates", candidates, "", "n_c, candidate views per replanning");
+    v("max_tries_factor", max_tries_factor, "", "candidate samples tried at most, as a multiple of n_c");
+    v("frontier_cell", frontier_cell, "m", "edge of a frontier cell");
+    v("frontier_margin", frontier_margin, "m", "margin around the updated region re-examined for frontiers");
+    v("gain_azimuth", gain_azimuth, "", "rays of the gain fan around the vertical");
+    v("gain_polar", gain_polar, "", "rays of the gain fan over the vertical field of view");
+    v("gain_step", gain_step, "m", "ray step of the entropy sum");
+    v("gain_range", gain_range, "m", "length of the gain rays");
+    v("goal_tolerance", goal_tolerance, "m", "distance at which a goal is reached");
+    v("replan_period", replan_period, "s", "sim time between replannings while flying");
+    v("rrt_time", rrt_time, "s", "OMPL's wall-time budget per path");
+    v("path_step", path_step, "m", "spacing of the collision samples along a path");
+    v("explored_after", explored_after, "", "replannings without a candidate before the mission ends");
+    v("beta", beta, "", "cosine threshold of the semantic cubes (eq. 2)");
+    v("cube_size", cube_size, "m", "edge of a semantic cube");
+    v("cube_nms_iou", cube_nms_iou, "", "3-D NMS IoU between semantic cubes");
+    v("found_min_voxels", found_min_voxels, "voxels", "voxels of a segment above beta that make the query found");
+    v("min_gain", min_gain, "", "least information gain of a candidate");
+    v("min_time", min_time, "s", "least time of a candidate in the utility");
+  }
+  void validate() const;
+};
+
+}  // namespace fa::explore

@@ -1,0 +1,37 @@
+#pragma once
+// Information gain of a candidate view (reference-notes.md, "Exploration", after
+// semanticeight): a fan of gain_azimuth x gain_polar rays around the vertical (azimuth steps
+// of 360 / gain_azimuth degrees; the polar angles span the camera's vertical field of view
+// about its pitch). Per ray, the sum of the cell entropies
+//   H(p) = -p log2 p - (1 - p) log2 (1 - p),   p = 1 / (1 + exp(-l)),   unknown = 1 bit,
+// stepping gain_step at a time from the near plane up to the first occupied cell or
+// gain_range, divided by the number of steps of a full-length ray (so in [0, 1]). A column's gain is its rays' mean; the
+// view's gain is the best mean over a window of columns as wide as the camera's horizontal
+// field of view, whose centre is the goal yaw.
+#include <vector>
+
+#include "fa/explore/map_view.hpp"
+
+namespace fa::explore {
+
+struct GainConfig {
+  int azimuth = 36, polar = 10;
+  double step = 0.1, range = 4.0;
+  double near = 0.4;  ///< m, the sensor's near plane: space closer is never observed from here, so not counted
+  double hfov = 80 * M_PI / 180, vfov = 60 * M_PI / 180;  ///< rad, the camera's
+  double pitch = 0;                                        ///< rad, camera pitch (negative = down)
+};
+
+struct Gain {
+  double gain = 0;   ///< best window mean, [0, 1]
+  double yaw = 0;    ///< rad, azimuth of that window's centre
+  std::vector<double> columns;  ///< per azimuth column
+};
+
+/// Entropy of a cell with log-odds l, bits.
+double entropyBits(double log_odds);
+
+/// The gain of a view from p_W.
+Gain informationGain(const MapView& view, const Vec3& p_W, const GainConfig& cfg);
+
+}  // namespace fa::explore

@@ -1,0 +1,56 @@
+#pragma once
+// The planner's view of the map: every submap of a snapshot at its current pose, queried in
+// W. A point is free when it is observed free in at least one submap and occupied in none
+// (reference-notes.md, "Across submaps"); unknown space is never free. The start sphere is
+// taken as free at launch (the robot sits there; its own body hides it from the camera).
+#include <optional>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "fa/map/occupancy_map.hpp"
+#include "fa/submap/submap_manager.hpp"
+
+namespace fa::explore {
+
+/// State of one map cell at `scale` (edge 2^scale voxels) from its max-pooled summary:
+/// Occupied when any voxel in it is occupied, Free when every voxel is observed and free,
+/// Unknown otherwise (never observed, or partly).
+map::Occupancy cellState(const map::OccupancyMap& m, const Vec3& point_K, int scale);
+
+class MapView {
+ public:
+  explicit MapView(const submap::SubmapManager& submaps);
+  /// A sphere taken as free where it is unknown (the start region at launch).
+  void assumeFree(const Vec3& centre_W, double radius) { free_centre_ = centre_W, free_radius_ = radius; }
+
+  /// Combined state of the cell of edge 2^scale voxels containing p_W: occupied in any submap
+  /// -> Occupied; free in at least one -> Free; else Unknown.
+  map::Occupancy state(const Vec3& p_W, int scale = 0) const;
+  /// Free at the finest scale (or inside the assumed-free sphere and occupied nowhere).
+  bool freePoint(const Vec3& p_W) const;
+  /// The sphere's centre and 14 points on its surface (axes and diagonals) free.
+  bool freeSphere(const Vec3& c_W, double r) const;
+  /// The robot (radius r) can fly straight from a to b: the centre line and 4 shell lines at
+  /// radius r (every 45 degrees) sampled every `step`, and spheres at both ends, free.
+  bool freeSegment(const Vec3& a_W, const Vec3& b_W, double r, double step) const;
+  /// Log-odds for the entropy of the gain (mean over the cell of edge 2^scale voxels; the
+  /// most occupied submap where several observed it); nullopt = unknown. `occupied` tells
+  /// whether the cell holds an occupied voxel (a ray stops there).
+  std::optional<float> logOdds(const Vec3& p_W, int scale, bool& occupied) const;
+  /// Bounds (W) of the observed space, as the caller tracks it (the frontier map's box of
+  /// every integration so far): the planner's sampling space.
+  void setBounds(const Eigen::AlignedBox3d& b) { bounds_ = b; }
+  const Eigen::AlignedBox3d& bounds() const { return bounds_; }
+  const submap::SubmapManager& submaps() const { return submaps_; }
+  double voxelSize() const { return voxel_; }
+
+ private:
+  const submap::SubmapManager& submaps_;
+  Eigen::AlignedBox3d bounds_;
+  double voxel_ = 0.05;
+  Vec3 free_centre_ = Vec3::Zero();
+  double free_radius_ = 0;
+};
+
+}  // namespace fa::explore

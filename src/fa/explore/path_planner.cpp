@@ -1,0 +1,138 @@
+#include "fa/explore/path_planner.hpp"
+
+#include <atomic>
+#include <cmath>
+#include <memory>
+
+#include <ompl/base/MotionValidator.h>
+#include <ompl/base/objectives/PathLengthOptimizationObjective.h>
+#include <ompl/base/spaces/RealVectorStateSpace.h>
+#include <ompl/geometric/PathSimplifier.h>
+#include <ompl/geometric/SimpleSetup.h>
+#include <ompl/geometric/planners/rrt/InformedRRTstar.h>
+#include <ompl/util/Console.h>
+#include <ompl/util/RandomNumbers.h>
+
+namespace ob = ompl::base;
+namespace og = ompl::geometric;
+
+namespace fa::explore {
+
+namespace {
+
+Vec3 toVec(const ob::State* s) {
+  const auto* r = s->as<ob::RealVectorStateSpace::StateType>();
+  return {r->values[0], r->values[1], r->values[2]};
+}
+
+class CylinderValidator : public ob::MotionValidator {
+ public:
+  CylinderValidator(const ob::SpaceInformationPtr& si, const MapView& view, const PathConfig& cfg)
+      : ob::MotionValidator(si), view_(view), cfg_(cfg) {}
+  bool checkMotion(const ob::State* a, const ob::State* b) const override {
+    const bool ok = view_.freeSegment(toVec(a), toVec(b), cfg_.radius, cfg_.step);
+    ok ? ++valid_ : ++invalid_;
+    return ok;
+  }
+  bool checkMotion(const ob::State* a, const ob::State* b, std::pair<ob::State*, double>& last) const override {
+    // Walks the segment to report the last valid state (used by some planners).
+    const Vec3 pa = toVec(a), pb = toVec(b);
+    const int n = std::max(1, int(std::ceil((pb - pa).norm() / cfg_.step)));
+    Vec3 prev = pa;
+    for (int i = 1; i <= n; ++i) {
+      const Vec3 p = pa + (pb - pa) * (double(i) / n);
+      if (!view_.freeSegment(prev, p, cfg_.radius, cfg_.step)) {
+        if (last.first) {
+          auto* r = last.first->as<ob::RealVectorStateSpace::StateType>();
+          r->values[0] = prev.x(), r->values[1] = prev.y(), r->values[2] = prev.z();
+        }
+        last.second = double(i - 1) / n;
+        ++invalid_;
+        return false;
+      }
+      prev = p;
+    }
+    ++valid_;
+    return true;
+  }
+
+ private:
+  const MapView& view_;
+  const PathConfig& cfg_;
+  mutable std::size_t valid_ = 0, invalid_ = 0;
+};
+
+}  // namespace
+
+void seedOmpl(std::uint64_t seed) {
+  static std::atomic<bool> done{false};
+  if (done.exchange(true)) return;
+  ompl::msg::setLogLevel(ompl::msg::LOG_NONE);
+  ompl::RNG::setSeed(std::uint_fast32_t(seed % 4294967291ull + 1));
+}
+
+double pathLength(const std::vector<Vec3>& path) {
+  double L = 0;
+  for (std::size_t i = 1; i < path.size(); ++i) L += (path[i] - path[i - 1]).norm();
+  return L;
+}
+
+bool PathPlanner::valid(const MapView& view, const std::vector<Vec3>& path) const {
+  if (path.empty()) return false;
+  if (path.size() == 1) return view.freeSphere(path[0], cfg_.radius);
+  for (std::size_t i = 1; i < path.size(); ++i)
+    if (!view.freeSegment(path[i - 1], path[i], cfg_.radius, cfg_.step)) return false;
+  return true;
+}
+
+std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Vec3& start, const Vec3& goal,
+                                                   const Eigen::AlignedBox3d& bounds) const {
+  if (!view.freeSphere(start, cfg_.radius) || !view.freeSphere(goal, cfg_.radius)) return std::nullopt;
+  if (view.freeSegment(start, goal, cfg_.radius, cfg_.step)) return std::vector<Vec3>{start, goal};
+  if (bounds.isEmpty()) return std::nullopt;
+
+  auto space = std::make_shared<ob::RealVectorStateSpace>(3);
+  ob::RealVectorBounds b(3);
+  for (int i = 0; i < 3; ++i) {
+    double lo = std::min({bounds.min()[i], start[i], goal[i]}), hi = std::max({bounds.max()[i], start[i], goal[i]});
+    if (i == 2) lo = std::max(lo, std::min({cfg_.z_min, start.z(), goal.z()})), hi = std::min(hi, std::max({cfg_.z_max, start.z(), goal.z()}));
+    if (hi - lo < 1e-3) hi = lo + 1e-3;
+    b.setLow(i, lo);
+    b.setHigh(i, hi);
+  }
+  space->setBounds(b);
+  og::SimpleSetup ss(space);
+  const PathConfig& cfg = cfg_;
+  ss.setStateValidityChecker([&view, &cfg](const ob::State* s) { return view.freeSphere(toVec(s), cfg.radius); });
+  auto si = ss.getSpaceInformation();
+  si->setMotionValidator(std::make_shared<CylinderValidator>(si, view, cfg_));
+  ob::ScopedState<> s(space), g(space);
+  for (int i = 0; i < 3; ++i) s[i] = start[i], g[i] = goal[i];
+  // Start and goal before setup() (reference-notes.md).
+  ss.setStartAndGoalStates(s, g, cfg_.goal_radius);
+  auto objective = std::make_shared<ob::PathLengthOptimizationObjective>(si);
+  objective->setCostThreshold(ob::Cost(std::numeric_limits<double>::max()));  // the first solution is good enough
+  ss.setOptimizationObjective(objective);
+  auto planner = std::make_shared<og::InformedRRTstar>(si);
+  planner->setRange((goal - start).norm() > 2 ? 1.5 : 1.0);
+  ss.setPlanner(planner);
+  ss.setup();
+  // OMPL 1.5 has no iteration condition: the planner evaluates the condition once per iteration.
+  auto iterations = std::make_shared<int>(0);
+  const int max_iterations = cfg_.max_iterations;
+  const ob::PlannerTerminationCondition by_count([iterations, max_iterations] { return ++*iterations > max_iterations; });
+  const auto ptc = ob::plannerOrTerminationCondition(ob::timedPlannerTerminationCondition(cfg_.max_seconds), by_count);
+  const ob::PlannerStatus status = ss.solve(ptc);
+  if (status != ob::PlannerStatus::EXACT_SOLUTION) return std::nullopt;  // solve() is true for approximate ones too
+  og::PathGeometric& path = ss.getSolutionPath();
+  og::PathSimplifier simplifier(si);
+  simplifier.reduceVertices(path);
+  simplifier.collapseCloseVertices(path);
+  std::vector<Vec3> out;
+  for (std::size_t i = 0; i < path.getStateCount(); ++i) out.push_back(toVec(path.getState(i)));
+  if (out.empty() || !valid(view, out)) return std::nullopt;  // simplification re-checks motions; be sure
+  out.front() = start;
+  return out;
+}
+
+}  // namespace fa::explore

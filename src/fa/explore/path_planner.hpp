@@ -1,0 +1,51 @@
+#pragma once
+// Collision-free paths in known free space (reference-notes.md, "Paths"): OMPL's informed
+// RRT* in a 3-D real vector space bounded by the observed map and the flight band, stopping at
+// the first solution (a cost threshold every solution meets), then simplified (vertices
+// reduced, close ones collapsed). Validity: a state is valid when the robot's sphere is free, a
+// motion when the robot's cylinder skeleton (centre line and 4 shell lines at the radius,
+// sampled every path_step) is free (MapView::freeSegment): unknown space is never entered.
+// A goal in line of sight is joined straight, without sampling.
+//
+// Determinism: OMPL's samplers draw from its process-wide seed (ompl::RNG::setSeed, called
+// once by seedOmpl() before any planner exists) and the search is bounded by an iteration
+// count, not by wall time: the same seed gives the same paths.
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "fa/explore/map_view.hpp"
+
+namespace fa::explore {
+
+struct PathConfig {
+  double radius = 0.25;      ///< m, robot radius
+  double step = 0.05;        ///< m, collision samples along a segment
+  double goal_radius = 0.375;///< m, goal region (1.5 x robot radius)
+  int max_iterations = 3000; ///< RRT* iterations per query
+  double max_seconds = 0.5;  ///< wall-time safety bound per query
+  double z_min = 0.7, z_max = 1.9;  ///< m, flight band of the robot's centre
+};
+
+/// Seeds OMPL's process-wide generator (once per process; later calls are ignored) and quiets
+/// its logging.
+void seedOmpl(std::uint64_t seed);
+
+class PathPlanner {
+ public:
+  explicit PathPlanner(const PathConfig& cfg) : cfg_(cfg) {}
+  /// A path from start to within goal_radius of goal (start and the reached end included),
+  /// every segment valid; nullopt when none was found. `bounds` is the sampling box (W).
+  std::optional<std::vector<Vec3>> plan(const MapView& view, const Vec3& start, const Vec3& goal,
+                                        const Eigen::AlignedBox3d& bounds) const;
+  /// Every segment of `path` valid in `view`.
+  bool valid(const MapView& view, const std::vector<Vec3>& path) const;
+  const PathConfig& config() const { return cfg_; }
+
+ private:
+  PathConfig cfg_;
+};
+
+double pathLength(const std::vector<Vec3>& path);
+
+}  // namespace fa::explore

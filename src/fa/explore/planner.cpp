@@ -1,0 +1,263 @@
+#include "fa/explore/planner.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+#include "fa/query/query.hpp"
+
+namespace fa::explore {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+double yawDiff(double a, double b) { return std::abs(std::remainder(a - b, 2 * M_PI)); }
+}  // namespace
+
+void PlannerConfig::validate() const {
+  if (planner != "semantic" && planner != "geometric" && planner != "nearest-frontier")
+    throw std::invalid_argument(fmt::format("planner.planner must be semantic, geometric or nearest-frontier, not '{}'", planner));
+  if (candidates < 1 || max_tries_factor < 1) throw std::invalid_argument("planner.candidates and max_tries_factor must be >= 1");
+  if (gain_azimuth < 1 || gain_polar < 1 || !(gain_step > 0) || !(gain_range > 0))
+    throw std::invalid_argument("planner.gain_* must be positive");
+  if (!(beta > 0 && beta < 1)) throw std::invalid_argument("planner.beta must be in (0, 1)");
+  if (!(cube_size > 0) || !(replan_period > 0) || !(path_step > 0) || !(goal_tolerance > 0))
+    throw std::invalid_argument("planner.cube_size, replan_period, path_step and goal_tolerance must be positive");
+  if (explored_after < 1) throw std::invalid_argument("planner.explored_after must be >= 1");
+}
+
+double boxIoU(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
+  const Eigen::AlignedBox3d i = a.intersection(b);
+  if (i.isEmpty()) return 0;
+  const double vi = i.volume(), vu = a.volume() + b.volume() - vi;
+  return vu > 0 ? vi / vu : 0;
+}
+
+std::vector<SemanticCube> cubeNms(std::vector<SemanticCube> cubes, double iou) {
+  std::stable_sort(cubes.begin(), cubes.end(), [](const auto& a, const auto& b) { return a.score > b.score; });
+  std::vector<SemanticCube> kept;
+  for (const auto& c : cubes) {
+    bool drop = false;
+    for (const auto& k : kept)
+      if (boxIoU(c.box_W, k.box_W) > iou) {
+        drop = true;
+        break;
+      }
+    if (!drop) kept.push_back(c);
+  }
+  return kept;
+}
+
+std::vector<SemanticCube> semanticCubes(const submap::SubmapManager& submaps, const std::vector<float>& query, double beta,
+                                        double cube_size, double nms_iou, std::uint32_t min_voxels) {
+  std::vector<SemanticCube> cubes;
+  if (query.empty()) return cubes;
+  const Vec3 half = Vec3::Constant(cube_size / 2);
+  for (std::size_t i = 0; i < submaps.size(); ++i) {
+    const auto& s = submaps.submap(i);
+    const auto act = query::activations(s.segments, query);
+    for (std::size_t r = 0; r < act.size(); ++r) {
+      if (act[r] < beta) continue;
+      const auto& info = s.segments.segments()[r];
+      if (info.voxels < min_voxels) continue;
+      const Vec3 c_W = s.T_WK * info.centroid_K;
+      cubes.push_back({Eigen::AlignedBox3d(c_W - half, c_W + half), act[r], i, info.id, info.voxels});
+    }
+  }
+  return cubeNms(std::move(cubes), nms_iou);
+}
+
+double semanticWeight(const Vec3& p, const std::vector<SemanticCube>& cubes, double beta) {
+  double best = -1;
+  for (const auto& c : cubes)
+    if (c.box_W.contains(p)) best = std::max(best, double(c.score));
+  return best >= beta ? best : beta / 2;
+}
+
+ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed)
+    : cfg_(cfg), mav_(mav), gain_(gain), paths_([&] {
+        PathConfig p;
+        p.radius = mav.radius + mav.safety_margin;
+        p.step = cfg.path_step;
+        p.goal_radius = 1.5 * mav.radius;
+        p.z_min = mav.z_min;
+        p.z_max = mav.z_max;
+        return p;
+      }()),
+      rng_(seed) {
+  cfg_.validate();
+  mav_.validate();
+  seedOmpl(seed);
+}
+
+std::optional<Vec3> ExplorationPlanner::sampleNear(const MapView& view, const Vec3& p, double spread) {
+  // A point up to `spread` from p, in the flight band, whose robot sphere is free.
+  std::uniform_real_distribution<double> U(-1, 1), Z(mav_.z_min, mav_.z_max);
+  const Vec3 q(p.x() + spread * U(rng_), p.y() + spread * U(rng_), std::clamp(p.z() + 0.5 * spread * U(rng_), mav_.z_min, mav_.z_max));
+  if (view.freeSphere(q, paths_.config().radius)) return q;
+  return std::nullopt;
+}
+
+Plan ExplorationPlanner::plan(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
+                              const std::vector<float>* query) {
+  const auto t0 = Clock::now();
+  Plan p = cfg_.planner == "nearest-frontier" ? planNearest(view, frontiers, start, yaw)
+                                              : planUtility(view, frontiers, start, yaw, cfg_.planner == "semantic" ? query : nullptr);
+  p.stats.frontiers = frontiers.size();
+  p.stats.total_ms = msSince(t0);
+  return p;
+}
+
+Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
+                                     const std::vector<float>* query) {
+  Plan plan;
+  const double beta = cfg_.beta;
+  const bool semantic = query && !query->empty();
+  auto t = Clock::now();
+  if (semantic) plan.cubes = semanticCubes(view.submaps(), *query, beta, cfg_.cube_size, cfg_.cube_nms_iou, 1);
+  plan.stats.semantic_ms = msSince(t);
+
+  // Sampling: candidate 0 turns in place; then inside the cubes (semantic), then near frontiers.
+  t = Clock::now();
+  std::vector<Candidate> cands;
+  Candidate stay;
+  stay.p_W = start;
+  stay.in_place = true;
+  cands.push_back(stay);
+  const int n_c = cfg_.candidates, max_tries = cfg_.max_tries_factor * n_c;
+  int tries = 0;
+  if (semantic && !plan.cubes.empty()) {
+    std::uniform_int_distribution<std::size_t> pick(0, plan.cubes.size() - 1);
+    std::uniform_real_distribution<double> U(0, 1);
+    while (int(cands.size()) - 1 < n_c && tries < max_tries) {
+      ++tries;
+      const auto& cube = plan.cubes[pick(rng_)];
+      const Vec3 lo = cube.box_W.min(), sz = cube.box_W.sizes();
+      Vec3 q(lo.x() + U(rng_) * sz.x(), lo.y() + U(rng_) * sz.y(), lo.z() + U(rng_) * sz.z());
+      q.z() = std::clamp(q.z(), mav_.z_min, mav_.z_max);
+      if (!view.freeSphere(q, paths_.config().radius)) continue;
+      Candidate c;
+      c.p_W = q;
+      c.semantic = true;
+      cands.push_back(c);
+    }
+  }
+  tries = 0;
+  if (!frontiers.empty()) {
+    std::uniform_int_distribution<std::size_t> pick(0, frontiers.size() - 1);
+    while (int(cands.size()) - 1 < n_c && tries < max_tries) {
+      ++tries;
+      const auto q = sampleNear(view, frontiers[pick(rng_)].centre_W, 1.0);
+      if (!q) continue;
+      Candidate c;
+      c.p_W = *q;
+      cands.push_back(c);
+    }
+  }
+  plan.stats.tried = std::size_t(tries);
+  plan.stats.accepted = cands.size() - 1;
+  plan.stats.sample_ms = msSince(t);
+
+  // Gain, weight and the utility's upper bound of every candidate.
+  t = Clock::now();
+  std::vector<double> bound(cands.size());
+  for (std::size_t i = 0; i < cands.size(); ++i) {
+    Candidate& c = cands[i];
+    const Gain g = informationGain(view, c.p_W, gain_);
+    c.gain = g.gain;
+    c.yaw = g.yaw;
+    c.weight = semantic ? semanticWeight(c.p_W, plan.cubes, beta) : 1.0;
+    const double t_lb = std::max({(c.p_W - start).norm() / mav_.v_max, yawDiff(c.yaw, yaw) / mav_.yaw_rate_max, cfg_.min_time});
+    bound[i] = c.gain < cfg_.min_gain ? -1 : c.gain * c.weight / t_lb;
+    // Turning in place is a candidate only when it turns to a new view: what the camera sees
+    // now it integrates every frame, so the gain left in that window is out of its reach.
+    if (c.in_place && yawDiff(c.yaw, yaw) < gain_.hfov / 4) bound[i] = -1;
+  }
+  plan.stats.gain_ms = msSince(t);
+
+  // Paths by decreasing bound; stop when no bound beats the best utility found.
+  t = Clock::now();
+  std::vector<std::size_t> order(cands.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](auto a, auto b) { return bound[a] > bound[b]; });
+  std::optional<std::size_t> best;
+  for (std::size_t i : order) {
+    if (bound[i] < 0) break;
+    if (best && bound[i] <= cands[*best].utility) break;
+    Candidate& c = cands[i];
+    if (c.in_place) {
+      c.path = {start};
+    } else {
+      const auto path = paths_.plan(view, start, c.p_W, view.bounds());
+      ++plan.stats.paths;
+      if (!path) continue;
+      c.path = *path;
+      c.p_W = c.path.back();
+    }
+    c.reachable = true;
+    c.path_length = pathLength(c.path);
+    c.time = std::max({c.path_length / mav_.v_max, yawDiff(c.yaw, yaw) / mav_.yaw_rate_max, cfg_.min_time});
+    c.utility = c.gain * c.weight / c.time;
+    if (!best || c.utility > cands[*best].utility) best = i;
+  }
+  plan.stats.path_ms = msSince(t);
+  if (best) plan.best = cands[*best];
+  plan.candidates = std::move(cands);
+  return plan;
+}
+
+Plan ExplorationPlanner::planNearest(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw) {
+  Plan plan;
+  auto t = Clock::now();
+  auto clusters = clusterFrontiers(frontiers, cfg_.frontier_cell, 3);
+  // Closest cluster first (straight distance to its nearest member).
+  std::vector<std::pair<double, std::size_t>> order;
+  for (std::size_t k = 0; k < clusters.size(); ++k) {
+    double d = 1e18;
+    for (auto m : clusters[k].members) d = std::min(d, (frontiers[m].centre_W - start).norm());
+    order.push_back({d, k});
+  }
+  std::stable_sort(order.begin(), order.end());
+  plan.stats.sample_ms = msSince(t);
+  t = Clock::now();
+  int tries = 0;
+  const int max_tries = cfg_.max_tries_factor * cfg_.candidates;
+  for (const auto& [d, k] : order) {
+    if (tries >= max_tries) break;
+    const auto& cl = clusters[k];
+    // The member nearest to the start, and a free point near it.
+    std::size_t nearest = cl.members.front();
+    for (auto m : cl.members)
+      if ((frontiers[m].centre_W - start).norm() < (frontiers[nearest].centre_W - start).norm()) nearest = m;
+    for (int attempt = 0; attempt < 5 && tries < max_tries; ++attempt, ++tries) {
+      const auto q = sampleNear(view, frontiers[nearest].centre_W, 0.6);
+      if (!q || (*q - start).norm() < 0.3) continue;
+      const auto path = paths_.plan(view, start, *q, view.bounds());
+      ++plan.stats.paths;
+      if (!path) continue;
+      Candidate c;
+      c.p_W = path->back();
+      c.path = *path;
+      c.reachable = true;
+      c.path_length = pathLength(c.path);
+      const Vec3 look = cl.centroid_W - c.p_W;
+      c.yaw = look.head<2>().norm() > 1e-6 ? std::atan2(look.y(), look.x()) : yaw;
+      c.gain = informationGain(view, c.p_W, gain_).gain;
+      c.time = std::max(c.path_length / mav_.v_max, yawDiff(c.yaw, yaw) / mav_.yaw_rate_max);
+      c.utility = c.gain / std::max(c.time, 1e-3);
+      plan.candidates.push_back(c);
+      plan.best = c;
+      break;
+    }
+    if (plan.best) break;
+  }
+  plan.stats.tried = std::size_t(tries);
+  plan.stats.accepted = plan.candidates.size();
+  plan.stats.path_ms = msSince(t);
+  return plan;
+}
+
+}  // namespace fa::explore

@@ -1,0 +1,93 @@
+#pragma once
+// The exploration planner: one replanning from a map snapshot.
+//   geometric (the reference, after semanticeight / the 2025 submap planner): n_c candidate
+//     views near global frontiers plus turning in place; each scored by the information gain
+//     of its ray fan (gain.hpp), which also gives its yaw; utility = gain / time with
+//     time = max(path length / v_max, |yaw change| / yaw_rate_max); the best reachable one wins.
+//   semantic (FindAnything, paper section "Application: Autonomous MAV Exploration"): the
+//     query's cosine with every segment of every submap; each segment at or above beta makes a
+//     cube of edge cube_size at its centroid (current submap pose); 3-D NMS over the cubes;
+//     candidates are sampled inside the surviving cubes first (until n_c accepted or
+//     max_tries_factor x n_c tried), the rest near frontiers; utility x w_j (eq. 2).
+//   nearest-frontier (Yamauchi 1997): fly to the closest reachable frontier cluster.
+// Paths are computed only where needed: candidates are visited by decreasing upper bound of
+// their utility (gain w / max(straight distance / v, yaw / omega), a path being no shorter than
+// the straight line), and the search stops when no remaining bound beats the best utility
+// found: the same winner as planning a path to every candidate.
+#include <cstdint>
+#include <optional>
+#include <random>
+#include <vector>
+
+#include "fa/core/segment_id.hpp"
+#include "fa/explore/explore_config.hpp"
+#include "fa/explore/frontiers.hpp"
+#include "fa/explore/gain.hpp"
+#include "fa/explore/path_planner.hpp"
+
+namespace fa::explore {
+
+struct SemanticCube {
+  Eigen::AlignedBox3d box_W;
+  float score = 0;          ///< cosine of the segment with the query
+  std::size_t submap = 0;
+  SegmentId segment = kNoSegment;
+  std::uint32_t voxels = 0;
+};
+
+/// Cubes of every segment whose cosine with `query` (normalised) is >= beta, best first,
+/// after NMS; segments with fewer than min_voxels voxels make none.
+std::vector<SemanticCube> semanticCubes(const submap::SubmapManager& submaps, const std::vector<float>& query, double beta,
+                                        double cube_size, double nms_iou, std::uint32_t min_voxels = 1);
+/// 3-D non-maximum suppression: by decreasing score, a cube whose IoU with a kept one is above
+/// `iou` is dropped.
+std::vector<SemanticCube> cubeNms(std::vector<SemanticCube> cubes, double iou);
+double boxIoU(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b);
+/// Equation (2): w_j = the best cosine of a cube holding p when that is >= beta, else beta / 2.
+double semanticWeight(const Vec3& p_W, const std::vector<SemanticCube>& cubes, double beta);
+
+struct Candidate {
+  Vec3 p_W = Vec3::Zero();
+  double yaw = 0, gain = 0, weight = 1, utility = 0, path_length = 0, time = 0;
+  bool in_place = false;   ///< candidate 0: turn in place
+  bool semantic = false;   ///< sampled inside a semantic cube
+  bool reachable = false;  ///< a path was found (only evaluated where needed)
+  std::vector<Vec3> path;
+};
+
+struct PlanStats {
+  double total_ms = 0, sample_ms = 0, gain_ms = 0, path_ms = 0, semantic_ms = 0;
+  std::size_t tried = 0, accepted = 0, paths = 0, frontiers = 0;
+};
+
+struct Plan {
+  std::optional<Candidate> best;     ///< nullopt: no valid candidate
+  std::vector<Candidate> candidates; ///< every accepted candidate (for display)
+  std::vector<SemanticCube> cubes;
+  PlanStats stats;
+};
+
+class ExplorationPlanner {
+ public:
+  /// `gain` carries the camera's fields of view and pitch. Throws std::invalid_argument for
+  /// an unknown planner name.
+  ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed);
+  /// One replanning from `start` (where the MAV next rests) with heading `yaw`. `query`: the
+  /// normalised text feature (semantic planner; nullptr or empty = none, then geometric).
+  Plan plan(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
+            const std::vector<float>* query);
+  const PathPlanner& paths() const { return paths_; }
+
+ private:
+  Plan planUtility(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
+                   const std::vector<float>* query);
+  Plan planNearest(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw);
+  std::optional<Vec3> sampleNear(const MapView& view, const Vec3& p, double spread);
+  PlannerConfig cfg_;
+  MavConfig mav_;
+  GainConfig gain_;
+  PathPlanner paths_;
+  std::mt19937_64 rng_;
+};
+
+}  // namespace fa::explore

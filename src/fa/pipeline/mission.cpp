@@ -1,0 +1,727 @@
+#include "fa/pipeline/mission.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <random>
+
+#include <fmt/format.h>
+#include <nanoflann.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "fa/core/error.hpp"
+#include "fa/core/image_io.hpp"
+#include "fa/core/progress.hpp"
+#include "fa/dataset/ground_truth.hpp"
+#include "fa/eval/mesh_distance.hpp"
+#include "fa/eval/semantic_eval.hpp"
+#include "fa/explore/frontiers.hpp"
+#include "fa/explore/mav.hpp"
+#include "fa/explore/map_view.hpp"
+#include "fa/explore/planner.hpp"
+#include "fa/features/encoders.hpp"
+#include "fa/map/mesher.hpp"
+#include "fa/pipeline/frame_source.hpp"
+#include "fa/pipeline/id_sources.hpp"
+#include "fa/pipeline/map_folder.hpp"
+#include "fa/pipeline/scheduler.hpp"
+#include "fa/pipeline/semantic_mapper.hpp"
+#include "fa/query/query.hpp"
+#include "fa/segments/segmenters.hpp"
+#include "fa/sim/building.hpp"
+#include "fa/sim/depth_noise.hpp"
+#include "fa/sim/renderer.hpp"
+#include "fa/sim/writer.hpp"
+
+namespace fa::pipeline {
+
+using json = nlohmann::json;
+using explore::MapView;
+
+namespace {
+
+using SteadyClock = std::chrono::steady_clock;
+double msSince(SteadyClock::time_point t0) { return std::chrono::duration<double, std::milli>(SteadyClock::now() - t0).count(); }
+
+std::string lower(std::string s) {
+  for (auto& c : s) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+dataset::GroundTruthTables tablesOf(const sim::Scene& s) {
+  dataset::GroundTruthTables t;
+  t.class_names = s.class_names;
+  for (const auto& i : s.instances) {
+    t.instance_class.push_back(i.class_id);
+    t.instance_room.push_back(i.room_id);
+  }
+  for (const auto& p : s.parts) {
+    t.part_names.push_back(p.name);
+    int cls = 0;
+    for (std::size_t c = 0; c < s.class_names.size(); ++c)
+      if (s.class_names[c] == p.class_name) cls = int(c);
+    t.part_class.push_back(cls);
+  }
+  for (const auto& r : s.rooms) {
+    t.room_names.push_back(r.name);
+    t.room_types.push_back(r.type);
+  }
+  return t;
+}
+
+std::size_t peakRssBytes(const char* field = "VmHWM:") {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind(field, 0) == 0) return std::size_t(std::stoull(line.substr(std::string(field).size()))) * 1024;
+  return 0;
+}
+
+json stats(std::vector<double> v) {
+  if (v.empty()) return {{"median", nullptr}, {"p90", nullptr}, {"n", 0}};
+  std::sort(v.begin(), v.end());
+  auto q = [&](double f) { return v[std::min(v.size() - 1, std::size_t(f * double(v.size())))]; };
+  return {{"median", q(0.5)}, {"p90", q(0.9)}, {"max", v.back()}, {"n", v.size()}};
+}
+
+/// What a query is about in the simulator's ground truth: the instances of that class, or
+/// the rooms of that type, with area-uniform samples of their surface.
+struct Target {
+  std::string query;
+  bool room = false;
+  std::vector<std::uint32_t> instances;
+  std::vector<Eigen::AlignedBox3d> boxes;  ///< the objects' or rooms' boxes (W)
+  std::vector<Vec3> points;                ///< surface samples (W)
+  Eigen::AlignedBox3d region;              ///< union of the boxes, grown by 5 cm
+  std::optional<double> first_seen_s, found_s;
+  std::optional<bool> found_on_target;
+  int queued_index = 0;
+};
+
+Target makeTarget(const sim::Scene& scene, const std::string& query, double per_m2, std::uint64_t seed) {
+  Target t;
+  t.query = query;
+  const std::string q = lower(query);
+  std::vector<char> member(scene.instances.size(), 0);
+  for (std::size_t i = 1; i < scene.instances.size(); ++i)
+    if (lower(scene.class_names[scene.instances[i].class_id]) == q) member[i] = 1;
+  if (std::none_of(member.begin(), member.end(), [](char c) { return c; })) {
+    for (const auto& r : scene.rooms)
+      if (r.id && lower(r.type) == q) {
+        t.room = true;
+        t.boxes.push_back(r.box);
+        for (std::size_t i = 1; i < scene.instances.size(); ++i)
+          if (scene.instances[i].room_id == r.id) member[i] = 1;
+      }
+  } else {
+    for (std::size_t i = 1; i < scene.instances.size(); ++i)
+      if (member[i]) t.boxes.push_back(scene.instances[i].box);
+  }
+  for (std::size_t i = 1; i < member.size(); ++i)
+    if (member[i]) t.instances.push_back(std::uint32_t(i));
+  for (const auto& b : t.boxes) t.region.extend(b);
+  if (!t.region.isEmpty()) t.region = Eigen::AlignedBox3d(t.region.min() - Vec3::Constant(0.05), t.region.max() + Vec3::Constant(0.05));
+  // Area-uniform surface samples (stochastic rounding of area x density per triangle).
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(0, 1);
+  for (std::size_t k = 0; k < scene.triangles.size(); ++k) {
+    const auto inst = scene.tri_instance[k];
+    if (inst >= member.size() || !member[inst]) continue;
+    const auto& tri = scene.triangles[k];
+    const Vec3 a = scene.vertices_W[std::size_t(tri[0])].cast<double>(), b = scene.vertices_W[std::size_t(tri[1])].cast<double>(),
+               c = scene.vertices_W[std::size_t(tri[2])].cast<double>();
+    if (t.room) {  // a room's own shell may reach into the walls: keep what lies in its box
+      const Vec3 m = (a + b + c) / 3;
+      bool inside = false;
+      for (const auto& box : t.boxes) inside |= Eigen::AlignedBox3d(box.min() - Vec3::Constant(0.06), box.max() + Vec3::Constant(0.06)).contains(m);
+      if (!inside) continue;
+    }
+    const double area = 0.5 * (b - a).cross(c - a).norm();
+    const double want = area * per_m2;
+    std::size_t n = std::size_t(want);
+    if (U(rng) < want - double(n)) ++n;
+    for (std::size_t s = 0; s < n; ++s) {
+      double u = U(rng), v = U(rng);
+      if (u + v > 1) u = 1 - u, v = 1 - v;
+      t.points.push_back(a + u * (b - a) + v * (c - a));
+    }
+  }
+  return t;
+}
+
+struct PointCloudAdaptor {
+  const std::vector<Vec3>& pts;
+  std::size_t kdtree_get_point_count() const { return pts.size(); }
+  double kdtree_get_pt(std::size_t i, std::size_t d) const { return pts[i][int(d)]; }
+  template <class B>
+  bool kdtree_get_bbox(B&) const { return false; }
+};
+using KdTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointCloudAdaptor>, PointCloudAdaptor, 3>;
+
+double nearestDistance(const KdTree& tree, const Vec3& p) {
+  std::size_t idx = 0;
+  double d2 = 0;
+  nanoflann::KNNResultSet<double> res(1);
+  res.init(&idx, &d2);
+  tree.findNeighbors(res, p.data(), nanoflann::SearchParams());
+  return std::sqrt(d2);
+}
+
+/// Completeness (share of the target's surface samples within `tol` of a reconstruction
+/// vertex) and accuracy (RMSE of the reconstruction vertices in the target's region over
+/// those within `tol` of its surface), mesh-diff-tool style.
+void scoreTarget(const Target& t, const std::vector<Vec3>& mesh_W, double tol, json& out) {
+  out["completeness"] = nullptr;
+  out["rmse_m"] = nullptr;
+  out["gt_points"] = t.points.size();
+  if (t.points.empty()) return;
+  std::vector<Vec3> local;
+  for (const auto& v : mesh_W)
+    if (t.region.contains(v))
+      for (const auto& b : t.boxes)
+        if (Eigen::AlignedBox3d(b.min() - Vec3::Constant(tol), b.max() + Vec3::Constant(tol)).contains(v)) {
+          local.push_back(v);
+          break;
+        }
+  std::size_t covered = 0;
+  if (!local.empty()) {
+    PointCloudAdaptor a{local};
+    KdTree tree(3, a, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+    tree.buildIndex();
+    for (const auto& p : t.points) covered += nearestDistance(tree, p) <= tol;
+  }
+  out["completeness"] = 100.0 * double(covered) / double(t.points.size());
+  PointCloudAdaptor g{t.points};
+  KdTree gt(3, g, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+  gt.buildIndex();
+  double se = 0;
+  std::size_t n = 0;
+  for (const auto& v : local) {
+    const double d = nearestDistance(gt, v);
+    if (d <= tol) se += d * d, ++n;
+  }
+  out["rmse_m"] = n ? json(std::sqrt(se / double(n))) : json(nullptr);
+  out["mesh_vertices_in_region"] = local.size();
+}
+
+/// The simulated MAV as a frame source (and the sim backends' per-frame labels).
+class MissionSource : public FrameSource, public dataset::GroundTruth {
+ public:
+  MissionSource(const MissionOptions& o, const sim::Scene& scene, const sim::SimConfig& simcfg)
+      : o_(o), scene_(scene), sim_(simcfg), renderer_(scene, 1), cam_(sim::simCamera(simcfg)),
+        mav_(o.mav, startPosition(scene, simcfg, o.mav), startYaw(scene)),
+        imu_(sim_.imu_rate, sim_.gravity, sim_.acc_noise, sim_.gyr_noise, sim_.acc_bias_walk, sim_.gyr_bias_walk, o.seed),
+        frontiers_(o.map.voxel_size, o.planner.frontier_cell, o.planner.frontier_margin),
+        planner_(o.planner, o.mav, gainConfig(o, simcfg), o.seed), distance_(scene.vertices_W, scene.triangles) {
+    tables_ = tablesOf(scene);
+    rate_ = o.mav.camera_rate_hz;
+    t_end_ = o.minutes * 60;
+    start_ = mav_.state().p_W;
+    text_ = features::makeTextEncoder("sim", o.sem.sim_encoder, &tables_);
+    for (std::size_t i = 0; i < o.queries.size(); ++i) {
+      targets_.push_back(makeTarget(scene, o.queries[i], 400, o.seed + 17 * i));
+      targets_.back().queued_index = int(i);
+      query_features_.push_back(query::embedQuery(*text_, o.queries[i], eval::imagenetTemplates()));
+    }
+    buildCoverageGrid();
+  }
+
+  // ---- FrameSource ----
+  const PinholeCamera& camera() const override { return cam_; }
+  SensorRig rig() const override {
+    SensorRig r;
+    r.depth = true, r.imu = true, r.poses = true, r.instances = true;
+    return r;
+  }
+  std::size_t size() const override { return std::size_t(std::floor(t_end_ * rate_)) + 1; }
+  bool next(SensorFrame& f) override;
+
+  // ---- GroundTruth (labels of the frames still held) ----
+  void load(std::size_t i, dataset::FrameLabels& out) const override {
+    const auto& slot = labels_[i % labels_.size()];
+    if (slot.index != i || slot.labels.instance.empty())
+      throw std::logic_error(fmt::format("MissionSource: labels of frame {} are no longer held", i));
+    slot.labels.instance.copyTo(out.instance);
+    slot.labels.part.copyTo(out.part);
+  }
+
+  void attach(SemanticMapper* m) { mapper_ = m; }
+  json report(const MapBuildResult& r, double wall_s) const;
+  const explore::Mav& mav() const { return mav_; }
+  void drawTopDown(const submap::SubmapManager& m, const std::filesystem::path& file) const;
+  std::vector<Target>& targets() { return targets_; }
+  const dataset::GroundTruthTables& tables() const { return tables_; }
+
+ private:
+  static Vec3 startPosition(const sim::Scene& s, const sim::SimConfig& c, const explore::MavConfig& m) {
+    const auto& p = s.path_xy.empty() ? Eigen::Vector2d(1, 1) : s.path_xy.front();
+    return {p.x(), p.y(), std::clamp(c.camera_height, m.z_min, m.z_max)};
+  }
+  static double startYaw(const sim::Scene& s) {
+    if (s.path_xy.size() < 2) return 0;
+    const Eigen::Vector2d d = s.path_xy[1] - s.path_xy[0];
+    return std::atan2(d.y(), d.x());
+  }
+  static explore::GainConfig gainConfig(const MissionOptions& o, const sim::SimConfig& c) {
+    explore::GainConfig g;
+    g.azimuth = o.planner.gain_azimuth, g.polar = o.planner.gain_polar;
+    g.step = o.planner.gain_step, g.range = std::min(o.planner.gain_range, o.map.far_plane);
+    g.hfov = c.hfov_deg * M_PI / 180;
+    const auto cam = sim::simCamera(c);
+    g.vfov = 2 * std::atan(cam.height / (2 * cam.fy));
+    g.pitch = o.mav.pitch_deg * M_PI / 180;
+    g.near = o.map.near_plane;
+    return g;
+  }
+  void replan();
+  void render(SensorFrame& f);
+  void buildCoverageGrid();
+  void sampleCoverage();
+  void updateFirstSeen(const Transform& T_WC, const cv::Mat& true_depth);
+  void checkFound(const submap::SubmapManager& m);
+  void checkpoint();
+  const std::vector<float>* currentQuery() const {
+    return current_ < query_features_.size() ? &query_features_[current_] : nullptr;
+  }
+
+  const MissionOptions& o_;
+  const sim::Scene& scene_;
+  sim::SimConfig sim_;
+  sim::Renderer renderer_;
+  PinholeCamera cam_;
+  explore::Mav mav_;
+  explore::ImuSynth imu_;
+  explore::FrontierMap frontiers_;
+  explore::ExplorationPlanner planner_;
+  eval::MeshDistance distance_;
+  dataset::GroundTruthTables tables_;
+  std::unique_ptr<features::TextEncoder> text_;
+  SemanticMapper* mapper_ = nullptr;
+  double rate_ = 5, t_end_ = 300;
+  Vec3 start_;
+  std::size_t index_ = 0;
+  bool started_ = false, done_ = false;
+  std::string end_reason_ = "time limit";
+  double next_replan_t_ = 0, next_stats_t_ = 0, next_progress_t_ = 0, next_checkpoint_t_ = 0, next_clearance_t_ = 0;
+  int no_candidate_ = 0;
+  // Targets and the query schedule.
+  std::vector<Target> targets_;
+  std::vector<std::vector<float>> query_features_;
+  std::size_t current_ = 0;
+  json events_ = json::array();
+  // Render buffers, kept across frames.
+  sim::RenderBuffers buf_;
+  struct LabelSlot {
+    std::size_t index = std::size_t(-1);
+    dataset::FrameLabels labels;
+  };
+  std::array<LabelSlot, 8> labels_;
+  // Measurements.
+  std::vector<double> planning_ms_, frontier_ms_, frontier_ms_per_frame_, render_ms_, sample_ms_, gain_ms_, path_ms_;
+  std::vector<double> frontier_cells_examined_;
+  double min_clearance_ = 1e9, path_m_ = 0;
+  std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0;
+  bool in_collision_ = false;
+  Vec3 last_p_ = Vec3::Zero();
+  std::vector<Vec3> flown_;
+  json volume_ = json::array();
+  std::vector<Vec3> coverage_pts_;     // cell centres of the building's bounds
+  std::vector<char> coverage_free_;    // truly free (no surface within half a cell diagonal)
+  std::size_t true_free_ = 0;
+  std::optional<double> t90_;
+  double coverage_ = 0, explored_m3_ = 0;
+  Eigen::AlignedBox3d reach_;  // what the frames since the last frontier update could change
+  std::vector<explore::Candidate> last_candidates_;
+  std::vector<explore::SemanticCube> last_cubes_;
+  std::vector<std::pair<double, std::size_t>> rss_;  // (sim s, current RSS)
+  std::vector<std::pair<double, std::size_t>> map_bytes_;
+};
+
+void MissionSource::buildCoverageGrid() {
+  Eigen::AlignedBox3d b;
+  for (const auto& r : scene_.rooms)
+    if (r.id) b.extend(r.box);
+  const double c = o_.mission.coverage_cell;
+  const double half_diag = c * std::sqrt(3.0) / 2;
+  for (double z = b.min().z() + c / 2; z < b.max().z(); z += c)
+    for (double y = b.min().y() + c / 2; y < b.max().y(); y += c)
+      for (double x = b.min().x() + c / 2; x < b.max().x(); x += c) {
+        const Vec3 p(x, y, z);
+        bool in_room = false;
+        for (const auto& r : scene_.rooms) in_room |= r.id && r.box.contains(p);
+        if (!in_room) continue;
+        coverage_pts_.push_back(p);
+        const bool free = distance_.distance(p, half_diag) >= half_diag;
+        coverage_free_.push_back(free);
+        true_free_ += free;
+      }
+}
+
+void MissionSource::sampleCoverage() {
+  const auto snap = mapper_->latest();
+  if (!snap) return;
+  const MapView view(*snap->submaps);
+  const int scale = 0;
+  std::size_t known = 0, known_free = 0;
+  for (std::size_t i = 0; i < coverage_pts_.size(); ++i) {
+    const auto s = view.state(coverage_pts_[i], scale);
+    if (s == map::Occupancy::Unknown) continue;
+    ++known;
+    known_free += coverage_free_[i] && s == map::Occupancy::Free;
+  }
+  const double cv3 = std::pow(o_.mission.coverage_cell, 3);
+  explored_m3_ = double(known) * cv3;
+  coverage_ = true_free_ ? double(known_free) / double(true_free_) : 0;
+  const double t = mav_.state().t;
+  if (!t90_ && coverage_ >= 0.9) t90_ = t;
+  volume_.push_back({{"t_s", t}, {"explored_m3", explored_m3_}, {"coverage", coverage_}});
+  rss_.push_back({t, peakRssBytes("VmRSS:")});
+  map_bytes_.push_back({t, snap->submaps->mapBytes()});
+}
+
+void MissionSource::updateFirstSeen(const Transform& T_WC, const cv::Mat& true_depth) {
+  const Transform T_CW = T_WC.inverse();
+  const double t = mav_.state().t;
+  for (auto& tg : targets_) {
+    if (tg.first_seen_s || tg.points.empty()) continue;
+    std::size_t seen = 0;
+    for (const auto& p : tg.points) {
+      const Vec3 q = T_CW * p;
+      if (q.z() < o_.map.near_plane || q.z() > o_.map.far_plane) continue;
+      const int u = int(std::floor(cam_.fx * q.x() / q.z() + cam_.cx)), v = int(std::floor(cam_.fy * q.y() / q.z() + cam_.cy));
+      if (u < 0 || v < 0 || u >= cam_.width || v >= cam_.height) continue;
+      const float d = true_depth.at<float>(v, u);
+      seen += d > 0 && std::abs(double(d) - q.z()) < 0.05;
+    }
+    if (double(seen) >= o_.mission.first_seen_share * double(tg.points.size())) tg.first_seen_s = t;
+  }
+}
+
+void MissionSource::checkFound(const submap::SubmapManager& m) {
+  const auto* q = currentQuery();
+  if (!q) return;
+  Target& tg = targets_[current_];
+  if (tg.found_s) return;
+  for (std::size_t i = 0; i < m.size(); ++i) {
+    const auto& s = m.submap(i);
+    const auto act = query::activations(s.segments, *q);
+    for (std::size_t r = 0; r < act.size(); ++r) {
+      const auto& info = s.segments.segments()[r];
+      if (act[r] < o_.planner.beta || info.voxels < std::uint32_t(o_.planner.found_min_voxels)) continue;
+      const Vec3 c_W = s.T_WK * info.centroid_K;
+      bool on = false;
+      for (const auto& b : tg.boxes) on |= Eigen::AlignedBox3d(b.min() - Vec3::Constant(0.2), b.max() + Vec3::Constant(0.2)).contains(c_W);
+      tg.found_s = mav_.state().t;
+      tg.found_on_target = on;
+      events_.push_back({{"event", "found"}, {"t_s", *tg.found_s}, {"query", tg.query}, {"score", act[r]}, {"segment", info.id},
+                         {"submap", i}, {"centroid_W", {c_W.x(), c_W.y(), c_W.z()}}, {"voxels", info.voxels}, {"on_target", on}});
+      if (o_.progress)
+        fmt::print(stderr, "explore: t={:.1f}s found '{}' (score {:.3f}, {} voxels, {} the true object)\n", *tg.found_s, tg.query, act[r],
+                   info.voxels, on ? "on" : "NOT on");
+      if (o_.until_found && current_ + 1 < targets_.size()) {
+        ++current_;
+        events_.push_back({{"event", "query"}, {"t_s", mav_.state().t}, {"query", targets_[current_].query}});
+        if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s now exploring under '{}'\n", mav_.state().t, targets_[current_].query);
+      }
+      return;
+    }
+  }
+}
+
+void MissionSource::replan() {
+  const auto t0 = SteadyClock::now();
+  mapper_->publish();
+  const auto snap = mapper_->latest();
+  const auto fs = frontiers_.update(*snap->submaps, snap->changes, reach_);
+  reach_.setEmpty();
+  reach_.extend(mav_.state().p_W - Vec3::Constant(o_.map.far_plane + 0.5));
+  reach_.extend(mav_.state().p_W + Vec3::Constant(o_.map.far_plane + 0.5));
+  frontier_ms_.push_back(fs.ms);
+  frontier_ms_per_frame_.push_back(fs.ms / double(std::max<std::size_t>(1, frames_since_update_)));
+  frontier_cells_examined_.push_back(double(fs.cells_examined));
+  frames_since_update_ = 0;
+  checkFound(*snap->submaps);
+  MapView view(*snap->submaps);
+  view.assumeFree(start_, o_.mav.start_free_radius);
+  Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
+  bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
+  view.setBounds(bounds);
+  const auto global = frontiers_.global(*snap->submaps);
+  const Vec3 from = mav_.nextStop();
+  const auto plan = planner_.plan(view, global, from, mav_.state().yaw, currentQuery());
+  ++replans_;
+  planning_ms_.push_back(plan.stats.total_ms);
+  sample_ms_.push_back(plan.stats.sample_ms);
+  gain_ms_.push_back(plan.stats.gain_ms);
+  path_ms_.push_back(plan.stats.path_ms);
+  last_candidates_ = plan.candidates;
+  last_cubes_ = plan.cubes;
+  (void)t0;
+  if (plan.best) {
+    no_candidate_ = 0;
+    mav_.setPath(plan.best->in_place ? std::vector<Vec3>{from} : plan.best->path, plan.best->yaw);
+  } else {
+    ++no_candidate_;
+    mav_.stopAtNextVertex();
+    if (no_candidate_ >= o_.planner.explored_after) {
+      done_ = true;
+      end_reason_ = "explored";
+    }
+  }
+  next_replan_t_ = mav_.state().t + o_.planner.replan_period;
+}
+
+void MissionSource::render(SensorFrame& f) {
+  const auto t0 = SteadyClock::now();
+  const Transform T_WC = mav_.cameraPose();
+  renderer_.render(cam_, T_WC, buf_, true, true);
+  sim::applyDepthNoise(sim_, buf_.depth, buf_.cos_incidence, o_.seed * 1000003ULL + index_, f.depth);
+  buf_.colour.copyTo(f.colour);
+  auto& slot = labels_[index_ % labels_.size()];
+  slot.index = index_;
+  buf_.instance.convertTo(slot.labels.instance, CV_32S);
+  buf_.part.convertTo(slot.labels.part, CV_32S);
+  f.index = index_;
+  f.timestamp = mav_.state().t;
+  f.T_WC = T_WC;
+  render_ms_.push_back(msSince(t0));
+  reach_.extend(T_WC.translation() - Vec3::Constant(o_.map.far_plane + 0.5));
+  reach_.extend(T_WC.translation() + Vec3::Constant(o_.map.far_plane + 0.5));
+  updateFirstSeen(T_WC, buf_.depth);
+}
+
+bool MissionSource::next(SensorFrame& f) {
+  if (!mapper_) throw std::logic_error("MissionSource: no mapper attached");
+  f.imu.clear();
+  if (!started_) {
+    started_ = true;
+    mapper_->publish();  // the first snapshot: change tracking on from the very first frame
+    flown_.push_back(mav_.state().p_W);
+    last_p_ = mav_.state().p_W;
+    render(f);
+    f.imu.push_back(imu_.sample(mav_.state()));
+    ++index_;
+    return true;
+  }
+  ++frames_since_update_;
+  if (done_) return false;
+  const double t = mav_.state().t;
+  if (t >= next_stats_t_) {
+    sampleCoverage();
+    next_stats_t_ = t + o_.mission.stats_every_s;
+  }
+  // Replan when the goal is reached (after a replanning that found nothing: when its period is up).
+  if ((mav_.idle() && no_candidate_ == 0) || t >= next_replan_t_) replan();
+  if (done_) return false;
+  if (o_.mission.checkpoint_s > 0 && o_.write_map && t >= next_checkpoint_t_) {
+    if (t > 0) checkpoint();
+    next_checkpoint_t_ = t + o_.mission.checkpoint_s;
+  }
+  if (o_.progress && t >= next_progress_t_) {
+    const auto& p = mav_.state().p_W;
+    const Vec3 g = mav_.remainingPath().back();
+    fmt::print(stderr, "explore: t={:6.1f}s explored {:6.1f} m3 coverage {:5.1f}% at ({:.1f} {:.1f} {:.1f}) goal ({:.1f} {:.1f} {:.1f}) query '{}' frames {}\n", t,
+               explored_m3_, 100 * coverage_, p.x(), p.y(), p.z(), g.x(), g.y(), g.z(),
+               current_ < targets_.size() ? targets_[current_].query : std::string("-"), index_);
+    next_progress_t_ = t + o_.mission.progress_every_s;
+  }
+  // Fly one camera period at the IMU rate.
+  const double period = 1 / rate_;
+  const int steps = std::max(1, int(std::lround(period * imu_.rate())));
+  const double dt = period / steps;
+  for (int k = 0; k < steps; ++k) {
+    mav_.advance(dt);
+    const auto& s = mav_.state();
+    f.imu.push_back(imu_.sample(s));
+    path_m_ += (s.p_W - last_p_).norm();
+    last_p_ = s.p_W;
+    if (s.t >= next_clearance_t_) {
+      const double d = distance_.distance(s.p_W, 1.0);
+      min_clearance_ = std::min(min_clearance_, d);
+      const bool hit = d < o_.mav.radius;
+      if (hit && !in_collision_) ++collisions_;
+      in_collision_ = hit;
+      flown_.push_back(s.p_W);
+      next_clearance_t_ = s.t + o_.mission.clearance_every_s;
+    }
+  }
+  if (mav_.state().t >= t_end_ - 1e-9) done_ = true;  // this frame is the last
+  render(f);
+  ++index_;
+  return true;
+}
+
+void MissionSource::checkpoint() {
+  // The map as the last snapshot holds it, written beside the final folder and swapped in.
+  const auto snap = mapper_->latest();
+  if (!snap) return;
+  // The snapshot's own save (every file atomic) into a fresh folder, renamed over the previous
+  // checkpoint: a crash leaves the old checkpoint or the new one, never half of one.
+  const auto dir = o_.out / "checkpoint", tmp = o_.out / "checkpoint.tmp";
+  std::error_code ec;
+  std::filesystem::remove_all(tmp, ec);
+  snap->submaps->save(tmp);
+  std::filesystem::remove_all(dir, ec);
+  std::filesystem::rename(tmp, dir);
+  events_.push_back({{"event", "checkpoint"}, {"t_s", mav_.state().t}, {"frames", snap->frames}});
+}
+
+json MissionSource::report(const MapBuildResult& r, double wall_s) const {
+  json j;
+  j["sim_s"] = mav_.state().t;
+  j["wall_s"] = wall_s;
+  j["realtime_factor"] = wall_s > 0 ? mav_.state().t / wall_s : 0;
+  j["end"] = end_reason_;
+  j["frames"] = index_;
+  j["camera_rate_hz"] = rate_;
+  j["collisions"] = collisions_;
+  j["min_clearance_m"] = min_clearance_ < 1e8 ? json(min_clearance_) : json(nullptr);
+  j["robot_radius_m"] = o_.mav.radius;
+  j["failed"] = collisions_ > 0;
+  j["explored_m3"] = explored_m3_;
+  j["coverage"] = coverage_;
+  j["time_to_90_coverage_s"] = t90_ ? json(*t90_) : json(nullptr);
+  j["path_m"] = path_m_;
+  j["replans"] = replans_;
+  j["planning_ms"] = stats(planning_ms_);
+  j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
+  j["frontier_ms"] = stats(frontier_ms_per_frame_);
+  j["frontier_update_ms"] = stats(frontier_ms_);
+  j["frontier_cells_examined"] = stats(frontier_cells_examined_);
+  j["render_ms"] = stats(render_ms_);
+  for (const char* k : {"integrate", "segment", "encode", "track", "fuse", "render_ids", "publish", "geometry"})
+    if (r.timing_ms.count(k)) j["map_ms"][k] = stats(r.timing_ms.at(k));
+  j["peak_rss_bytes"] = peakRssBytes();
+  json over = json::array();
+  for (std::size_t i = 0; i < rss_.size(); ++i)
+    over.push_back({{"t_s", rss_[i].first}, {"rss_bytes", rss_[i].second}, {"map_bytes", map_bytes_[i].second}});
+  j["memory_over_time"] = over;
+  j["volume_over_time"] = volume_;
+  j["events"] = events_;
+  json cands = json::array();
+  for (const auto& c : last_candidates_)
+    cands.push_back({{"p_W", {c.p_W.x(), c.p_W.y(), c.p_W.z()}}, {"gain", c.gain}, {"weight", c.weight}, {"utility", c.utility},
+                     {"reachable", c.reachable}, {"in_place", c.in_place}, {"semantic", c.semantic}, {"yaw", c.yaw}});
+  j["last_candidates"] = cands;
+  return j;
+}
+
+cv::Point toPx(const Vec3& p, const Eigen::AlignedBox3d& b, double ppm, int h) {
+  return {int((p.x() - b.min().x()) * ppm), h - 1 - int((p.y() - b.min().y()) * ppm)};
+}
+
+void MissionSource::drawTopDown(const submap::SubmapManager& m, const std::filesystem::path& file) const {
+  Eigen::AlignedBox3d b;
+  for (const auto& r : scene_.rooms)
+    if (r.id) b.extend(r.box);
+  b = Eigen::AlignedBox3d(b.min() - Vec3(0.5, 0.5, 0), b.max() + Vec3(0.5, 0.5, 0));
+  const double ppm = 40;  // px per metre
+  const int w = int(b.sizes().x() * ppm) + 1, h = int(b.sizes().y() * ppm) + 1;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(40, 40, 40));  // unknown: dark grey
+  // Per pixel column, from the map: occupied anywhere in the flight band -> black, free -> white.
+  const MapView view(m);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      const double x = b.min().x() + (u + 0.5) / ppm, y = b.min().y() + (h - 1 - v + 0.5) / ppm;
+      bool occ = false, fr = false;
+      for (double z = o_.mav.z_min - 0.3; z <= o_.mav.z_max + 0.3; z += 0.2) {
+        const auto s = view.state({x, y, z}, 1);
+        occ |= s == map::Occupancy::Occupied;
+        fr |= s == map::Occupancy::Free;
+      }
+      if (occ)
+        img.at<cv::Vec3b>(v, u) = {20, 20, 20};
+      else if (fr)
+        img.at<cv::Vec3b>(v, u) = {235, 235, 235};
+    }
+  // True walls (thin blue lines): the rooms' boxes.
+  for (const auto& r : scene_.rooms)
+    if (r.id) cv::rectangle(img, toPx(r.box.min(), b, ppm, h), toPx(r.box.max(), b, ppm, h), cv::Scalar(200, 120, 40), 1);
+  for (const auto& r : scene_.rooms)
+    if (r.id) cv::putText(img, r.name, toPx(Vec3(r.box.min().x() + 0.1, r.box.max().y() - 0.35, 0), b, ppm, h), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(200, 120, 40), 1);
+  // Targets' true boxes (green), the query cubes (magenta), candidates (orange), path (red).
+  for (const auto& tg : targets_)
+    for (const auto& box : tg.boxes) cv::rectangle(img, toPx(box.min(), b, ppm, h), toPx(box.max(), b, ppm, h), cv::Scalar(60, 200, 60), 2);
+  for (const auto& c : last_cubes_) cv::rectangle(img, toPx(c.box_W.min(), b, ppm, h), toPx(c.box_W.max(), b, ppm, h), cv::Scalar(220, 60, 220), 1);
+  for (std::size_t i = 1; i < flown_.size(); ++i) cv::line(img, toPx(flown_[i - 1], b, ppm, h), toPx(flown_[i], b, ppm, h), cv::Scalar(40, 40, 230), 2);
+  for (const auto& c : last_candidates_) cv::circle(img, toPx(c.p_W, b, ppm, h), 3, cv::Scalar(0, 165, 255), -1);
+  cv::circle(img, toPx(start_, b, ppm, h), 6, cv::Scalar(0, 200, 0), 2);
+  cv::circle(img, toPx(mav_.state().p_W, b, ppm, h), 6, cv::Scalar(40, 40, 230), -1);
+  cv::Mat canvas(h + 40, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  img.copyTo(canvas(cv::Rect(0, 40, w, h)));
+  cv::putText(canvas, "map: white free, black occupied, grey unknown; blue: true rooms", {4, 15}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  cv::putText(canvas, "red: flown path; orange: last candidates; magenta: query cubes; green: true target", {4, 33}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  writeImage(file, canvas);
+}
+
+}  // namespace
+
+nlohmann::json runMission(const MissionOptions& o_in) {
+  MissionOptions o = o_in;
+  o.mav.validate();
+  o.planner.validate();
+  o.sem.pipeline.validate();
+  if (o.queries.empty() && o.planner.planner == "semantic")
+    throw std::invalid_argument("the semantic planner needs a --query (or use --planner geometric)");
+  if (!(o.minutes > 0)) throw std::invalid_argument("--minutes must be positive");
+  if (o.sim_from_scene) {
+    const auto from_scene = sim::readSceneConfig(o.scene_dir);
+    o.sim = from_scene;
+  }
+  const sim::Scene scene = sim::generateBuilding(o.sim);
+  std::filesystem::create_directories(o.out);
+  const auto wall0 = SteadyClock::now();
+
+  MissionSource source(o, scene, o.sim);
+  auto seg = segments::makeSegmenter("sim", o.sem.sim_segmenter, o.sem.graph_segmenter, &source.tables());
+  auto enc = features::makeImageEncoder("sim", o.sem.sim_encoder, &source.tables());
+  TrackedIds ids("sim", std::move(seg), std::move(enc), o.sem.tracking, &source);
+  DatasetPoses poses;
+  MapperOptions mo;
+  mo.snapshot_every = 0;  // the mission publishes when its planner needs a snapshot
+  SemanticMapper mapper(source.camera(), o.map, submap::SubmapConfig{}, o.sem.fusion, poses, ids, mo);
+  source.attach(&mapper);
+  runSchedule(source, mapper, o.sem.pipeline, false);
+  auto result = mapper.takeResult();
+  result->segmenter = "sim";
+  result->encoder = "sim";
+  const double wall_s = std::chrono::duration<double>(SteadyClock::now() - wall0).count();
+
+  json j = source.report(*result, wall_s);
+  j["scene"] = o.scene_dir.string();
+  j["planner"] = o.planner.planner;
+  j["seed"] = o.seed;
+  j["poses"] = "gt";
+  j["minutes"] = o.minutes;
+  j["settings"] = {{"threads", o.map.threads}, {"voxel_size_m", o.map.voxel_size}, {"far_plane_m", o.map.far_plane},
+                   {"width", source.camera().width}, {"height", source.camera().height}, {"beta", o.planner.beta},
+                   {"candidates", o.planner.candidates}, {"pipeline_mode", o.sem.pipeline.mode}};
+  // Per target: completeness and accuracy of the final mesh, first observation, found.
+  const auto mesh = result->submaps.mesh();
+  std::vector<Vec3> mesh_W;
+  mesh_W.reserve(mesh.vertices_K.size());
+  for (const auto& v : mesh.vertices_K) mesh_W.push_back(v.cast<double>());
+  j["targets"] = json::array();
+  for (const auto& tg : source.targets()) {
+    json t;
+    t["query"] = tg.query;
+    t["kind"] = tg.room ? "room" : "object";
+    t["instances"] = tg.instances.size();
+    scoreTarget(tg, mesh_W, 0.05, t);
+    t["first_seen_s"] = tg.first_seen_s ? json(*tg.first_seen_s) : json(nullptr);
+    t["found_s"] = tg.found_s ? json(*tg.found_s) : json(nullptr);
+    t["found_on_target"] = tg.found_on_target ? json(*tg.found_on_target) : json(nullptr);
+    j["targets"].push_back(t);
+  }
+  if (o.write_map) {
+    writeMapOutputs(*result, MapOrigin{source.camera(), o.scene_dir.string(), "fa explore"}, o.out / "map", {{"explore", "explore.json"}});
+    std::error_code ec;
+    std::filesystem::remove_all(o.out / "checkpoint", ec);  // the final map supersedes it
+  }
+  source.drawTopDown(result->submaps, o.out / "topdown.png");
+  writeFileAtomic(o.out / "explore.json", j.dump(1) + "\n");
+  return j;
+}
+
+}  // namespace fa::pipeline
