@@ -12,13 +12,18 @@ double entropyBits(double l) {
 }
 
 Gain informationGain(const MapView& view, const Vec3& p, const GainConfig& cfg) {
+  return informationGain([&view](const Vec3& q, int scale, bool& occupied) { return view.logOdds(q, scale, occupied); },
+                         view.voxelSize(), p, cfg);
+}
+
+Gain informationGain(const OccupancyField& field, double voxel, const Vec3& p, const GainConfig& cfg) {
   Gain g;
   const int na = std::max(1, cfg.azimuth), np = std::max(1, cfg.polar);
   const int first = std::max(1, int(std::ceil(cfg.near / cfg.step - 1e-9)));
   const int last = std::max(first, int(std::lround(cfg.range / cfg.step)));
   const int steps = last - first + 1;
   // The map scale whose cells match the step (step 0.1 m at 5 cm voxels: scale 1).
-  const int scale = std::clamp(int(std::floor(std::log2(cfg.step / view.voxelSize() + 1e-9))), 0, 3);
+  const int scale = std::clamp(int(std::floor(std::log2(cfg.step / voxel + 1e-9))), 0, 3);
   g.columns.assign(std::size_t(na), 0.0);
   for (int a = 0; a < na; ++a) {
     const double az = 2 * M_PI * a / na;
@@ -31,7 +36,7 @@ Gain informationGain(const MapView& view, const Vec3& p, const GainConfig& cfg) 
       // entropy from the near plane on.
       for (int k = 1; k <= last; ++k) {
         bool occupied = false;
-        const auto l = view.logOdds(p + d * (k * cfg.step), scale, occupied);
+        const auto l = field(p + d * (k * cfg.step), scale, occupied);
         if (occupied) break;
         if (k >= first) sum += l ? entropyBits(*l) : 1.0;
       }

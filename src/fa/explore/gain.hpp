@@ -8,6 +8,8 @@
 // gain_range, divided by the number of steps of a full-length ray (so in [0, 1]). A column's gain is its rays' mean; the
 // view's gain is the best mean over a window of columns as wide as the camera's horizontal
 // field of view, whose centre is the goal yaw.
+#include <functional>
+#include <optional>
 #include <vector>
 
 #include "fa/explore/map_view.hpp"
@@ -31,7 +33,13 @@ struct Gain {
 /// Entropy of a cell with log-odds l, bits.
 double entropyBits(double log_odds);
 
+/// The map as the gain reads it: log-odds at p_W at `scale` (nullopt = unknown), `occupied`
+/// set where a ray stops.
+using OccupancyField = std::function<std::optional<float>(const Vec3& p_W, int scale, bool& occupied)>;
+
 /// The gain of a view from p_W.
 Gain informationGain(const MapView& view, const Vec3& p_W, const GainConfig& cfg);
+/// The same over any field (the tests' analytic ones); `voxel` is the field's finest cell.
+Gain informationGain(const OccupancyField& field, double voxel, const Vec3& p_W, const GainConfig& cfg);
 
 }  // namespace fa::explore

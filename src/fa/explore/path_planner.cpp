@@ -62,6 +62,22 @@ class CylinderValidator : public ob::MotionValidator {
   mutable std::size_t valid_ = 0, invalid_ = 0;
 };
 
+// OMPL's generators seed themselves from one process-wide sequence; these seed theirs from
+// the planner's own seed and query count instead, so that a mission's paths do not depend on
+// what ran before it in the process (the tests run two missions in one).
+class SeededSampler : public ob::RealVectorStateSampler {
+ public:
+  SeededSampler(const ob::StateSpace* space, std::uint_fast32_t seed) : ob::RealVectorStateSampler(space) { rng_.setLocalSeed(seed); }
+};
+class SeededInformedRRTstar : public og::InformedRRTstar {
+ public:
+  SeededInformedRRTstar(const ob::SpaceInformationPtr& si, std::uint_fast32_t seed) : og::InformedRRTstar(si) { rng_.setLocalSeed(seed); }
+};
+class SeededSimplifier : public og::PathSimplifier {
+ public:
+  SeededSimplifier(const ob::SpaceInformationPtr& si, std::uint_fast32_t seed) : og::PathSimplifier(si) { rng_.setLocalSeed(seed); }
+};
+
 }  // namespace
 
 void seedOmpl(std::uint64_t seed) {
@@ -91,7 +107,11 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
   if (view.freeSegment(start, goal, cfg_.radius, cfg_.step)) return std::vector<Vec3>{start, goal};
   if (bounds.isEmpty()) return std::nullopt;
 
+  const std::uint64_t q = queries_++;
+  auto seed = [&](std::uint64_t k) { return std::uint_fast32_t((cfg_.seed * 0x9E3779B97F4A7C15ull + q * 1000003ull + k) % 4294967291ull + 1); };
   auto space = std::make_shared<ob::RealVectorStateSpace>(3);
+  const auto sampler_seed = seed(1);
+  space->setStateSamplerAllocator([sampler_seed](const ob::StateSpace* sp) { return std::make_shared<SeededSampler>(sp, sampler_seed); });
   ob::RealVectorBounds b(3);
   for (int i = 0; i < 3; ++i) {
     double lo = std::min({bounds.min()[i], start[i], goal[i]}), hi = std::max({bounds.max()[i], start[i], goal[i]});
@@ -113,7 +133,11 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
   auto objective = std::make_shared<ob::PathLengthOptimizationObjective>(si);
   objective->setCostThreshold(ob::Cost(std::numeric_limits<double>::max()));  // the first solution is good enough
   ss.setOptimizationObjective(objective);
-  auto planner = std::make_shared<og::InformedRRTstar>(si);
+  auto planner = std::make_shared<SeededInformedRRTstar>(si, seed(2));
+  // Informed sampling only changes anything once a solution exists (it samples the ellipse
+  // that can improve it), and the search stops at the first one; off, every sample comes from
+  // the seeded sampler above (the informed sampler draws its own from OMPL's global sequence).
+  planner->setInformedSampling(false);
   planner->setRange((goal - start).norm() > 2 ? 1.5 : 1.0);
   ss.setPlanner(planner);
   ss.setup();
@@ -125,7 +149,7 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
   const ob::PlannerStatus status = ss.solve(ptc);
   if (status != ob::PlannerStatus::EXACT_SOLUTION) return std::nullopt;  // solve() is true for approximate ones too
   og::PathGeometric& path = ss.getSolutionPath();
-  og::PathSimplifier simplifier(si);
+  SeededSimplifier simplifier(si, seed(3));
   simplifier.reduceVertices(path);
   simplifier.collapseCloseVertices(path);
   std::vector<Vec3> out;

@@ -7,9 +7,10 @@
 // sampled every path_step) is free (MapView::freeSegment): unknown space is never entered.
 // A goal in line of sight is joined straight, without sampling.
 //
-// Determinism: OMPL's samplers draw from its process-wide seed (ompl::RNG::setSeed, called
-// once by seedOmpl() before any planner exists) and the search is bounded by an iteration
-// count, not by wall time: the same seed gives the same paths.
+// Determinism: OMPL's generators used here (the state sampler, the planner's, the simplifier's)
+// are seeded from PathConfig::seed and the number of queries so far, not from OMPL's
+// process-wide sequence; the search is bounded by an iteration count (wall time only as a
+// safety bound): the same seed gives the same paths.
 #include <cstdint>
 #include <optional>
 #include <vector>
@@ -25,6 +26,7 @@ struct PathConfig {
   int max_iterations = 3000; ///< RRT* iterations per query
   double max_seconds = 0.5;  ///< wall-time safety bound per query
   double z_min = 0.7, z_max = 1.9;  ///< m, flight band of the robot's centre
+  std::uint64_t seed = 1;    ///< the planner's generators (with the query count)
 };
 
 /// Seeds OMPL's process-wide generator (once per process; later calls are ignored) and quiets
@@ -44,6 +46,7 @@ class PathPlanner {
 
  private:
   PathConfig cfg_;
+  mutable std::uint64_t queries_ = 0;
 };
 
 double pathLength(const std::vector<Vec3>& path);

@@ -85,6 +85,7 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
         p.goal_radius = 1.5 * mav.radius;
         p.z_min = mav.z_min;
         p.z_max = mav.z_max;
+        p.seed = seed;
         return p;
       }()),
       rng_(seed) {

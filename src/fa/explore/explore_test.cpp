@@ -1,0 +1,311 @@
+// Tests of the exploration stage: frontiers against a brute-force scan, the entropy gain
+// against hand-computed cases, w_j and the cube NMS, path validity, the MAV's limits, and a
+// short deterministic mission that finds a visible object.
+#include <cmath>
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "fa/explore/frontiers.hpp"
+#include "fa/explore/gain.hpp"
+#include "fa/explore/mav.hpp"
+#include "fa/explore/map_view.hpp"
+#include "fa/explore/path_planner.hpp"
+#include "fa/explore/planner.hpp"
+#include "fa/map/map_test_util.hpp"
+#include "fa/pipeline/mission.hpp"
+#include "fa/sim/test_scene.hpp"
+
+namespace fa::explore {
+namespace {
+
+using map::test::AnalyticScene;
+
+// A map of the analytic scene (floor and a box) seen from views all around the box.
+std::vector<Transform> aroundPoses(const AnalyticScene& s) {
+  const Vec3 c = s.box.center();
+  std::vector<Transform> poses;
+  for (int k = 0; k < 8; ++k) {
+    const double a = 2 * M_PI * k / 8;
+    poses.push_back(map::test::lookAt(c + Vec3(1.6 * std::cos(a), 1.6 * std::sin(a), 0.9), c));
+  }
+  return poses;
+}
+
+submap::SubmapManager managerOf(const map::OccupancyMap& m) {
+  submap::SubmapManager mgr(submap::SubmapConfig{}, m.config(), 0);
+  mgr.addSubmap(0, Transform::Identity(), map::OccupancyMap(m), features::SegmentTable(0, features::FusionConfig{}));
+  return mgr;
+}
+
+TEST(Frontiers, IncrementalUpdateMatchesBruteForceScan) {
+  const AnalyticScene scene;
+  map::OccupancyMap m(map::test::testMapConfig());
+  m.trackChanges(true);
+  const auto cam = map::test::testCamera();
+  FrontierMap fm(0.05, 0.2, 0.2);
+  cv::Mat depth, colour, ids;
+  Eigen::AlignedBox3i all;
+  for (const auto& T : aroundPoses(scene)) {
+    scene.render(cam, T, m.config().far_plane, depth, colour, ids);
+    m.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T));
+    submap::SubmapChanges ch;
+    ch.voxels[0] = m.lastChangedVoxels();
+    all.extend(ch.voxels[0]);
+    const auto mgr = managerOf(m);
+    // The reach box (what this frame could change) clips the update, as the mission does.
+    const Eigen::AlignedBox3d reach(T.translation() - Vec3::Constant(4.5), T.translation() + Vec3::Constant(4.5));
+    fm.update(mgr, ch, reach);
+  }
+  // Brute force over the whole observed box (in cells), grown by a cell.
+  const int half = m.config().map_size / 2;
+  Eigen::AlignedBox3i cells;
+  cells.min() = ((all.min().cast<double>() - Vec3::Constant(half)) * 0.05 / 0.2).array().floor().cast<int>().matrix() - Eigen::Vector3i::Ones();
+  cells.max() = ((all.max().cast<double>() - Vec3::Constant(half)) * 0.05 / 0.2).array().ceil().cast<int>().matrix() + Eigen::Vector3i::Ones();
+  const auto ref = scanFrontiers(m, 0.2, cells);
+  const auto inc = fm.local(0);
+  ASSERT_GT(ref.size(), 50u);
+  ASSERT_EQ(inc.size(), ref.size());
+  for (std::size_t i = 0; i < ref.size(); ++i) EXPECT_EQ(inc[i], ref[i]) << i;
+  // A frontier is free with an unknown face neighbour.
+  const auto mgr = managerOf(m);
+  for (const auto& f : fm.global(mgr)) {
+    EXPECT_EQ(cellState(m, f.centre_W, 2), map::Occupancy::Free);
+    bool unknown = false;
+    for (int a = 0; a < 3; ++a)
+      for (int sgn : {-1, 1}) {
+        Vec3 q = f.centre_W;
+        q[a] += sgn * 0.2;
+        unknown |= cellState(m, q, 2) == map::Occupancy::Unknown;
+      }
+    EXPECT_TRUE(unknown);
+  }
+  // Clusters partition the frontier cells.
+  const auto g = fm.global(mgr);
+  std::size_t n = 0;
+  for (const auto& c : clusterFrontiers(g, 0.2)) n += c.members.size();
+  EXPECT_EQ(n, g.size());
+}
+
+TEST(Frontiers, ACellSizeThatIsNoMapScaleIsRefused) { EXPECT_THROW(FrontierMap(0.05, 0.3, 1.0), std::invalid_argument); }
+
+TEST(Gain, EntropyOfLogOdds) {
+  EXPECT_NEAR(entropyBits(0), 1.0, 1e-12);
+  EXPECT_NEAR(entropyBits(std::log(3.0)), 0.811278124459, 1e-9);  // p = 3/4
+  EXPECT_NEAR(entropyBits(-std::log(3.0)), 0.811278124459, 1e-9);
+  EXPECT_NEAR(entropyBits(-5.015), 0.0573, 1e-3);
+}
+
+TEST(Gain, UnknownSpaceIsOneBitPerStep) {
+  GainConfig cfg;
+  const OccupancyField unknown = [](const Vec3&, int, bool& occ) -> std::optional<float> {
+    occ = false;
+    return std::nullopt;
+  };
+  const Gain g = informationGain(unknown, 0.05, Vec3::Zero(), cfg);
+  EXPECT_NEAR(g.gain, 1.0, 1e-12);
+  for (double c : g.columns) EXPECT_NEAR(c, 1.0, 1e-12);
+}
+
+TEST(Gain, HandComputedWallAndFreeSpace) {
+  // Free space of log-odds -2 everywhere, an occupied wall at x >= 2 m. One ray per column
+  // (polar = 1) at elevation 0; steps of 0.1 m from the near plane 0.4 m to 4 m: 37 steps.
+  GainConfig cfg;
+  cfg.polar = 1;
+  cfg.vfov = 1e-6;
+  cfg.pitch = 0;
+  const OccupancyField field = [](const Vec3& p, int, bool& occ) -> std::optional<float> {
+    occ = p.x() >= 2.0 - 1e-9;
+    return occ ? 5.0f : -2.0f;
+  };
+  const Gain g = informationGain(field, 0.05, Vec3::Zero(), cfg);
+  const double H = entropyBits(-2);  // 0.5270
+  // Azimuth 0: steps k = 4..19 (0.4..1.9 m) before the wall at 2.0 m: 16 of 37.
+  EXPECT_NEAR(g.columns[0], 16 * H / 37, 1e-9);
+  // Azimuth 180: no wall, all 37 steps.
+  EXPECT_NEAR(g.columns[18], H, 1e-9);
+  // The best 80-degree window (8 columns) faces away from the wall: its centre is the yaw.
+  EXPECT_NEAR(g.gain, H, 1e-9);
+  EXPECT_GT(std::abs(g.yaw), M_PI / 2);
+}
+
+TEST(Semantic, WeightIsTheCubesCosineOrHalfBeta) {
+  const double beta = 0.5;
+  std::vector<SemanticCube> cubes(2);
+  cubes[0].box_W = Eigen::AlignedBox3d(Vec3(0, 0, 0), Vec3(1, 1, 1));
+  cubes[0].score = 0.7f;
+  cubes[1].box_W = Eigen::AlignedBox3d(Vec3(0.5, 0, 0), Vec3(1.5, 1, 1));
+  cubes[1].score = 0.6f;
+  EXPECT_NEAR(semanticWeight(Vec3(0.2, 0.5, 0.5), cubes, beta), 0.7, 1e-6);
+  EXPECT_NEAR(semanticWeight(Vec3(0.8, 0.5, 0.5), cubes, beta), 0.7, 1e-6);  // in both: the best
+  EXPECT_NEAR(semanticWeight(Vec3(1.2, 0.5, 0.5), cubes, beta), 0.6, 1e-6);
+  EXPECT_NEAR(semanticWeight(Vec3(3, 3, 3), cubes, beta), 0.25, 1e-12);
+  // A cube below beta does not count (equation (2): cos >= beta).
+  cubes[0].score = 0.4f;
+  EXPECT_NEAR(semanticWeight(Vec3(0.2, 0.5, 0.5), cubes, beta), 0.25, 1e-12);
+}
+
+TEST(Semantic, CubeNmsKeepsTheBestOfOverlappingCubes) {
+  auto cube = [](double x, float s) {
+    SemanticCube c;
+    c.box_W = Eigen::AlignedBox3d(Vec3(x, 0, 0), Vec3(x + 1, 1, 1));
+    c.score = s;
+    return c;
+  };
+  // IoU of cubes shifted by 0.2 m: 0.8 / 1.2 = 0.667; by 0.7 m: 0.3 / 1.7 = 0.176.
+  EXPECT_NEAR(boxIoU(cube(0, 1).box_W, cube(0.2, 1).box_W), 0.8 / 1.2, 1e-12);
+  const auto kept = cubeNms({cube(0, 0.6f), cube(0.2, 0.8f), cube(0.9, 0.7f), cube(5, 0.55f)}, 0.3);
+  ASSERT_EQ(kept.size(), 3u);
+  EXPECT_FLOAT_EQ(kept[0].score, 0.8f);  // the best first; the 0.6 one (IoU 0.667 with it) dropped
+  EXPECT_FLOAT_EQ(kept[1].score, 0.7f);  // IoU with the best: 0.3 / 1.7 < 0.3, kept
+  EXPECT_FLOAT_EQ(kept[2].score, 0.55f);
+}
+
+class PathsInAMap : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    m_ = map::OccupancyMap(map::test::testMapConfig());
+    const auto cam = map::test::testCamera();
+    cv::Mat depth, colour, ids;
+    for (const auto& T : aroundPoses(scene_)) {
+      scene_.render(cam, T, m_.config().far_plane, depth, colour, ids);
+      m_.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T));
+    }
+    mgr_ = std::make_unique<submap::SubmapManager>(managerOf(m_));
+    cfg_.radius = 0.1;
+    cfg_.z_min = 0.25;
+    cfg_.z_max = 0.45;
+  }
+  AnalyticScene scene_;
+  map::OccupancyMap m_;
+  std::unique_ptr<submap::SubmapManager> mgr_;
+  PathConfig cfg_;
+};
+
+TEST_F(PathsInAMap, NoPathEntersOccupiedOrUnknownSpace) {
+  seedOmpl(7);
+  const MapView view(*mgr_);
+  const PathPlanner planner(cfg_);
+  const Vec3 c = scene_.box.center();
+  // In front of the box to behind it, low enough that the straight line crosses the box.
+  const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
+  ASSERT_TRUE(view.freeSphere(start, cfg_.radius));
+  ASSERT_TRUE(view.freeSphere(goal, cfg_.radius));
+  EXPECT_FALSE(view.freeSegment(start, goal, cfg_.radius, cfg_.step));  // through the box
+  const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
+  const auto path = planner.plan(view, start, goal, bounds);
+  ASSERT_TRUE(path.has_value());
+  EXPECT_GT(pathLength(*path), (goal - start).norm() + 0.1);  // it went round
+  EXPECT_LE((path->back() - goal).norm(), cfg_.goal_radius + 1e-9);
+  // Every point of the path, 1 cm apart, is known free and at least the radius from the true
+  // surfaces (less a voxel's half diagonal: the map's surface is quantised).
+  for (std::size_t i = 1; i < path->size(); ++i) {
+    const Vec3 a = (*path)[i - 1], b = (*path)[i];
+    const int n = int(std::ceil((b - a).norm() / 0.01));
+    for (int k = 0; k <= n; ++k) {
+      const Vec3 p = a + (b - a) * (double(k) / n);
+      EXPECT_TRUE(view.freePoint(p));
+      EXPECT_GE(scene_.distance(p), cfg_.radius - 0.0433) << p.transpose();
+    }
+  }
+  // A goal in unknown space (inside the box, or far outside the observed map) has no path.
+  EXPECT_FALSE(planner.plan(view, start, c, bounds).has_value());
+  EXPECT_FALSE(planner.plan(view, start, Vec3(6, 6, 0.35), bounds).has_value());
+  // Segments into unknown space are refused.
+  EXPECT_FALSE(view.freeSegment(start, Vec3(6, 0, 0.35), cfg_.radius, cfg_.step));
+}
+
+TEST_F(PathsInAMap, TheStartSphereIsFreeAtLaunchOnly) {
+  MapView view(*mgr_);
+  const Vec3 far(-3, 0, 0.35);  // never observed
+  EXPECT_FALSE(view.freePoint(far));
+  view.assumeFree(far, 0.3);
+  EXPECT_TRUE(view.freePoint(far));
+  EXPECT_FALSE(view.freePoint(far + Vec3(0.5, 0, 0)));
+}
+
+TEST(Mav, RespectsItsLimitsAndFollowsThePath) {
+  MavConfig cfg;
+  Mav mav(cfg, Vec3(0, 0, 1), 0);
+  const std::vector<Vec3> path{Vec3(0, 0, 1), Vec3(3, 0, 1), Vec3(3, 0.2, 1), Vec3(3, 4, 1.5)};
+  mav.setPath(path, 2.5);
+  const double dt = 0.005;
+  Vec3 v_prev = Vec3::Zero();
+  double t = 0;
+  while (!mav.idle() && t < 60) {
+    mav.advance(dt);
+    t += dt;
+    const auto& s = mav.state();
+    EXPECT_LE(s.v_W.norm(), cfg.v_max + 1e-9);
+    EXPECT_LE(s.a_W.norm(), cfg.a_max + 1e-9);
+    EXPECT_LE(std::abs(s.yaw_rate), cfg.yaw_rate_max + 1e-9);
+    EXPECT_LE((s.v_W - v_prev).norm() / dt, cfg.a_max + 1e-6);  // finite differences agree
+    v_prev = s.v_W;
+    // On the polyline.
+    double d = 1e9;
+    for (std::size_t i = 1; i < path.size(); ++i) {
+      const Vec3 ab = path[i] - path[i - 1];
+      const double u = std::clamp((s.p_W - path[i - 1]).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
+      d = std::min(d, (s.p_W - (path[i - 1] + u * ab)).norm());
+    }
+    EXPECT_LT(d, 1e-9);
+  }
+  EXPECT_TRUE(mav.idle());
+  EXPECT_NEAR((mav.state().p_W - path.back()).norm(), 0, 1e-9);
+  EXPECT_NEAR(std::remainder(mav.state().yaw - 2.5, 2 * M_PI), 0, 1e-9);
+  // It took the trapezoidal profiles' time, rest to rest at each vertex.
+  EXPECT_NEAR(t, Mav::flightTime(path, cfg.v_max, cfg.a_max), double(path.size()) * dt);  // each segment ends on a step
+  // A path must start where the MAV rests.
+  EXPECT_THROW(mav.setPath({Vec3(9, 9, 9), Vec3(0, 0, 0)}, 0), std::invalid_argument);
+}
+
+TEST(Mav, ANewPathWaitsForTheCurrentSegmentsEnd) {
+  Mav mav(MavConfig{}, Vec3::Zero(), 0);
+  mav.setPath({Vec3::Zero(), Vec3(2, 0, 0)}, 0);
+  for (int i = 0; i < 100; ++i) mav.advance(0.01);  // mid-segment
+  EXPECT_EQ(mav.nextStop(), Vec3(2, 0, 0));
+  mav.setPath({Vec3(2, 0, 0), Vec3(2, 1, 0)}, 0);
+  for (int i = 0; i < 1000 && !mav.idle(); ++i) mav.advance(0.01);
+  EXPECT_NEAR((mav.state().p_W - Vec3(2, 1, 0)).norm(), 0, 1e-9);
+}
+
+TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
+  // The demo building at 160 x 120; the first-aid kit on the corridor's south wall is in view
+  // from the start. 20 s of sim time, twice with the same seed.
+  const auto dir = std::filesystem::temp_directory_path() / "fa_mission_test";
+  std::filesystem::remove_all(dir);
+  pipeline::MissionOptions o;
+  o.sim = sim::test::smallScene(160, 120, 0);
+  o.sim_from_scene = false;
+  o.scene_dir = dir / "scene";
+  o.queries = {"first-aid kit"};
+  o.minutes = 20.0 / 60;
+  o.seed = 3;
+  o.progress = false;
+  o.write_map = false;
+  o.mission.checkpoint_s = 0;
+  o.planner.found_min_voxels = 10;
+  o.out = dir / "a";
+  const auto a = pipeline::runMission(o);
+  o.out = dir / "b";
+  const auto b = pipeline::runMission(o);
+  ASSERT_EQ(a["targets"].size(), 1u);
+  const auto& t = a["targets"][0];
+  ASSERT_FALSE(t["found_s"].is_null()) << a.dump(1);
+  EXPECT_TRUE(t["found_on_target"].get<bool>());
+  EXPECT_FALSE(t["first_seen_s"].is_null());
+  EXPECT_EQ(a["collisions"].get<int>(), 0);
+  EXPECT_GT(a["min_clearance_m"].get<double>(), o.mav.radius);
+  EXPECT_GT(a["path_m"].get<double>(), 0.5);
+  EXPECT_TRUE(std::filesystem::exists(dir / "a" / "explore.json"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "a" / "topdown.png"));
+  // The same seed gives the same flight.
+  EXPECT_EQ(a["path_m"].get<double>(), b["path_m"].get<double>());
+  EXPECT_EQ(a["frames"], b["frames"]);
+  EXPECT_EQ(a["targets"][0]["found_s"], b["targets"][0]["found_s"]);
+  EXPECT_EQ(a["explored_m3"], b["explored_m3"]);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace fa::explore
