@@ -16,6 +16,7 @@
 #include <opencv2/core/utility.hpp>
 
 #include "app.hpp"
+#include "fa/bench/explore_bench.hpp"
 #include "fa/core/error.hpp"
 #include "fa/core/image_io.hpp"
 
@@ -183,6 +184,38 @@ void runBenchSnapshots(Settings& s, const BenchSnapshotsOptions& o) {
 
 }  // namespace
 
+struct BenchExploreOptions {
+  bench::ExploreBenchOptions o;
+  std::vector<std::string> sets;
+};
+
+void runBenchExplore(const BenchExploreOptions& b) {
+  bench::ExploreBenchOptions o = b.o;
+  o.exe = std::filesystem::read_symlink("/proc/self/exe");
+  for (const auto& kv : b.sets) o.extra_args.insert(o.extra_args.end(), {"--set", kv});
+  const auto s = bench::runExploreBench(o);
+  std::printf("%s", fmt::format("bench explore {}: {} runs ({} failed), {} min each, {} at a time\n", o.scene.string(), s["runs"].size(),
+                                s["failed_runs"].size(), o.minutes, o.jobs)
+                        .c_str());
+  for (const auto& [planner, m] : s["planners"].items())
+    std::printf("%s", fmt::format("  {:<22} explored {:>6.1f} m3 (median), coverage {:>5.1f} %, collisions {}, planning {:.1f} ms median, "
+                                  "frontier {:.2f} ms per frame, {:.1f}x real time\n",
+                                  planner, m["explored_m3"]["median"].get<double>(), 100 * m["coverage"]["median"].get<double>(),
+                                  m["collisions"].get<double>(), m["planning_ms_median"]["median"].get<double>(),
+                                  m["frontier_ms_median"]["median"].get<double>(), m["realtime_factor"]["median"].get<double>())
+                          .c_str());
+  for (const auto& [planner, per] : s["targets"].items())
+    for (const auto& [q, m] : per.items()) {
+      auto med = [&](const char* k) { return m.contains(k) && !m[k]["median"].is_null() ? fmt::format("{:.3g}", m[k]["median"].get<double>()) : std::string("-"); };
+      std::printf("%s", fmt::format("  {:<18} '{}': completeness {} % (p10 {}), RMSE {} m, first seen {} s (seen in {} runs)\n", planner, q,
+                                    med("completeness"),
+                                    m.contains("completeness") && !m["completeness"]["p10"].is_null() ? fmt::format("{:.3g}", m["completeness"]["p10"].get<double>()) : "-",
+                                    med("rmse_m"), med("first_seen_s"), m["seen"].get<double>())
+                            .c_str());
+    }
+  std::printf("  wrote %s/bench_explore.json, targets.png, volume.png, topdown.png\n", o.out.c_str());
+}
+
 void registerBench(CLI::App& app, Settings& s) {
   auto* bench = app.add_subcommand("bench", "benchmarks against peer systems");
   bench->require_subcommand(1);
@@ -223,6 +256,21 @@ void registerBench(CLI::App& app, Settings& s) {
   snap->add_option("--json", sn->json, "also write the results as JSON to FILE (atomically)");
   addConfigOptions(snap, sn->config);
   snap->callback([&s, sn] { runBenchSnapshots(s, *sn); });
+
+  auto ex = std::make_shared<BenchExploreOptions>();
+  auto* exc = bench->add_subcommand("explore",
+                                    "exploration planners side by side (semantic per query, geometric, nearest-frontier): completeness and "
+                                    "accuracy of the queried targets, explored volume, costs; missions as child processes");
+  exc->add_option("scene", ex->o.scene, "scene folder written by fa sim")->required();
+  exc->add_option("--out", ex->o.out, "output folder (runs/, bench_explore.json, PNGs); a rerun resumes")->required();
+  exc->add_option("--query", ex->o.queries, "targets (each queried by the semantic planner, scored for all)")->capture_default_str();
+  exc->add_option("--runs", ex->o.runs, "runs per planner (and per query for the semantic planner)")->capture_default_str();
+  exc->add_option("--nf-runs", ex->o.nf_runs, "nearest-frontier runs")->capture_default_str();
+  exc->add_option("--minutes", ex->o.minutes, "mission length (sim time)")->capture_default_str();
+  exc->add_option("--jobs", ex->o.jobs, "missions at a time (one per core)")->capture_default_str();
+  exc->add_option("--seed", ex->o.seed0, "seed of the first run (run k: seed + k)")->capture_default_str();
+  exc->add_option("--set", ex->sets, "key=value passed to every mission");
+  exc->callback([ex] { runBenchExplore(*ex); });
 }
 
 }  // namespace fa::app

@@ -17,7 +17,7 @@ struct ExploreOptions {
   ConfigOptions cfg;
   std::string scene, out, poses = "gt";
   std::string query;
-  std::vector<std::string> then;
+  std::vector<std::string> then, score;
   bool until_found = false, no_map = false;
   double minutes = 5;
   std::uint64_t seed = 1;
@@ -33,6 +33,7 @@ void runExplore(Settings& s, const ExploreOptions& o) {
   m.out = o.out;
   if (!o.query.empty()) m.queries.push_back(o.query);
   for (const auto& t : o.then) m.queries.push_back(t);
+  m.scored = o.score;
   m.until_found = o.until_found;
   m.minutes = o.minutes;
   m.seed = o.seed;
@@ -76,6 +77,7 @@ void registerExplore(CLI::App& app, Settings& s) {
   cmd->add_option("--query", o->query, "what to look for (the semantic planner's query)");
   cmd->add_flag("--until-found", o->until_found, "switch to the next --then query once this one is found");
   cmd->add_option("--then", o->then, "queries after the first is found (with --until-found), in order");
+  cmd->add_option("--score", o->score, "more targets to score (completeness, first observation) without querying them");
   cmd->add_option("--minutes", o->minutes, "mission length in sim time (minutes)");
   cmd->add_option("--seed", o->seed, "seed of the planner and the sensor noise");
   cmd->add_option("--poses", o->poses, "gt (ground-truth poses, one map)")->check(CLI::IsMember({"gt", "slam"}));

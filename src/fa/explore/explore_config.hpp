@@ -18,7 +18,10 @@ struct MavConfig {
   double pitch_deg = -8;       ///< camera pitch (negative looks down)
   double z_min = 0.7;          ///< m, lowest flight height (centre)
   double z_max = 1.9;          ///< m, highest flight height (centre)
-  double start_free_radius = 0.6;  ///< m, sphere around the start taken as free at launch
+  /// m, sphere around the start taken as free at launch: the camera never sees the space just
+  /// above and below itself (its vertical field of view) while it turns in place, so the robot
+  /// could not leave a smaller one.
+  double start_free_radius = 1.0;
 
   template <class V>
   void visit(V&& v) {

@@ -1,6 +1,7 @@
 #include "fa/explore/map_view.hpp"
 
 #include <cmath>
+#include <vector>
 
 namespace fa::explore {
 
@@ -34,12 +35,19 @@ bool MapView::freePoint(const Vec3& p_W) const {
 }
 
 bool MapView::freeSphere(const Vec3& c, double r) const {
+  // The centre and 26 points (the 3 x 3 x 3 directions) on the sphere and on half of it:
+  // between two directions (45 degrees apart at most) an edge can reach 2.4 % of r inside.
+  static const std::vector<Vec3> dirs = [] {
+    std::vector<Vec3> d;
+    for (int z = -1; z <= 1; ++z)
+      for (int y = -1; y <= 1; ++y)
+        for (int x = -1; x <= 1; ++x)
+          if (x || y || z) d.push_back(Vec3(x, y, z).normalized());
+    return d;
+  }();
   if (!freePoint(c)) return false;
-  static const double k = 1 / std::sqrt(3.0);
-  static const Vec3 dirs[14] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}, {k, k, k},
-                                {k, k, -k}, {k, -k, k}, {k, -k, -k}, {-k, k, k}, {-k, k, -k}, {-k, -k, k}, {-k, -k, -k}};
   for (const Vec3& d : dirs)
-    if (!freePoint(c + r * d)) return false;
+    if (!freePoint(c + r * d) || !freePoint(c + 0.5 * r * d)) return false;
   return true;
 }
 
@@ -52,10 +60,15 @@ bool MapView::freeSegment(const Vec3& a, const Vec3& b, double r, double step) c
   // Two directions perpendicular to the segment: the shell lines at +-e1, +-e2.
   const Vec3 e1 = (std::abs(u.z()) < 0.9 ? u.cross(Vec3::UnitZ()) : u.cross(Vec3::UnitX())).normalized();
   const Vec3 e2 = u.cross(e1);
-  // The centre line and 8 shell lines (every 45 degrees): between two lines the shell is at
-  // least r cos(22.5 deg) = 0.92 r from the centre.
-  const double k = r / std::sqrt(2.0);
-  const Vec3 offsets[9] = {Vec3::Zero(), r * e1, -r * e1, r * e2, -r * e2, k * (e1 + e2), k * (e1 - e2), -k * (e1 + e2), -k * (e1 - e2)};
+  // The centre line, 16 shell lines at r (every 22.5 degrees: between two, an edge reaches
+  // 2 % of r inside) and 8 at r / 2.
+  Vec3 offsets[25];
+  offsets[0] = Vec3::Zero();
+  for (int i = 0; i < 16; ++i) {
+    const double a = 2 * M_PI * i / 16;
+    offsets[1 + i] = r * (std::cos(a) * e1 + std::sin(a) * e2);
+  }
+  for (int i = 0; i < 8; ++i) offsets[17 + i] = 0.5 * offsets[1 + 2 * i];
   const int n = std::max(1, int(std::ceil(L / step)));
   for (int i = 0; i <= n; ++i) {
     const Vec3 p = a + d * (double(i) / n);

@@ -29,10 +29,10 @@ class MapView {
   map::Occupancy state(const Vec3& p_W, int scale = 0) const;
   /// Free at the finest scale (or inside the assumed-free sphere and occupied nowhere).
   bool freePoint(const Vec3& p_W) const;
-  /// The sphere's centre and 14 points on its surface (axes and diagonals) free.
+  /// The sphere's centre and 26 points on it and on its half (the 3 x 3 x 3 directions) free.
   bool freeSphere(const Vec3& c_W, double r) const;
-  /// The robot (radius r) can fly straight from a to b: the centre line and 4 shell lines at
-  /// radius r (every 45 degrees) sampled every `step`, and spheres at both ends, free.
+  /// The robot (radius r) can fly straight from a to b: the centre line, 16 shell lines at
+  /// radius r and 8 at r / 2, sampled every `step`, and spheres at both ends, free.
   bool freeSegment(const Vec3& a_W, const Vec3& b_W, double r, double step) const;
   /// Log-odds for the entropy of the gain (mean over the cell of edge 2^scale voxels; the
   /// most occupied submap where several observed it); nullopt = unknown. `occupied` tells

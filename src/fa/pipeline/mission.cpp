@@ -220,9 +220,13 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
     start_ = mav_.state().p_W;
     text_ = features::makeTextEncoder("sim", o.sem.sim_encoder, &tables_);
     for (std::size_t i = 0; i < o.queries.size(); ++i) {
-      targets_.push_back(makeTarget(scene, o.queries[i], 400, o.seed + 17 * i));
+      targets_.push_back(makeTarget(scene, o.queries[i], 400, 1000 + 17 * i));
       targets_.back().queued_index = int(i);
       query_features_.push_back(query::embedQuery(*text_, o.queries[i], eval::imagenetTemplates()));
+    }
+    for (std::size_t i = 0; i < o.scored.size(); ++i) {
+      targets_.push_back(makeTarget(scene, o.scored[i], 400, 1000 + 17 * (i + o.queries.size())));
+      targets_.back().queued_index = -1;
     }
     buildCoverageGrid();
   }
@@ -320,7 +324,8 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   // Measurements.
   std::vector<double> planning_ms_, frontier_ms_, frontier_ms_per_frame_, render_ms_, sample_ms_, gain_ms_, path_ms_;
   std::vector<double> frontier_cells_examined_;
-  double min_clearance_ = 1e9, path_m_ = 0;
+  double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
+  Vec3 min_clearance_at_ = Vec3::Zero();
   std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0;
   bool in_collision_ = false;
   Vec3 last_p_ = Vec3::Zero();
@@ -401,7 +406,7 @@ void MissionSource::updateFirstSeen(const Transform& T_WC, const cv::Mat& true_d
 void MissionSource::checkFound(const submap::SubmapManager& m) {
   const auto* q = currentQuery();
   if (!q) return;
-  Target& tg = targets_[current_];
+  Target& tg = targets_[current_];  // the queried targets come first
   if (tg.found_s) return;
   for (std::size_t i = 0; i < m.size(); ++i) {
     const auto& s = m.submap(i);
@@ -419,7 +424,7 @@ void MissionSource::checkFound(const submap::SubmapManager& m) {
       if (o_.progress)
         fmt::print(stderr, "explore: t={:.1f}s found '{}' (score {:.3f}, {} voxels, {} the true object)\n", *tg.found_s, tg.query, act[r],
                    info.voxels, on ? "on" : "NOT on");
-      if (o_.until_found && current_ + 1 < targets_.size()) {
+      if (o_.until_found && current_ + 1 < query_features_.size()) {
         ++current_;
         events_.push_back({{"event", "query"}, {"t_s", mav_.state().t}, {"query", targets_[current_].query}});
         if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s now exploring under '{}'\n", mav_.state().t, targets_[current_].query);
@@ -523,7 +528,7 @@ bool MissionSource::next(SensorFrame& f) {
     const Vec3 g = mav_.remainingPath().back();
     fmt::print(stderr, "explore: t={:6.1f}s explored {:6.1f} m3 coverage {:5.1f}% at ({:.1f} {:.1f} {:.1f}) goal ({:.1f} {:.1f} {:.1f}) query '{}' frames {}\n", t,
                explored_m3_, 100 * coverage_, p.x(), p.y(), p.z(), g.x(), g.y(), g.z(),
-               current_ < targets_.size() ? targets_[current_].query : std::string("-"), index_);
+               current_ < query_features_.size() ? targets_[current_].query : std::string("-"), index_);
     next_progress_t_ = t + o_.mission.progress_every_s;
   }
   // Fly one camera period at the IMU rate.
@@ -538,7 +543,7 @@ bool MissionSource::next(SensorFrame& f) {
     last_p_ = s.p_W;
     if (s.t >= next_clearance_t_) {
       const double d = distance_.distance(s.p_W, 1.0);
-      min_clearance_ = std::min(min_clearance_, d);
+      if (d < min_clearance_) min_clearance_ = d, min_clearance_at_ = s.p_W, min_clearance_t_ = s.t;
       const bool hit = d < o_.mav.radius;
       if (hit && !in_collision_) ++collisions_;
       in_collision_ = hit;
@@ -577,6 +582,7 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["camera_rate_hz"] = rate_;
   j["collisions"] = collisions_;
   j["min_clearance_m"] = min_clearance_ < 1e8 ? json(min_clearance_) : json(nullptr);
+  j["min_clearance_at"] = {{"t_s", min_clearance_t_}, {"p_W", {min_clearance_at_.x(), min_clearance_at_.y(), min_clearance_at_.z()}}};
   j["robot_radius_m"] = o_.mav.radius;
   j["failed"] = collisions_ > 0;
   j["explored_m3"] = explored_m3_;
@@ -707,6 +713,7 @@ nlohmann::json runMission(const MissionOptions& o_in) {
     json t;
     t["query"] = tg.query;
     t["kind"] = tg.room ? "room" : "object";
+    t["queried"] = tg.queued_index >= 0;
     t["instances"] = tg.instances.size();
     scoreTarget(tg, mesh_W, 0.05, t);
     t["first_seen_s"] = tg.first_seen_s ? json(*tg.first_seen_s) : json(nullptr);

@@ -49,6 +49,7 @@ struct MissionOptions {
   std::filesystem::path scene_dir;  ///< a folder written by fa sim (the world is rebuilt from scene.json)
   std::filesystem::path out;        ///< explore.json, map/, top-down PNG
   std::vector<std::string> queries; ///< the query schedule: the first, then the next once found (until_found)
+  std::vector<std::string> scored;  ///< more targets scored (completeness, first seen), never queried
   bool until_found = false;
   double minutes = 5;               ///< sim time limit
   std::uint64_t seed = 1;           ///< planner and sensor noise
