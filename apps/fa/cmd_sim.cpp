@@ -4,6 +4,7 @@
 #include <iterator>
 
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "app.hpp"
 #include "fa/core/image_io.hpp"
@@ -84,6 +85,52 @@ void registerSim(CLI::App& app, Settings& s) {
   });
 }
 
+/// The paper's fire-response demo on the demo building: explore until a fire extinguisher is
+/// found, then under the query "kitchen"; appended to report.json and report.md.
+void runDemoMission(const Settings& s, const std::filesystem::path& scene, const std::filesystem::path& out, double minutes) {
+  pipeline::MissionOptions m;
+  m.scene_dir = scene;
+  m.out = out / "explore";
+  m.queries = {"fire extinguisher", "kitchen"};
+  m.until_found = true;
+  m.minutes = minutes;
+  m.seed = 1;
+  m.mav = s.mav;
+  m.planner = s.planner;
+  m.mission = s.mission;
+  m.map = s.map;
+  m.sem = s.semantic;
+  std::printf("\nFindAnything demo: exploration mission, \"fire extinguisher\" until found, then \"kitchen\" (%.1f min sim)\n", minutes);
+  const auto j = pipeline::runMission(m);
+  std::string md = "\n## Exploration: the fire-response mission\n\n";
+  md += fmt::format("`fa explore {} --query \"fire extinguisher\" --until-found --then kitchen --minutes {} --seed 1 --out {}`: the semantic "
+                    "planner, ground-truth poses, {} s of sim time in {:.1f} s wall ({:.1f}x real time), {} frames at {} Hz; explored {:.1f} m3 "
+                    "({:.1f} % of the free volume), path {:.1f} m, {} collisions (closest {:.2f} m to the true geometry, robot radius {} m). "
+                    "Top-down map with the flown path: `explore/topdown.png`.\n\n",
+                    scene.string(), minutes, (out / "explore").string(), j["sim_s"].get<double>(), j["wall_s"].get<double>(),
+                    j["realtime_factor"].get<double>(), j["frames"].get<std::size_t>(), j["camera_rate_hz"].get<double>(),
+                    j["explored_m3"].get<double>(), 100 * j["coverage"].get<double>(), j["path_m"].get<double>(),
+                    j["collisions"].get<std::size_t>(), j["min_clearance_m"].is_null() ? 0.0 : j["min_clearance_m"].get<double>(), m.mav.radius);
+  md += "| query | found at (s) | found segment on the true target | first in view (s) | completeness (%) | RMSE (m) |\n|---|---:|---|---:|---:|---:|\n";
+  auto num = [](const nlohmann::json& v, const char* f) { return v.is_null() ? std::string("-") : fmt::format(fmt::runtime(f), v.get<double>()); };
+  for (const auto& t : j["targets"]) {
+    md += fmt::format("| {} | {} | {} | {} | {} | {} |\n", t["query"].get<std::string>(), num(t["found_s"], "{:.1f}"),
+                      t["found_on_target"].is_null() ? "-" : (t["found_on_target"].get<bool>() ? "yes" : "no"), num(t["first_seen_s"], "{:.1f}"),
+                      num(t["completeness"], "{:.1f}"), num(t["rmse_m"], "{:.3f}"));
+    std::printf("%s", fmt::format("  '{}': found at {} s ({}), first in view at {} s\n", t["query"].get<std::string>(), num(t["found_s"], "{:.1f}"),
+                                  t["found_on_target"].is_null() ? "never found" : (t["found_on_target"].get<bool>() ? "on the true object" : "NOT on the true object"),
+                                  num(t["first_seen_s"], "{:.1f}"))
+                          .c_str());
+  }
+  std::ifstream in(out / "report.md");
+  const std::string old((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  writeFileAtomic(out / "report.md", old + md);
+  std::ifstream jin(out / "report.json");
+  nlohmann::json report = nlohmann::json::parse(jin);
+  report["exploration"] = j;
+  writeFileAtomic(out / "report.json", report.dump(2) + "\n");
+}
+
 void registerDemo(CLI::App& app, Settings& s) {
   auto opts = std::make_shared<SimOptions>();
   auto demo = std::make_shared<pipeline::DemoOptions>();
@@ -93,9 +140,13 @@ void registerDemo(CLI::App& app, Settings& s) {
   cmd->add_option("--out", opts->out, "output folder (the scene goes to OUT/scene, the map to OUT/map)")->capture_default_str();
   cmd->add_option("--every", demo->every, "map every n-th frame")->capture_default_str();
   cmd->add_flag("!--no-ablations", demo->ablations, "skip the ablation and dense-baseline runs");
+  auto explore_minutes = std::make_shared<double>(2.0);
+  cmd->add_option("--explore-minutes", *explore_minutes,
+                  "the fire-response mission's length in sim minutes (\"fire extinguisher\" until found, then \"kitchen\"; 0 = none)")
+      ->capture_default_str();
   addSimShortcuts(cmd, *opts);
   addConfigOptions(cmd, opts->cfg);
-  cmd->callback([&s, opts, demo] {
+  cmd->callback([&s, opts, demo, explore_minutes] {
     applySimShortcuts(s, *opts);
     resolveConfig(s, opts->cfg, "sim");
     printConfig(s, opts->cfg);
@@ -136,6 +187,7 @@ void registerDemo(CLI::App& app, Settings& s) {
                                     t["segment"].get<std::uint32_t>(), t["score"].get<double>(), t["gt_class"].get<std::string>(),
                                     t["gt_room"].get<std::string>()).c_str());
     }
+    if (*explore_minutes > 0) runDemoMission(s, scene, out, *explore_minutes);
     std::printf("\nwrote %s/report.json, report.md, query_*.png / .ply, map/ (map.famap, segments.fasegs, mesh.ply, "
                 "mesh.png, render.png)\nnext: ./build/fa query %s/map \"sofa\" --png sofa.png\n",
                 opts->out.c_str(), opts->out.c_str());

@@ -12,7 +12,7 @@ struct MavConfig {
   double a_max = 1.0;          ///< m/s^2, acceleration limit (trapezoidal speed profile)
   double yaw_rate_max = 0.75;  ///< rad/s, yaw-rate limit
   double radius = 0.25;        ///< m, robot radius (the simulator's doors are 0.78 m clear)
-  double safety_margin = 0.07; ///< m, added to the radius in every collision check (sensor noise, sampling gaps)
+  double safety_margin = 0.1;  ///< m, added to the radius in every collision check (map quantisation, surfaces seen late)
   double camera_rate_hz = 5;   ///< Hz, frames rendered with ground-truth poses (the mapping rate)
   double slam_camera_rate_hz = 10;  ///< Hz, frames rendered when the SLAM is in the loop
   double pitch_deg = -8;       ///< camera pitch (negative looks down)
@@ -52,7 +52,7 @@ struct PlannerConfig {
   double gain_step = 0.1;      ///< m, ray step of the entropy sum
   double gain_range = 4.0;     ///< m, ray length (the map's far plane)
   double goal_tolerance = 0.15;///< m, the goal is reached within this distance
-  double replan_period = 2.0;  ///< s of sim time between replannings while flying to a goal
+  double replan_period = 1.0;  ///< s of sim time between replannings while flying to a goal
   double rrt_time = 0.05;      ///< s (wall), OMPL budget per path
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
   int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")

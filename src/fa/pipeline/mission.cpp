@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <numeric>
 #include <random>
 
 #include <fmt/format.h>
@@ -598,6 +599,15 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["render_ms"] = stats(render_ms_);
   for (const char* k : {"integrate", "segment", "encode", "track", "fuse", "render_ids", "publish", "geometry"})
     if (r.timing_ms.count(k)) j["map_ms"][k] = stats(r.timing_ms.at(k));
+  // Where the wall time went: rendering the camera (the simulator), the per-frame mapper's
+  // stages, the planner (frontier updates included); the rest is the loop itself, the IMU,
+  // clearance and coverage bookkeeping.
+  auto total_s = [](const std::vector<double>& v) { return std::accumulate(v.begin(), v.end(), 0.0) / 1000; };
+  double map_s = 0;
+  for (const auto& [stage, v] : r.timing_ms) map_s += total_s(v);
+  const double plan_s = total_s(planning_ms_) + total_s(frontier_ms_);
+  j["split_s"] = {{"render", total_s(render_ms_)}, {"map", map_s}, {"plan", plan_s},
+                  {"other", std::max(0.0, wall_s - total_s(render_ms_) - map_s - plan_s)}};
   j["peak_rss_bytes"] = peakRssBytes();
   json over = json::array();
   for (std::size_t i = 0; i < rss_.size(); ++i)
