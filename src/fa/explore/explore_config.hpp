@@ -12,7 +12,7 @@ struct MavConfig {
   double a_max = 1.0;          ///< m/s^2, acceleration limit (trapezoidal speed profile)
   double yaw_rate_max = 0.75;  ///< rad/s, yaw-rate limit
   double radius = 0.25;        ///< m, robot radius (the simulator's doors are 0.78 m clear)
-  double safety_margin = 0.1;  ///< m, added to the radius in every collision check (map quantisation, surfaces seen late)
+  double safety_margin = 0.05; ///< m, added to the radius in every collision check (on 10 cm max-pooled cells, map_view.hpp)
   double camera_rate_hz = 5;   ///< Hz, frames rendered with ground-truth poses (the mapping rate)
   double slam_camera_rate_hz = 10;  ///< Hz, frames rendered when the SLAM is in the loop
   double pitch_deg = -8;       ///< camera pitch (negative looks down)
@@ -53,7 +53,9 @@ struct PlannerConfig {
   double gain_range = 4.0;     ///< m, ray length (the map's far plane)
   double goal_tolerance = 0.15;///< m, the goal is reached within this distance
   double replan_period = 1.0;  ///< s of sim time between replannings while flying to a goal
-  double rrt_time = 0.05;      ///< s (wall), OMPL budget per path
+  int rrt_iterations = 1000;   ///< OMPL iterations per path (the search is bounded by count: deterministic)
+  double rrt_time = 0.2;       ///< s (wall), safety bound per path
+  int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
   int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")
   /// Cosine above which a segment makes a semantic cube (eq. 2). 0.5 for the sim encoder: on
@@ -79,7 +81,9 @@ struct PlannerConfig {
     v("gain_range", gain_range, "m", "length of the gain rays");
     v("goal_tolerance", goal_tolerance, "m", "distance at which a goal is reached");
     v("replan_period", replan_period, "s", "sim time between replannings while flying");
-    v("rrt_time", rrt_time, "s", "OMPL's wall-time budget per path");
+    v("rrt_iterations", rrt_iterations, "", "OMPL iterations per path");
+    v("rrt_time", rrt_time, "s", "OMPL's wall-time safety bound per path");
+    v("max_failed_paths", max_failed_paths, "", "unreachable candidates per replanning before the best so far wins");
     v("path_step", path_step, "m", "spacing of the collision samples along a path");
     v("explored_after", explored_after, "", "replannings without a candidate before the mission ends");
     v("beta", beta, "", "cosine threshold of the semantic cubes (eq. 2)");

@@ -27,8 +27,12 @@ class MapView {
   /// Combined state of the cell of edge 2^scale voxels containing p_W: occupied in any submap
   /// -> Occupied; free in at least one -> Free; else Unknown.
   map::Occupancy state(const Vec3& p_W, int scale = 0) const;
-  /// Free at the finest scale (or inside the assumed-free sphere and occupied nowhere).
+  /// Free at the collision-check scale (or inside the assumed-free sphere and occupied nowhere).
   bool freePoint(const Vec3& p_W) const;
+  /// The scale of the collision checks: a point is free when its whole max-pooled cell of
+  /// 2^scale voxels is (1: 10 cm at 5 cm voxels; thin structures such as a shelf's boards,
+  /// seen between, occupy a voxel or two of a cell and block it).
+  void setCheckScale(int scale) { check_scale_ = scale; }
   /// The sphere's centre and 26 points on it and on its half (the 3 x 3 x 3 directions) free.
   bool freeSphere(const Vec3& c_W, double r) const;
   /// The robot (radius r) can fly straight from a to b: the centre line, 16 shell lines at
@@ -51,6 +55,7 @@ class MapView {
   double voxel_ = 0.05;
   Vec3 free_centre_ = Vec3::Zero();
   double free_radius_ = 0;
+  int check_scale_ = 1;
 };
 
 }  // namespace fa::explore

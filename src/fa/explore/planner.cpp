@@ -86,6 +86,8 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
         p.z_min = mav.z_min;
         p.z_max = mav.z_max;
         p.seed = seed;
+        p.max_iterations = cfg.rrt_iterations;
+        p.max_seconds = cfg.rrt_time;
         return p;
       }()),
       rng_(seed) {
@@ -185,16 +187,21 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(), [&](auto a, auto b) { return bound[a] > bound[b]; });
   std::optional<std::size_t> best;
+  int failed = 0;
   for (std::size_t i : order) {
     if (bound[i] < 0) break;
     if (best && bound[i] <= cands[*best].utility) break;
+    if (best && failed >= cfg_.max_failed_paths) break;  // the budget: the best reachable so far
     Candidate& c = cands[i];
     if (c.in_place) {
       c.path = {start};
     } else {
       const auto path = paths_.plan(view, start, c.p_W, view.bounds());
       ++plan.stats.paths;
-      if (!path) continue;
+      if (!path) {
+        ++failed;
+        continue;
+      }
       c.path = *path;
       c.p_W = c.path.back();
     }
