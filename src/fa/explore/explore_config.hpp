@@ -12,7 +12,7 @@ struct MavConfig {
   double a_max = 1.0;          ///< m/s^2, acceleration limit (trapezoidal speed profile)
   double yaw_rate_max = 0.75;  ///< rad/s, yaw-rate limit
   double radius = 0.25;        ///< m, robot radius (the simulator's doors are 0.78 m clear)
-  double safety_margin = 0.05; ///< m, added to the radius in every collision check (on 10 cm max-pooled cells, map_view.hpp)
+  double safety_margin = 0.0;  ///< m, added to the radius in every collision check (which already covers every 10 cm cell within reach, map_view.hpp)
   double camera_rate_hz = 5;   ///< Hz, frames rendered with ground-truth poses (the mapping rate)
   double slam_camera_rate_hz = 10;  ///< Hz, frames rendered when the SLAM is in the loop
   double pitch_deg = -8;       ///< camera pitch (negative looks down)

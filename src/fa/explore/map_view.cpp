@@ -1,5 +1,6 @@
 #include "fa/explore/map_view.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -34,47 +35,32 @@ bool MapView::freePoint(const Vec3& p_W) const {
   return o == Occupancy::Unknown && free_radius_ > 0 && (p_W - free_centre_).norm() <= free_radius_;
 }
 
-bool MapView::freeSphere(const Vec3& c, double r) const {
-  // The centre and 26 points (the 3 x 3 x 3 directions) on the sphere and on half of it:
-  // between two directions (45 degrees apart at most) an edge can reach 2.4 % of r inside.
-  static const std::vector<Vec3> dirs = [] {
-    std::vector<Vec3> d;
-    for (int z = -1; z <= 1; ++z)
-      for (int y = -1; y <= 1; ++y)
-        for (int x = -1; x <= 1; ++x)
-          if (x || y || z) d.push_back(Vec3(x, y, z).normalized());
-    return d;
-  }();
-  if (!freePoint(c)) return false;
-  for (const Vec3& d : dirs)
-    if (!freePoint(c + r * d) || !freePoint(c + 0.5 * r * d)) return false;
-  return true;
-}
+bool MapView::freeSphere(const Vec3& c, double r) const { return freeCapsule(c, c, r); }
 
 bool MapView::freeSegment(const Vec3& a, const Vec3& b, double r, double step) const {
-  if (!freeSphere(a, r) || !freeSphere(b, r)) return false;
-  const Vec3 d = b - a;
-  const double L = d.norm();
-  if (L < 1e-9) return true;
-  const Vec3 u = d / L;
-  // Two directions perpendicular to the segment: the shell lines at +-e1, +-e2.
-  const Vec3 e1 = (std::abs(u.z()) < 0.9 ? u.cross(Vec3::UnitZ()) : u.cross(Vec3::UnitX())).normalized();
-  const Vec3 e2 = u.cross(e1);
-  // The centre line, 16 shell lines at r (every 22.5 degrees: between two, an edge reaches
-  // 2 % of r inside) and 8 at r / 2.
-  Vec3 offsets[25];
-  offsets[0] = Vec3::Zero();
-  for (int i = 0; i < 16; ++i) {
-    const double a = 2 * M_PI * i / 16;
-    offsets[1 + i] = r * (std::cos(a) * e1 + std::sin(a) * e2);
-  }
-  for (int i = 0; i < 8; ++i) offsets[17 + i] = 0.5 * offsets[1 + 2 * i];
-  const int n = std::max(1, int(std::ceil(L / step)));
-  for (int i = 0; i <= n; ++i) {
-    const Vec3 p = a + d * (double(i) / n);
-    for (const Vec3& o : offsets)
-      if (!freePoint(p + o)) return false;
-  }
+  (void)step;  // the capsule test visits every cell, no samples along the segment
+  return freeCapsule(a, b, r);
+}
+
+bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
+  // Every cell of the check scale whose centre lies within r + half its diagonal of the
+  // segment must be free: an occupied (or unknown) voxel within r of the segment lies in such
+  // a cell (max-pooled: the cell is occupied when any voxel in it is). No sampling gaps, so
+  // no thin plate (a tabletop's edge) can slip between samples.
+  const double cell = voxel_ * double(1 << check_scale_);
+  const double reach = r + cell * std::sqrt(3.0) / 2;
+  const Vec3 lo = a.cwiseMin(b) - Vec3::Constant(reach), hi = a.cwiseMax(b) + Vec3::Constant(reach);
+  const Eigen::Vector3i i0 = (lo / cell).array().floor().cast<int>(), i1 = (hi / cell).array().floor().cast<int>();
+  const Vec3 ab = b - a;
+  const double L2 = ab.squaredNorm();
+  for (int z = i0.z(); z <= i1.z(); ++z)
+    for (int y = i0.y(); y <= i1.y(); ++y)
+      for (int x = i0.x(); x <= i1.x(); ++x) {
+        const Vec3 p = (Vec3(x, y, z) + Vec3::Constant(0.5)) * cell;
+        const double u = L2 > 0 ? std::clamp((p - a).dot(ab) / L2, 0.0, 1.0) : 0.0;
+        if ((p - (a + u * ab)).squaredNorm() > reach * reach) continue;
+        if (!freePoint(p)) return false;
+      }
   return true;
 }
 

@@ -33,11 +33,15 @@ class MapView {
   /// 2^scale voxels is (1: 10 cm at 5 cm voxels; thin structures such as a shelf's boards,
   /// seen between, occupy a voxel or two of a cell and block it).
   void setCheckScale(int scale) { check_scale_ = scale; }
-  /// The sphere's centre and 26 points on it and on its half (the 3 x 3 x 3 directions) free.
+  /// Every check-scale cell within r of the segment a-b free (freeCapsule).
   bool freeSphere(const Vec3& c_W, double r) const;
-  /// The robot (radius r) can fly straight from a to b: the centre line, 16 shell lines at
-  /// radius r and 8 at r / 2, sampled every `step`, and spheres at both ends, free.
+  /// The robot (radius r) can fly straight from a to b (freeCapsule; `step` is unused, kept
+  /// for callers that sample).
   bool freeSegment(const Vec3& a_W, const Vec3& b_W, double r, double step) const;
+  /// Every cell of the check scale whose centre is within r plus half the cell's diagonal of
+  /// the segment a-b is free: no occupied or unknown voxel within r of it (exact at the cell
+  /// resolution, no sampling gaps).
+  bool freeCapsule(const Vec3& a_W, const Vec3& b_W, double r) const;
   /// Log-odds for the entropy of the gain (mean over the cell of edge 2^scale voxels; the
   /// most occupied submap where several observed it); nullopt = unknown. `occupied` tells
   /// whether the cell holds an occupied voxel (a ray stops there).

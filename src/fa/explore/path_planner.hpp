@@ -3,8 +3,8 @@
 // RRT* in a 3-D real vector space bounded by the observed map and the flight band, stopping at
 // the first solution (a cost threshold every solution meets), then simplified (vertices
 // reduced, close ones collapsed). Validity: a state is valid when the robot's sphere is free, a
-// motion when the robot's cylinder skeleton (centre line, 16 shell lines at the radius and 8 at half of it,
-// sampled every path_step) is free (MapView::freeSegment): unknown space is never entered.
+// motion when every 10 cm max-pooled map cell within the robot's radius of the segment is free
+// (MapView::freeCapsule): unknown space is never entered.
 // A goal in line of sight is joined straight, without sampling.
 //
 // Determinism: OMPL's generators used here (the state sampler, the planner's, the simplifier's)
