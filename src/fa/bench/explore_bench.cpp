@@ -218,6 +218,19 @@ void frame(cv::Mat& img, const Axes& a, const std::string& title, const std::str
 
 }  // namespace
 
+namespace {
+/// j[k], or null where j is no object or has no k (missing metrics: a target never seen).
+const json& field(const json& j, const std::string& k) {
+  static const json null;
+  return j.is_object() && j.contains(k) ? j[k] : null;
+}
+const json& field(const json& j, std::initializer_list<std::string> path) {
+  const json* p = &j;
+  for (const auto& k : path) p = &field(*p, k);
+  return *p;
+}
+}  // namespace
+
 void plotExploreBench(const json& s, const fs::path& out) {
   // targets.png: per query, completeness and RMSE; per planner a bar at the median and a
   // whisker from the 10th to the 90th percentile.
@@ -229,10 +242,10 @@ void plotExploreBench(const json& s, const fs::path& out) {
       const std::string metric = row == 0 ? "completeness" : "rmse_m";
       double ymax = row == 0 ? 100 : 0.0;
       if (row == 1) {
-        for (const auto& pl : kPlanners)
-          if (s.contains("targets") && s["targets"].contains(pl) && s["targets"][pl].contains(queries[qi]) &&
-              s["targets"][pl][queries[qi]].contains(metric) && !s["targets"][pl][queries[qi]][metric]["p90"].is_null())
-            ymax = std::max(ymax, s["targets"][pl][queries[qi]][metric]["p90"].get<double>());
+        for (const auto& pl : kPlanners) {
+          const json& p90 = field(s, {"targets", pl, queries[qi], metric, "p90"});
+          if (p90.is_number()) ymax = std::max(ymax, p90.get<double>());
+        }
         ymax = ymax > 0 ? ymax * 1.2 : 0.05;
       }
       Axes a{cv::Rect(mx + int(qi) * (pw + mx), my + row * (ph + my), pw, ph), 0, 3, 0, ymax};
@@ -241,9 +254,8 @@ void plotExploreBench(const json& s, const fs::path& out) {
         const auto& pl = kPlanners[std::size_t(k)];
         const cv::Point lab = a.at(k + 0.15, 0) + cv::Point(0, 16);
         cv::putText(img, pl == "nearest-frontier" ? "nearest" : pl, lab, cv::FONT_HERSHEY_SIMPLEX, 0.4, kColour[k], 1);
-        if (!s.contains("targets") || !s["targets"].contains(pl) || !s["targets"][pl].contains(queries[qi])) continue;
-        const auto& b = s["targets"][pl][queries[qi]][metric];
-        if (b.is_null() || b["median"].is_null()) continue;
+        const json& b = field(s, {"targets", pl, queries[qi], metric});
+        if (!field(b, "median").is_number() || !field(b, "p10").is_number() || !field(b, "p90").is_number()) continue;
         const double med = b["median"], lo = b["p10"], hi = b["p90"];
         cv::rectangle(img, a.at(k + 0.25, 0), a.at(k + 0.75, med), kColour[k], cv::FILLED);
         cv::line(img, a.at(k + 0.5, lo), a.at(k + 0.5, hi), cv::Scalar(0, 0, 0), 2);
@@ -260,20 +272,19 @@ void plotExploreBench(const json& s, const fs::path& out) {
 
   // volume.png: explored volume over time per planner, median with a 10th-90th band.
   double tmax = 1, vmax = 1;
-  if (s.contains("volume_over_time"))
-    for (const auto& [pl, curve] : s["volume_over_time"].items())
-      for (const auto& e : curve) tmax = std::max(tmax, e["t_s"].get<double>()), vmax = std::max(vmax, e["p90"].get<double>());
+  for (const auto& [pl, curve] : field(s, "volume_over_time").items())
+    for (const auto& e : curve) tmax = std::max(tmax, e["t_s"].get<double>()), vmax = std::max(vmax, e["p90"].get<double>());
   cv::Mat v(420, 640, CV_8UC3, cv::Scalar(255, 255, 255));
   Axes a{cv::Rect(80, 40, 520, 320), 0, tmax, 0, vmax * 1.1};
-  frame(v, a, "explored volume (m3) over sim time (s): median, 10th-90th percentile band", "", 5);
+  frame(v, a, "explored volume (m3) over sim time (s): median, 10-90th pct band", "", 5);
   for (int k = 0; k <= 5; ++k) {
     const double t = tmax * k / 5;
     cv::putText(v, fmt::format("{:.0f}", t), a.at(t, 0) + cv::Point(-10, 16), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
   }
   for (int k = 0; k < 3; ++k) {
     const auto& pl = kPlanners[std::size_t(k)];
-    if (!s.contains("volume_over_time") || !s["volume_over_time"].contains(pl)) continue;
-    const auto& curve = s["volume_over_time"][pl];
+    const json& curve = field(s, {"volume_over_time", pl});
+    if (!curve.is_array()) continue;
     std::vector<cv::Point> band, line;
     for (const auto& e : curve) band.push_back(a.at(e["t_s"].get<double>(), e["p90"].get<double>()));
     for (auto it = curve.rbegin(); it != curve.rend(); ++it) band.push_back(a.at((*it)["t_s"].get<double>(), (*it)["p10"].get<double>()));

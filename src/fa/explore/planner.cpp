@@ -240,8 +240,6 @@ Plan ExplorationPlanner::planNearest(const MapView& view, const std::vector<Fron
     std::size_t nearest = cl.members.front();
     for (auto m : cl.members)
       if ((frontiers[m].centre_W - start).norm() < (frontiers[nearest].centre_W - start).norm()) nearest = m;
-    const Vec3 f = frontiers[nearest].centre_W;
-    if (std::any_of(visited_.begin(), visited_.end(), [&](const Vec3& v) { return (v - f).norm() < 1.0; })) continue;
     for (int attempt = 0; attempt < 5 && tries < max_tries; ++attempt, ++tries) {
       const auto q = sampleNear(view, frontiers[nearest].centre_W, 0.6);
       if (!q || (*q - start).norm() < 0.3) continue;
@@ -260,7 +258,6 @@ Plan ExplorationPlanner::planNearest(const MapView& view, const std::vector<Fron
       c.utility = c.gain / std::max(c.time, 1e-3);
       plan.candidates.push_back(c);
       plan.best = c;
-      visited_.push_back(f);
       break;
     }
     if (plan.best) break;

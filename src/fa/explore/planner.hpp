@@ -9,10 +9,7 @@
 //     cube of edge cube_size at its centroid (current submap pose); 3-D NMS over the cubes;
 //     candidates are sampled inside the surviving cubes first (until n_c accepted or
 //     max_tries_factor x n_c tried), the rest near frontiers; utility x w_j (eq. 2).
-//   nearest-frontier (Yamauchi 1997): fly to the closest reachable frontier cluster, never to
-//     one whose nearest cell lies within a metre of a frontier point flown to before (in 3-D,
-//     with a camera of limited vertical field of view, some frontiers cannot be cleared from
-//     near them: without this the scheme flies back and forth between them).
+//   nearest-frontier (Yamauchi 1997): fly to the closest reachable frontier cluster.
 // Paths are computed only where needed: candidates are visited by decreasing upper bound of
 // their utility (gain w / max(straight distance / v, yaw / omega), a path being no shorter than
 // the straight line), and the search stops when no remaining bound beats the best utility
@@ -86,7 +83,6 @@ class ExplorationPlanner {
                    const std::vector<float>* query);
   Plan planNearest(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw);
   std::optional<Vec3> sampleNear(const MapView& view, const Vec3& p, double spread);
-  std::vector<Vec3> visited_;  // nearest-frontier: the frontier points flown to (not chosen again)
   PlannerConfig cfg_;
   MavConfig mav_;
   GainConfig gain_;
