@@ -104,7 +104,7 @@ void runDemoMission(const Settings& s, const std::filesystem::path& scene, const
   const auto j = pipeline::runMission(m);
   std::string md = "\n## Exploration: the fire-response mission\n\n";
   md += fmt::format("`fa explore {} --query \"fire extinguisher\" --until-found --then kitchen --minutes {} --seed 1 --out {}`: the semantic "
-                    "planner, ground-truth poses, {} s of sim time in {:.1f} s wall ({:.1f}x real time), {} frames at {} Hz; explored {:.1f} m3 "
+                    "planner, ground-truth poses, {:.0f} s of sim time in {:.1f} s wall ({:.1f}x real time), {} frames at {} Hz; explored {:.1f} m3 "
                     "({:.1f} % of the free volume), path {:.1f} m, {} collisions (closest {:.2f} m to the true geometry, robot radius {} m). "
                     "Top-down map with the flown path: `explore/topdown.png`.\n\n",
                     scene.string(), minutes, (out / "explore").string(), j["sim_s"].get<double>(), j["wall_s"].get<double>(),
