@@ -1,6 +1,6 @@
 #include "fa/bench/demo_report.hpp"
 
-#include <sys/resource.h>
+#include "fa/core/progress.hpp"
 
 #include <algorithm>
 #include <cstdio>
@@ -20,12 +20,6 @@
 #include "fa/viz/mesh_render.hpp"
 
 namespace fa::pipeline {
-
-std::size_t peakRssBytes() {
-  rusage u{};
-  if (getrusage(RUSAGE_SELF, &u) != 0) return 0;
-  return std::size_t(u.ru_maxrss) * 1024;  // Linux reports kilobytes
-}
 
 namespace {
 

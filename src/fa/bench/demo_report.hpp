@@ -26,7 +26,4 @@ struct DemoOptions {
 nlohmann::json runSemanticDemo(const std::filesystem::path& scene, const std::filesystem::path& out,
                                const map::MapConfig& map_cfg, const SemanticConfig& sem, const DemoOptions& opts);
 
-/// Peak resident set size of this process, bytes (0 where unknown).
-std::size_t peakRssBytes();
-
 }  // namespace fa::pipeline

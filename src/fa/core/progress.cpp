@@ -1,8 +1,11 @@
 #include "fa/core/progress.hpp"
 
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <cstdio>
+#include <fstream>
+#include <string>
 
 #include <fmt/format.h>
 
@@ -47,6 +50,20 @@ void Progress::print(std::size_t done, bool final) {
   if (tty_) std::fprintf(stderr, "\r\033[K%s%s", line.c_str(), final ? "\n" : "");
   else std::fprintf(stderr, "%s\n", line.c_str());
   std::fflush(stderr);
+}
+
+std::size_t peakRssBytes() {
+  rusage u{};
+  if (getrusage(RUSAGE_SELF, &u) != 0) return 0;
+  return std::size_t(u.ru_maxrss) * 1024;  // Linux reports kilobytes
+}
+
+std::size_t currentRssBytes() {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("VmRSS:", 0) == 0) return std::size_t(std::stoull(line.substr(6))) * 1024;
+  return 0;
 }
 
 }  // namespace fa

@@ -44,4 +44,9 @@ class Progress {
   std::chrono::steady_clock::time_point start_, last_print_;
 };
 
+/// Peak resident set size of this process, bytes (0 where unknown).
+std::size_t peakRssBytes();
+/// Current resident set size of this process, bytes (0 where unknown).
+std::size_t currentRssBytes();
+
 }  // namespace fa

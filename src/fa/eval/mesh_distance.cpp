@@ -26,11 +26,6 @@ double pointTriangleDistance(const Vec3& p, const Vec3& a, const Vec3& b, const 
   return (p - (a + ab * (vb * denom) + ac * (vc * denom))).norm();
 }
 
-std::uint64_t MeshDistance::key(int x, int y, int z) const {
-  auto u = [](int v) { return std::uint64_t(std::uint32_t(v + (1 << 20)) & 0x1FFFFF); };
-  return u(x) | (u(y) << 21) | (u(z) << 42);
-}
-
 MeshDistance::MeshDistance(const std::vector<Eigen::Vector3f>& vertices, const std::vector<Eigen::Vector3i>& triangles, double cell)
     : t_(triangles), cell_(cell) {
   v_.reserve(vertices.size());
@@ -41,7 +36,7 @@ MeshDistance::MeshDistance(const std::vector<Eigen::Vector3f>& vertices, const s
     const Eigen::Vector3i lo = (box.min() / cell_).array().floor().cast<int>(), hi = (box.max() / cell_).array().floor().cast<int>();
     for (int z = lo.z(); z <= hi.z(); ++z)
       for (int y = lo.y(); y <= hi.y(); ++y)
-        for (int x = lo.x(); x <= hi.x(); ++x) bins_[key(x, y, z)].push_back(i);
+        for (int x = lo.x(); x <= hi.x(); ++x) bins_[packVoxelKey({x, y, z})].push_back(i);
   }
 }
 
@@ -51,7 +46,7 @@ double MeshDistance::distance(const Vec3& p, double max_distance) const {
   for (int z = lo.z(); z <= hi.z(); ++z)
     for (int y = lo.y(); y <= hi.y(); ++y)
       for (int x = lo.x(); x <= hi.x(); ++x) {
-        const auto it = bins_.find(key(x, y, z));
+        const auto it = bins_.find(packVoxelKey({x, y, z}));
         if (it == bins_.end()) continue;
         for (auto i : it->second) {
           const auto& t = t_[i];

@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "fa/core/transform.hpp"
+#include "fa/core/voxel_key.hpp"
 
 namespace fa::eval {
 
@@ -22,11 +23,10 @@ class MeshDistance {
   double distance(const Vec3& p, double max_distance) const;
 
  private:
-  std::uint64_t key(int x, int y, int z) const;
   std::vector<Vec3> v_;
   std::vector<Eigen::Vector3i> t_;
   double cell_;
-  std::unordered_map<std::uint64_t, std::vector<std::uint32_t>> bins_;
+  std::unordered_map<std::uint64_t, std::vector<std::uint32_t>, VoxelKeyHash> bins_;  // packVoxelKey of the cell
 };
 
 }  // namespace fa::eval

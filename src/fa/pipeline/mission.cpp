@@ -71,14 +71,6 @@ dataset::GroundTruthTables tablesOf(const sim::Scene& s) {
   return t;
 }
 
-std::size_t peakRssBytes(const char* field = "VmHWM:") {
-  std::ifstream in("/proc/self/status");
-  std::string line;
-  while (std::getline(in, line))
-    if (line.rfind(field, 0) == 0) return std::size_t(std::stoull(line.substr(std::string(field).size()))) * 1024;
-  return 0;
-}
-
 json stats(std::vector<double> v) {
   if (v.empty()) return {{"median", nullptr}, {"p90", nullptr}, {"n", 0}};
   std::sort(v.begin(), v.end());
@@ -382,7 +374,7 @@ void MissionSource::sampleCoverage() {
   const double t = mav_.state().t;
   if (!t90_ && coverage_ >= 0.9) t90_ = t;
   volume_.push_back({{"t_s", t}, {"explored_m3", explored_m3_}, {"coverage", coverage_}});
-  rss_.push_back({t, peakRssBytes("VmRSS:")});
+  rss_.push_back({t, currentRssBytes()});
   map_bytes_.push_back({t, snap->submaps->mapBytes()});
 }
 
@@ -436,7 +428,6 @@ void MissionSource::checkFound(const submap::SubmapManager& m) {
 }
 
 void MissionSource::replan() {
-  const auto t0 = SteadyClock::now();
   mapper_->publish();
   const auto snap = mapper_->latest();
   const auto fs = frontiers_.update(*snap->submaps, snap->changes, reach_);
@@ -463,7 +454,6 @@ void MissionSource::replan() {
   path_ms_.push_back(plan.stats.path_ms);
   last_candidates_ = plan.candidates;
   last_cubes_ = plan.cubes;
-  (void)t0;
   if (plan.best) {
     no_candidate_ = 0;
     mav_.setPath(plan.best->in_place ? std::vector<Vec3>{from} : plan.best->path, plan.best->yaw);
