@@ -66,7 +66,9 @@ slam::SlamResult SlamRunner::track(const SensorFrame& frame) {
   if (r.odometry.keyframe) st.keyframe_backend_ms.push_back(r.backend_ms), st.ba_ms.push_back(r.ba_ms);
   if (r.loop_closed) st.optimise_ms.push_back(r.optimise_ms);
   st.matches.push_back(r.odometry.matches), st.inliers.push_back(r.odometry.inliers);
+  st.depth_overlap.push_back(r.odometry.overlap);
   if (!r.odometry.tracked) st.lost_frames.push_back(index);
+  if (r.odometry.depth_tracked) st.depth_frames.push_back(index);
   ++st.frames;
   st.keyframes = slam_.keyframes();
   st.loops = slam_.loops().size();
@@ -96,10 +98,12 @@ std::string loopNote(const slam::SlamResult& r, const slam::LoopClosure& lc) {
 }
 
 std::string SlamStats::summary() const {
-  return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}, {} relocalised after a loss\n"
+  return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}, {} relocalised after a loss, {} tracked by the "
+                     "depth fallback\n"
                      "  per frame: frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",
                      frames, keyframes, loops, lost_frames.size(),
                      lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), relocalisations,
+                     depth_frames.size(),
                      median(frontend_ms),
                      mean(backend_ms), median(keyframe_backend_ms),
                      stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)),
@@ -125,6 +129,8 @@ nlohmann::json SlamStats::toJson(bool lists) const {
   j["relocalisations"] = relocalisations;
   j["frames_lost"] = lost_frames.size();
   j["lost_frames"] = lost_frames;
+  j["frames_depth_tracked"] = depth_frames.size();
+  j["depth_tracked_frames"] = depth_frames;
   j["frontend_ms_median"] = median(frontend_ms);
   j["backend_ms_mean"] = mean(backend_ms);
   j["backend_ms_median_per_keyframe"] = median(keyframe_backend_ms);
@@ -146,6 +152,7 @@ nlohmann::json SlamStats::toJson(bool lists) const {
     j["optimise_ms"] = optimise_ms;
     j["matches"] = matches;
     j["inliers"] = inliers;
+    j["depth_overlap"] = depth_overlap;
   }
   return j;
 }

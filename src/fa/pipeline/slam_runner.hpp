@@ -39,7 +39,9 @@ struct SlamStats {
   std::vector<double> ba_ms;                ///< local bundle adjustment per keyframe
   std::vector<double> optimise_ms;          ///< pose-graph optimisations (loop closures)
   std::vector<int> matches, inliers;
+  std::vector<double> depth_overlap;        ///< the depth fallback's overlap check per frame (0: not run)
   std::vector<std::size_t> lost_frames;     ///< dataset indices of the frames tracking lost
+  std::vector<std::size_t> depth_frames;    ///< dataset indices of the frames tracked by the depth fallback (slam.depth_fallback)
   std::size_t frames = 0, keyframes = 0, loops = 0;
   std::size_t relocalisations = 0;        ///< keyframes relocalised across a tracking loss
   std::size_t gyro_factors = 0;           ///< gyroscope-only factors used (0: no IMU)

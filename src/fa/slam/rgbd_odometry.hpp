@@ -8,9 +8,18 @@
 // EPnP hypotheses, then Levenberg-Marquardt refinement on the inliers). A frame
 // becomes the new keyframe when the inliers fall below keyframe_overlap of the keyframe's
 // points (the reference's keypoint-overlap rule, reference-notes.md "Submaps and SLAM").
-// Tracking is lost when fewer than min_inliers survive: the frame is reported as lost, its
-// pose is a constant-velocity prediction (not to be integrated into a map), and it starts
-// a new keyframe so that tracking can resume.
+// When fewer than trust_inliers survive (a weakly textured scene, a fast turn), the depth
+// fallback (depth_fallback, on by default) registers this frame to the previous one by
+// multi-scale RGB-D ICP (point-to-plane plus photometric; OpenCV contrib's
+// cv::rgbd::RgbdICPOdometry), started from the weak PnP estimate when RANSAC found one, else
+// from no motion and from the prediction; it is accepted when the registered depth agrees with
+// the previous frame's over at least icp_min_overlap of the pixels. The frame is then tracked
+// (OdometryResult::depth_tracked) and starts a keyframe without feature links; when the
+// registration is refused, a PnP pose with at least min_inliers is kept. The features stay
+// the default: ICP runs only where PnP is weak, and only after a tracked frame.
+// Tracking is lost when both fail: the frame is reported as lost, its pose is a
+// constant-velocity prediction (not to be integrated into a map), and it starts a new
+// keyframe so that tracking can resume.
 //
 // The backend (keyframe pose graph, loop closure) is RgbdSlam (rgbd_slam.hpp); this class
 // alone drifts.
@@ -21,6 +30,7 @@
 
 #include <opencv2/core.hpp>
 #include <opencv2/features2d.hpp>
+#include <opencv2/rgbd.hpp>
 
 #include "fa/core/camera.hpp"
 #include "fa/core/transform.hpp"
@@ -34,11 +44,23 @@ struct OdometryConfig {
   double ratio = 0.8;             ///< Lowe's ratio of the best to the second-best match distance
   double ransac_px = 3.0;         ///< px, PnP RANSAC inlier reprojection error
   int ransac_iterations = 300;    ///< PnP RANSAC iterations
-  int min_inliers = 25;           ///< fewer inliers: tracking lost
+  int min_inliers = 25;           ///< fewer inliers: tracking lost (unless the depth fallback registers the frame)
+  int trust_inliers = 50;         ///< with the depth fallback, fewer PnP inliers only seed its registration
   int max_dead_reckoning = 20;   ///< frames: with a gyroscope, a loss dead-reckons the translation (IMU, else the last velocity) this long
   double keyframe_overlap = 0.3;  ///< new keyframe when inliers / keyframe points drop below this (0.55 gave a keyframe almost every frame at 10 fps)
   double min_depth = 0.3;         ///< m, nearest keypoint depth used
   double max_depth = 6.0;         ///< m, farthest keypoint depth used
+  bool depth_fallback = true;     ///< where PnP fails, register the depth to the previous frame's by ICP
+  int icp_levels = 4;             ///< ICP image pyramid levels
+  int icp_iterations = 10;        ///< ICP iterations at the finest level; each coarser level adds as many
+  double icp_points = 0.1;        ///< fraction of the pixels ICP uses per level
+  double icp_max_depth_diff = 0.1;   ///< m, largest point-to-plane distance of an ICP correspondence (and of the overlap check; KinectFusion's 0.1 m)
+  double icp_max_translation = 0.5;  ///< m, larger ICP motions between two frames are refused
+  double icp_max_rotation = 30;      ///< deg, larger ICP rotations between two frames are refused
+  double icp_min_overlap = 0.5;      ///< fraction of this frame's valid depth pixels that must agree with the previous frame's
+  double icp_min_constraint = 0.03;  ///< smallest eigenvalue / trace of the agreeing normals' scatter (0: a single plane, degenerate)
+  double icp_max_gyro_deviation = 2.0;  ///< deg: with a gyroscope, a registration rotating further from its rotation is refused
+  double icp_max_imu_deviation = 0.05;  ///< m: with the IMU's predicted translation, a registration further from it is refused
 
   template <class V>
   void visit(V&& v) {
@@ -48,11 +70,23 @@ struct OdometryConfig {
     v("ratio", ratio, "", "Lowe's ratio test of the two nearest matches");
     v("ransac_px", ransac_px, "px", "PnP RANSAC inlier reprojection error");
     v("ransac_iterations", ransac_iterations, "", "PnP RANSAC iterations");
-    v("min_inliers", min_inliers, "", "fewer PnP inliers: tracking lost");
+    v("min_inliers", min_inliers, "", "fewer PnP inliers: tracking lost (unless the depth fallback registers the frame)");
+    v("trust_inliers", trust_inliers, "", "with the depth fallback, a PnP pose with fewer inliers only seeds the registration (kept when it fails)");
     v("max_dead_reckoning", max_dead_reckoning, "frames", "with a gyroscope, lost frames dead-reckon the translation (IMU, else the last velocity) this many frames");
     v("keyframe_overlap", keyframe_overlap, "", "inlier fraction of the keyframe's points below which a new keyframe starts");
     v("min_depth", min_depth, "m", "nearest keypoint depth used");
-    v("max_depth", max_depth, "m", "farthest keypoint depth used");
+    v("max_depth", max_depth, "m", "farthest keypoint depth used (and the depth fallback's farthest point)");
+    v("depth_fallback", depth_fallback, "", "where PnP is weak or fails, register the frame to the previous one (RGB-D ICP)");
+    v("icp_levels", icp_levels, "", "ICP image pyramid levels");
+    v("icp_iterations", icp_iterations, "", "ICP iterations at the finest level (level l: (l + 1) times this)");
+    v("icp_points", icp_points, "", "fraction of the pixels ICP uses per level");
+    v("icp_max_depth_diff", icp_max_depth_diff, "m", "largest ICP correspondence distance (and of the overlap check)");
+    v("icp_max_translation", icp_max_translation, "m", "larger ICP translations between two frames are refused");
+    v("icp_max_rotation", icp_max_rotation, "deg", "larger ICP rotations between two frames are refused");
+    v("icp_min_overlap", icp_min_overlap, "", "fraction of the frame's depth pixels that must agree with the previous frame's after ICP");
+    v("icp_max_gyro_deviation", icp_max_gyro_deviation, "deg", "with a gyroscope, a registration whose rotation differs from the gyroscope's by more is refused");
+    v("icp_max_imu_deviation", icp_max_imu_deviation, "m", "with the IMU's predicted translation, a registration further from it is refused");
+    v("icp_min_constraint", icp_min_constraint, "", "smallest eigenvalue / trace of the normals' scatter: below, the surfaces (one wall) leave ICP free to slide, refused");
   }
   void validate() const;
 };
@@ -61,6 +95,8 @@ struct OdometryResult {
   Transform T_WC = Transform::Identity();  ///< W = the first frame's camera
   bool tracked = true;                     ///< false: lost (pose predicted only)
   bool keyframe = false;                   ///< this frame started a keyframe
+  bool depth_tracked = false;              ///< tracked by the depth fallback (ICP to the previous frame), not by features
+  double overlap = 0;                      ///< depth fallback: fraction of the depth pixels that agree after ICP (0: not run)
   std::uint64_t keyframe_id = 0;           ///< the keyframe this frame is tracked against (or starts)
   int matches = 0, inliers = 0;
   double ms = 0;                           ///< frontend time
@@ -98,7 +134,17 @@ class RgbdOdometry {
   void correctKeyframePose(const Transform& T_WK);
 
  private:
-  void startKeyframe(const cv::Mat& depth, const Transform& T_WC, bool tracked);
+  /// `link`: the frame was tracked by PnP against the keyframe (its inliers link the two).
+  void startKeyframe(const cv::Mat& depth, const Transform& T_WC, bool link);
+  /// The depth fallback: this frame's pose relative to the previous frame's (C_prev <- C)
+  /// from ICP started at `guess`; false when ICP fails or the overlap check refuses it.
+  bool registerDepth(const cv::Mat& depth, const Transform& guess, Transform& T_prev_curr, double& overlap, double& score);
+  /// Fraction of the valid pixels of `depth` (on a grid) that, moved by T_prev_curr, land on
+  /// the previous frame's depth within icp_max_depth_diff.
+  /// `score`: the mean agreement per valid pixel, weighted by closeness in depth and intensity.
+  /// `constraint`: the smallest eigenvalue over the trace of the agreeing pixels' normal
+  /// scatter (0 for a single plane, along which ICP slides freely).
+  double depthOverlap(const cv::Mat& depth, const Transform& T_prev_curr, double& score, double& constraint) const;
 
   OdometryConfig cfg_;
   PinholeCamera cam_;
@@ -113,7 +159,7 @@ class RgbdOdometry {
   bool initialised_ = false;
   Transform T_WC_prev_ = Transform::Identity(), T_prev_curr_ = Transform::Identity();  // constant velocity
   // Scratch, kept between frames.
-  cv::Mat gray_, descriptors_;
+  cv::Mat gray_, gray_prev_, descriptors_;
   std::vector<cv::KeyPoint> keypoints_;
   std::vector<std::vector<cv::DMatch>> knn_;
   std::vector<cv::Point3f> object_, inlier_object_;
@@ -126,6 +172,10 @@ class RgbdOdometry {
   std::size_t kf_points_prev_ = 0;
   std::uint64_t linked_keyframe_id_ = 0;
   int lost_streak_ = 0;  // consecutive lost frames
+  // The depth fallback: OpenCV's ICP odometry and the previous frame's depth (kept, reused).
+  cv::Ptr<cv::rgbd::RgbdICPOdometry> icp_;
+  std::vector<Transform> guesses_;
+  cv::Mat prev_depth_, icp_Rt_, icp_init_;
 };
 
 }  // namespace fa::slam

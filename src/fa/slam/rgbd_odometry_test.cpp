@@ -64,7 +64,9 @@ TEST(RgbdOdometry, ReportsLossOnATexturelessFrameAndResumes) {
   auto cfg = sim::test::smallScene(320, 240, 4, 5);
   sim::writeSyntheticDataset(cfg, dir / "scene", false);
   const auto ds = dataset::openDataset(dir / "scene");
-  RgbdOdometry odo(OdometryConfig{}, ds->camera());
+  OdometryConfig features_only;
+  features_only.depth_fallback = false;  // the loss semantics of the features alone
+  RgbdOdometry odo(features_only, ds->camera());
   const RgbdFrame a = ds->load(0), b = ds->load(1), c = ds->load(2);
   EXPECT_TRUE(odo.track(a.colour, a.depth).keyframe);
   EXPECT_TRUE(odo.track(b.colour, b.depth).tracked);
@@ -80,6 +82,53 @@ TEST(RgbdOdometry, ReportsLossOnATexturelessFrameAndResumes) {
   OdometryConfig bad;
   bad.min_inliers = 3;
   EXPECT_THROW(RgbdOdometry(bad, ds->camera()), std::invalid_argument);
+  bad = {};
+  bad.trust_inliers = bad.min_inliers - 1;
+  EXPECT_THROW(RgbdOdometry(bad, ds->camera()), std::invalid_argument);
+  bad = {};
+  bad.icp_min_overlap = 1.5;
+  EXPECT_THROW(RgbdOdometry(bad, ds->camera()), std::invalid_argument);
+}
+
+// The depth fallback: a sequence whose colour carries no texture at all (a blank grey image,
+// the real geometry's depth). The features alone lose every frame; the fallback tracks them
+// all by registering the depth, with a bounded drift, and says so per frame.
+TEST(RgbdOdometry, TheDepthFallbackTracksATexturelessSequence) {
+  TempDir dir("ododepth");
+  auto cfg = sim::test::smallScene(320, 240, 20, 5);  // 10 fps: about 6 cm and 2 degrees per frame
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  for (const bool fallback : {false, true}) {
+    OdometryConfig c;
+    c.depth_fallback = fallback;
+    RgbdOdometry odo(c, ds->camera());
+    eval::Trajectory est, gt;
+    std::size_t lost = 0, by_depth = 0;
+    RgbdFrame f;
+    for (std::size_t i = 0; i < ds->size(); ++i) {
+      ds->load(i, f);
+      const cv::Mat blank(f.colour.size(), CV_8UC3, cv::Scalar(128, 128, 128));
+      const auto r = odo.track(blank, f.depth);
+      lost += !r.tracked;
+      by_depth += r.depth_tracked;
+      if (r.depth_tracked) EXPECT_GE(r.overlap, c.icp_min_overlap);
+      est.T_WC.push_back(r.T_WC);
+      gt.T_WC.push_back(ds->pose(0)->inverse() * *ds->pose(i));
+    }
+    std::printf("textureless, depth fallback %s: %zu lost, %zu by depth\n", fallback ? "on" : "off", lost, by_depth);
+    if (!fallback) {
+      EXPECT_EQ(lost, ds->size() - 1);  // every frame after the first
+      EXPECT_EQ(by_depth, 0u);
+    } else {
+      const auto e = eval::evaluateTrajectory(est, gt);
+      std::printf("  path %.2f m, ATE %.4f m\n", e.path_length_m, e.ate_rmse_m);
+      EXPECT_EQ(lost, 0u);
+      EXPECT_EQ(by_depth, ds->size() - 1);
+      // Depth alone drifts more than the features (the photometric term has nothing to use
+      // here): measured 7.1 % of the path (7.8 cm over 1.09 m) at 320x240.
+      EXPECT_LT(e.ate_rmse_m, 0.1 * e.path_length_m);
+    }
+  }
 }
 
 }  // namespace

@@ -383,8 +383,9 @@ SlamResult RgbdSlam::track(const cv::Mat& colour, const cv::Mat& depth) {
     if (ba_.enabled) {
       window_.push_back(kf);
       if (window_.size() > std::size_t(ba_.window)) window_.erase(window_.begin());
-      // A keyframe started after a loss shares no landmark with the window: restart it there.
-      if (!out.odometry.tracked) window_.assign(1, kf);
+      // A keyframe started after a loss, or by the depth fallback, shares no landmark with the
+      // window: restart it there.
+      if (!out.odometry.tracked || out.odometry.depth_tracked) window_.assign(1, kf);
       const auto tb = std::chrono::steady_clock::now();
       for (const auto& [id, T] : bundleAdjust()) out.updated[id] = T;
       out.ba_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tb).count();

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <memory>
 
 #include <gtest/gtest.h>
@@ -71,7 +72,8 @@ const dataset::Dataset& handheldSequence() {
 }
 
 // The way out with the sequence's IMU (gyroscope factors, dead reckoning through a loss)
-// or without, with frames blanked to a uniform grey (no features: tracking is lost), and
+// or without, with frames blanked to a uniform grey (no features, no depth fallback:
+// tracking is lost), and
 // with relocalisation after a loss or without.
 struct BlankRun {
   eval::TrajectoryErrors errors;
@@ -84,7 +86,11 @@ BlankRun runWithBlankedFrames(const dataset::SyntheticDataset& ds, bool imu, std
                               bool relocalise, const ImuConfig& imu_cfg = {}, std::pair<double, double> imu_dropout = {0, 0}) {
   LoopClosureConfig lc;
   if (!relocalise) lc.relocalise_keyframes = 0;
-  RgbdSlam slam(OdometryConfig{}, lc, ds.camera(), {}, imu_cfg);
+  // The blank frames keep their depth, which the depth fallback would track: these tests are
+  // about what happens through a loss of tracking, so it is off.
+  OdometryConfig odo;
+  odo.depth_fallback = false;
+  RgbdSlam slam(odo, lc, ds.camera(), {}, imu_cfg);
   slam.setImuExtrinsics(ds.T_SC());
   eval::Trajectory gt;
   RgbdFrame f;
@@ -266,6 +272,42 @@ TEST(RgbdSlam, AnImuDropoutIsNotBridged) {
   EXPECT_LT(gap.factors + gap.full_factors, all.factors + all.full_factors);
   EXPECT_GT(gap.full_factors, 0u) << "after the dropout the factors resume";
   EXPECT_LT(gap.errors.ate_rmse_m, 0.05 * all.errors.path_length_m);
+}
+
+}  // namespace
+}  // namespace fa::slam
+
+namespace fa::slam {
+namespace {
+
+// The real check of the depth fallback (issue 16's frontend target): TUM RGB-D fr3/cabinet
+// keyframes, 58 real Kinect frames 0.67 s apart (median 15 cm and 7 degrees, up to 17
+// degrees), a weakly textured cabinet and no IMU. The features alone lose 31 frames and reach
+// 67 cm ATE; with the fallback at most 3 frames may be lost and the ATE must stay within 5 cm.
+TEST(RgbdSlam, TumCabinetKeyframesWithTheDepthFallback) {
+  const std::filesystem::path dir = std::filesystem::path(FA_SHARED_DATA_DIR) / "tum-fr3-cabinet-keyframes";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " is absent";
+  const auto ds = dataset::openDataset(dir);
+  RgbdSlam slam(OdometryConfig{}, LoopClosureConfig{}, ds->camera());
+  eval::Trajectory gt;
+  std::size_t lost = 0, by_depth = 0;
+  RgbdFrame f;
+  for (std::size_t i = 0; i < ds->size(); ++i) {
+    ds->load(i, f);
+    const SlamResult r = slam.track(f.colour, f.depth);
+    lost += !r.odometry.tracked;
+    by_depth += r.odometry.depth_tracked;
+    gt.T_WC.push_back(*ds->pose(i));
+  }
+  eval::Trajectory est;
+  est.T_WC = slam.trajectory();
+  const auto e = eval::evaluateTrajectory(est, gt);
+  std::printf("TUM cabinet: %zu frames, %zu lost, %zu by depth, path %.2f m, ATE %.4f m\n", ds->size(), lost, by_depth, e.path_length_m,
+              e.ate_rmse_m);
+  EXPECT_EQ(ds->size(), 58u);
+  EXPECT_LE(lost, 3u);
+  EXPECT_GT(by_depth, 0u);
+  EXPECT_LE(e.ate_rmse_m, 0.05);
 }
 
 }  // namespace
