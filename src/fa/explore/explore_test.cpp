@@ -191,7 +191,7 @@ TEST_F(PathsInAMap, NoPathEntersOccupiedOrUnknownSpace) {
   const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
   ASSERT_TRUE(view.freeSphere(start, cfg_.radius));
   ASSERT_TRUE(view.freeSphere(goal, cfg_.radius));
-  EXPECT_FALSE(view.freeSegment(start, goal, cfg_.radius, cfg_.step));  // through the box
+  EXPECT_FALSE(view.freeSegment(start, goal, cfg_.radius));  // through the box
   const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
   const auto path = planner.plan(view, start, goal, bounds);
   ASSERT_TRUE(path.has_value());
@@ -212,7 +212,7 @@ TEST_F(PathsInAMap, NoPathEntersOccupiedOrUnknownSpace) {
   EXPECT_FALSE(planner.plan(view, start, c, bounds).has_value());
   EXPECT_FALSE(planner.plan(view, start, Vec3(6, 6, 0.35), bounds).has_value());
   // Segments into unknown space are refused.
-  EXPECT_FALSE(view.freeSegment(start, Vec3(6, 0, 0.35), cfg_.radius, cfg_.step));
+  EXPECT_FALSE(view.freeSegment(start, Vec3(6, 0, 0.35), cfg_.radius));
 }
 
 TEST_F(PathsInAMap, TheStartSphereIsFreeAtLaunchOnly) {

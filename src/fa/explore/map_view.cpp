@@ -35,13 +35,6 @@ bool MapView::freePoint(const Vec3& p_W) const {
   return o == Occupancy::Unknown && free_radius_ > 0 && (p_W - free_centre_).norm() <= free_radius_;
 }
 
-bool MapView::freeSphere(const Vec3& c, double r) const { return freeCapsule(c, c, r); }
-
-bool MapView::freeSegment(const Vec3& a, const Vec3& b, double r, double step) const {
-  (void)step;  // the capsule test visits every cell, no samples along the segment
-  return freeCapsule(a, b, r);
-}
-
 bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
   // Every cell of the check scale whose centre lies within r + half its diagonal of the
   // segment must be free: an occupied (or unknown) voxel within r of the segment lies in such

@@ -33,11 +33,10 @@ class MapView {
   /// 2^scale voxels is (1: 10 cm at 5 cm voxels; thin structures such as a shelf's boards,
   /// seen between, occupy a voxel or two of a cell and block it).
   void setCheckScale(int scale) { check_scale_ = scale; }
-  /// Every check-scale cell within r of the segment a-b free (freeCapsule).
-  bool freeSphere(const Vec3& c_W, double r) const;
-  /// The robot (radius r) can fly straight from a to b (freeCapsule; `step` is unused, kept
-  /// for callers that sample).
-  bool freeSegment(const Vec3& a_W, const Vec3& b_W, double r, double step) const;
+  /// Every check-scale cell within r of c free (freeCapsule of a point).
+  bool freeSphere(const Vec3& c_W, double r) const { return freeCapsule(c_W, c_W, r); }
+  /// The robot (radius r) can fly straight from a to b (freeCapsule).
+  bool freeSegment(const Vec3& a_W, const Vec3& b_W, double r) const { return freeCapsule(a_W, b_W, r); }
   /// Every cell of the check scale whose centre is within r plus half the cell's diagonal of
   /// the segment a-b is free: no occupied or unknown voxel within r of it (exact at the cell
   /// resolution, no sampling gaps).

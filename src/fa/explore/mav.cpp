@@ -6,6 +6,8 @@
 
 #include <fmt/format.h>
 
+#include "fa/sim/imu.hpp"
+
 namespace fa::explore {
 
 namespace {
@@ -155,12 +157,10 @@ ImuSample ImuSynth::sample(const MavState& s) {
   auto gauss3 = [&] { return Vec3(N(rng), N(rng), N(rng)); };
   b_a_ += acc_walk_ * gauss3();
   b_g_ += gyr_walk_ * gauss3();
-  const Mat3 R_WS = Eigen::AngleAxisd(s.yaw, Vec3::UnitZ()).toRotationMatrix();
-  const Vec3 g_W(0, 0, -gravity_);
-  ImuSample out;
-  out.timestamp = s.t;
-  out.acc_S = R_WS.transpose() * (s.a_W - g_W) + b_a_ + acc_sigma_ * gauss3();
-  out.gyr_S = Vec3(0, 0, s.yaw_rate) + b_g_ + gyr_sigma_ * gauss3();
+  // The simulator's IMU model (sim/imu.hpp) on the MAV's state: S = the body (yaw only).
+  ImuSample out = sim::idealImu(s.t, Eigen::AngleAxisd(s.yaw, Vec3::UnitZ()).toRotationMatrix(), s.a_W, Vec3(0, 0, s.yaw_rate), gravity_);
+  out.acc_S = out.acc_S + b_a_ + acc_sigma_ * gauss3();
+  out.gyr_S = out.gyr_S + b_g_ + gyr_sigma_ * gauss3();
   return out;
 }
 

@@ -30,7 +30,7 @@ class CylinderValidator : public ob::MotionValidator {
   CylinderValidator(const ob::SpaceInformationPtr& si, const MapView& view, const PathConfig& cfg)
       : ob::MotionValidator(si), view_(view), cfg_(cfg) {}
   bool checkMotion(const ob::State* a, const ob::State* b) const override {
-    const bool ok = view_.freeSegment(toVec(a), toVec(b), cfg_.radius, cfg_.step);
+    const bool ok = view_.freeSegment(toVec(a), toVec(b), cfg_.radius);
     ok ? ++valid_ : ++invalid_;
     return ok;
   }
@@ -41,7 +41,7 @@ class CylinderValidator : public ob::MotionValidator {
     Vec3 prev = pa;
     for (int i = 1; i <= n; ++i) {
       const Vec3 p = pa + (pb - pa) * (double(i) / n);
-      if (!view_.freeSegment(prev, p, cfg_.radius, cfg_.step)) {
+      if (!view_.freeSegment(prev, p, cfg_.radius)) {
         if (last.first) {
           auto* r = last.first->as<ob::RealVectorStateSpace::StateType>();
           r->values[0] = prev.x(), r->values[1] = prev.y(), r->values[2] = prev.z();
@@ -97,14 +97,14 @@ bool PathPlanner::valid(const MapView& view, const std::vector<Vec3>& path) cons
   if (path.empty()) return false;
   if (path.size() == 1) return view.freeSphere(path[0], cfg_.radius);
   for (std::size_t i = 1; i < path.size(); ++i)
-    if (!view.freeSegment(path[i - 1], path[i], cfg_.radius, cfg_.step)) return false;
+    if (!view.freeSegment(path[i - 1], path[i], cfg_.radius)) return false;
   return true;
 }
 
 std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Vec3& start, const Vec3& goal,
                                                    const Eigen::AlignedBox3d& bounds) const {
   if (!view.freeSphere(start, cfg_.radius) || !view.freeSphere(goal, cfg_.radius)) return std::nullopt;
-  if (view.freeSegment(start, goal, cfg_.radius, cfg_.step)) return std::vector<Vec3>{start, goal};
+  if (view.freeSegment(start, goal, cfg_.radius)) return std::vector<Vec3>{start, goal};
   if (bounds.isEmpty()) return std::nullopt;
 
   const std::uint64_t q = queries_++;

@@ -21,7 +21,7 @@ namespace fa::explore {
 
 struct PathConfig {
   double radius = 0.25;      ///< m, robot radius
-  double step = 0.05;        ///< m, collision samples along a segment
+  double step = 0.05;        ///< m, step of the walk that finds a refused motion's last valid state
   double goal_radius = 0.375;///< m, goal region (1.5 x robot radius)
   int max_iterations = 3000; ///< RRT* iterations per query
   double max_seconds = 0.5;  ///< wall-time safety bound per query

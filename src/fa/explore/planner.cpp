@@ -114,6 +114,12 @@ Plan ExplorationPlanner::plan(const MapView& view, const std::vector<FrontierCel
   return p;
 }
 
+double ExplorationPlanner::flightTime(double length, double yaw_change) const {
+  // The utility's time (reference-notes.md, "Exploration"): the slower of flying and turning,
+  // at least min_time (a candidate next to the robot is not worth infinitely much).
+  return std::max({length / mav_.v_max, yaw_change / mav_.yaw_rate_max, cfg_.min_time});
+}
+
 Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
                                      const std::vector<float>* query) {
   Plan plan;
@@ -173,7 +179,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
     c.gain = g.gain;
     c.yaw = g.yaw;
     c.weight = semantic ? semanticWeight(c.p_W, plan.cubes, beta) : 1.0;
-    const double t_lb = std::max({(c.p_W - start).norm() / mav_.v_max, yawDiff(c.yaw, yaw) / mav_.yaw_rate_max, cfg_.min_time});
+    const double t_lb = flightTime((c.p_W - start).norm(), yawDiff(c.yaw, yaw));
     bound[i] = c.gain < cfg_.min_gain ? -1 : c.gain * c.weight / t_lb;
     // Turning in place is a candidate only when it turns to a new view: what the camera sees
     // now it integrates every frame, so the gain left in that window is out of its reach.
@@ -207,7 +213,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
     }
     c.reachable = true;
     c.path_length = pathLength(c.path);
-    c.time = std::max({c.path_length / mav_.v_max, yawDiff(c.yaw, yaw) / mav_.yaw_rate_max, cfg_.min_time});
+    c.time = flightTime(c.path_length, yawDiff(c.yaw, yaw));
     c.utility = c.gain * c.weight / c.time;
     if (!best || c.utility > cands[*best].utility) best = i;
   }

@@ -83,6 +83,8 @@ class ExplorationPlanner {
                    const std::vector<float>* query);
   Plan planNearest(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw);
   std::optional<Vec3> sampleNear(const MapView& view, const Vec3& p, double spread);
+  /// Time to fly `length` and turn by `yaw_change`: max(length / v, yaw / omega, min_time).
+  double flightTime(double length, double yaw_change) const;
   PlannerConfig cfg_;
   MavConfig mav_;
   GainConfig gain_;

@@ -273,6 +273,11 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   }
   void replan();
   void render(SensorFrame& f);
+  /// What a frame taken from p_W can change: the sensor's range around it (and half a metre).
+  void extendReach(const Vec3& p_W) {
+    reach_.extend(p_W - Vec3::Constant(o_.map.far_plane + 0.5));
+    reach_.extend(p_W + Vec3::Constant(o_.map.far_plane + 0.5));
+  }
   void buildCoverageGrid();
   void sampleCoverage();
   void updateFirstSeen(const Transform& T_WC, const cv::Mat& true_depth);
@@ -336,10 +341,16 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   std::vector<std::pair<double, std::size_t>> map_bytes_;
 };
 
-void MissionSource::buildCoverageGrid() {
+/// The box of the building's rooms (room 0 is the outside).
+Eigen::AlignedBox3d buildingBox(const sim::Scene& scene) {
   Eigen::AlignedBox3d b;
-  for (const auto& r : scene_.rooms)
+  for (const auto& r : scene.rooms)
     if (r.id) b.extend(r.box);
+  return b;
+}
+
+void MissionSource::buildCoverageGrid() {
+  const Eigen::AlignedBox3d b = buildingBox(scene_);
   const double c = o_.mission.coverage_cell;
   const double half_diag = c * std::sqrt(3.0) / 2;
   for (double z = b.min().z() + c / 2; z < b.max().z(); z += c)
@@ -432,8 +443,7 @@ void MissionSource::replan() {
   const auto snap = mapper_->latest();
   const auto fs = frontiers_.update(*snap->submaps, snap->changes, reach_);
   reach_.setEmpty();
-  reach_.extend(mav_.state().p_W - Vec3::Constant(o_.map.far_plane + 0.5));
-  reach_.extend(mav_.state().p_W + Vec3::Constant(o_.map.far_plane + 0.5));
+  extendReach(mav_.state().p_W);
   frontier_ms_.push_back(fs.ms);
   frontier_ms_per_frame_.push_back(fs.ms / double(std::max<std::size_t>(1, frames_since_update_)));
   frontier_cells_examined_.push_back(double(fs.cells_examined));
@@ -482,8 +492,7 @@ void MissionSource::render(SensorFrame& f) {
   f.timestamp = mav_.state().t;
   f.T_WC = T_WC;
   render_ms_.push_back(msSince(t0));
-  reach_.extend(T_WC.translation() - Vec3::Constant(o_.map.far_plane + 0.5));
-  reach_.extend(T_WC.translation() + Vec3::Constant(o_.map.far_plane + 0.5));
+  extendReach(T_WC.translation());
   updateFirstSeen(T_WC, buf_.depth);
 }
 
@@ -618,9 +627,7 @@ cv::Point toPx(const Vec3& p, const Eigen::AlignedBox3d& b, double ppm, int h) {
 }
 
 void MissionSource::drawTopDown(const submap::SubmapManager& m, const std::filesystem::path& file) const {
-  Eigen::AlignedBox3d b;
-  for (const auto& r : scene_.rooms)
-    if (r.id) b.extend(r.box);
+  Eigen::AlignedBox3d b = buildingBox(scene_);
   b = Eigen::AlignedBox3d(b.min() - Vec3(0.5, 0.5, 0), b.max() + Vec3(0.5, 0.5, 0));
   const double ppm = 40;  // px per metre
   const int w = int(b.sizes().x() * ppm) + 1, h = int(b.sizes().y() * ppm) + 1;

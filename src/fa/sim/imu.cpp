@@ -17,16 +17,12 @@ std::vector<ImuSample> simulateImu(const Trajectory& traj, const SimConfig& cfg,
     bias.acc_bias = gauss() * cfg.acc_bias_init;
     bias.gyr_bias = gauss() * cfg.gyr_bias_init;
   }
-  const Vec3 g_W(0, 0, -cfg.gravity);
   const long n = long(std::floor((t1 - t0) / dt + 1e-9));
   out.reserve(n + 1);
   for (long k = 0; k <= n; ++k) {
     const double t = t0 + k * dt;
     const auto st = traj.state(t);
-    ImuSample s;
-    s.timestamp = t;
-    s.acc_S = st.T_WS.linear().transpose() * (st.a_W - g_W);
-    s.gyr_S = st.omega_S;
+    ImuSample s = idealImu(t, st.T_WS.linear(), st.a_W, st.omega_S, cfg.gravity);
     if (noisy) {
       s.acc_S += bias.acc_bias + gauss() * (cfg.acc_noise * std::sqrt(cfg.imu_rate));
       s.gyr_S += bias.gyr_bias + gauss() * (cfg.gyr_noise * std::sqrt(cfg.imu_rate));

@@ -14,6 +14,16 @@
 
 namespace fa::sim {
 
+/// The exact signals (no noise, no bias) of a body with rotation R_WS, acceleration a_W and
+/// angular rate omega_S, at time t: the model above without b and n.
+inline ImuSample idealImu(double t, const Mat3& R_WS, const Vec3& a_W, const Vec3& omega_S, double gravity) {
+  ImuSample s;
+  s.timestamp = t;
+  s.acc_S = R_WS.transpose() * (a_W - Vec3(0, 0, -gravity));
+  s.gyr_S = omega_S;
+  return s;
+}
+
 struct ImuTruth {
   Vec3 acc_bias = Vec3::Zero();
   Vec3 gyr_bias = Vec3::Zero();

@@ -43,8 +43,8 @@ RgbdOdometry::RgbdOdometry(const OdometryConfig& cfg, const PinholeCamera& cam) 
   K_ = (cv::Mat_<double>(3, 3) << cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1);
   orb_ = cv::ORB::create(cfg_.features, 1.2f, 8, 31, 0, 2, cv::ORB::HARRIS_SCORE, 31, cfg_.fast_threshold);
   if (cfg_.depth_fallback) {
-    // Multi-scale point-to-plane ICP on the depth alone (Newcombe et al. 2011, KinectFusion's
-    // tracking; OpenCV contrib's implementation). iterCounts[0] is the finest level.
+    // Multi-scale RGB-D ICP: point-to-plane (Newcombe et al. 2011, KinectFusion's tracking)
+    // plus a photometric term (OpenCV contrib's implementation). iterCounts[0] is the finest level.
     std::vector<int> iterations;
     for (int l = 0; l < cfg_.icp_levels; ++l) iterations.push_back((l + 1) * cfg_.icp_iterations);
     cv::Mat K32;
@@ -109,14 +109,10 @@ bool RgbdOdometry::registerDepth(const cv::Mat& depth, const Transform& guess, T
   overlap = 0, score = 0;
   if (!icp_ || prev_depth_.empty()) return false;
   // Rt maps the source's (this frame's) points into the destination's (the previous frame's).
-  const Eigen::Matrix4d g = guess.matrix();
-  icp_init_.create(4, 4, CV_64F);
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) icp_init_.at<double>(r, c) = g(r, c);
+  cv::eigen2cv(guess.matrix(), icp_init_);
   if (!icp_->compute(gray_, depth, cv::Mat(), gray_prev_, prev_depth_, cv::Mat(), icp_Rt_, icp_init_)) return false;
   Eigen::Matrix4d M;
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) M(r, c) = icp_Rt_.at<double>(r, c);
+  cv::cv2eigen(icp_Rt_, M);
   T_prev_curr = orthonormalised(Transform(M));  // OpenCV accumulates the rotation in single precision
   double constraint = 0;
   overlap = depthOverlap(depth, T_prev_curr, score, constraint);
@@ -265,7 +261,7 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, 
       // With an IMU, a registration must agree with its motion: ICP slides along a wall that
       // pins nothing down (the demo building's textureless walls: 2.5 m ATE without this
       // check, where dead reckoning through the same frames keeps 6 cm).
-      if (R_prev_curr && rotationAngle(Transform(T_prev_curr), makeTransform(*R_prev_curr, Vec3::Zero())) * 180 / M_PI > cfg_.icp_max_gyro_deviation)
+      if (R_prev_curr && rotationAngle(T_prev_curr, makeTransform(*R_prev_curr, Vec3::Zero())) * 180 / M_PI > cfg_.icp_max_gyro_deviation)
         continue;
       if (t_prev_curr && lost_streak_ <= cfg_.max_dead_reckoning && (T_prev_curr.translation() - *t_prev_curr).norm() > cfg_.icp_max_imu_deviation)
         continue;

@@ -13,7 +13,9 @@
 // multi-scale RGB-D ICP (point-to-plane plus photometric; OpenCV contrib's
 // cv::rgbd::RgbdICPOdometry), started from the weak PnP estimate when RANSAC found one, else
 // from no motion and from the prediction; it is accepted when the registered depth agrees with
-// the previous frame's over at least icp_min_overlap of the pixels. The frame is then tracked
+// the previous frame's over at least icp_min_overlap of the pixels, the agreeing surfaces are
+// not one plane (icp_min_constraint), and, with an IMU, it agrees with the gyroscope's rotation
+// and the IMU's predicted translation (icp_max_gyro_deviation, icp_max_imu_deviation). The frame is then tracked
 // (OdometryResult::depth_tracked) and starts a keyframe without feature links; when the
 // registration is refused, a PnP pose with at least min_inliers is kept. The features stay
 // the default: ICP runs only where PnP is weak, and only after a tracked frame.
@@ -50,7 +52,7 @@ struct OdometryConfig {
   double keyframe_overlap = 0.3;  ///< new keyframe when inliers / keyframe points drop below this (0.55 gave a keyframe almost every frame at 10 fps)
   double min_depth = 0.3;         ///< m, nearest keypoint depth used
   double max_depth = 6.0;         ///< m, farthest keypoint depth used
-  bool depth_fallback = true;     ///< where PnP fails, register the depth to the previous frame's by ICP
+  bool depth_fallback = true;     ///< where PnP is weak or fails, register the frame to the previous one (RGB-D ICP)
   int icp_levels = 4;             ///< ICP image pyramid levels
   int icp_iterations = 10;        ///< ICP iterations at the finest level; each coarser level adds as many
   double icp_points = 0.1;        ///< fraction of the pixels ICP uses per level
@@ -137,7 +139,8 @@ class RgbdOdometry {
   /// `link`: the frame was tracked by PnP against the keyframe (its inliers link the two).
   void startKeyframe(const cv::Mat& depth, const Transform& T_WC, bool link);
   /// The depth fallback: this frame's pose relative to the previous frame's (C_prev <- C)
-  /// from ICP started at `guess`; false when ICP fails or the overlap check refuses it.
+  /// from ICP started at `guess`; false when ICP fails or the overlap or degeneracy check
+  /// refuses it.
   bool registerDepth(const cv::Mat& depth, const Transform& guess, Transform& T_prev_curr, double& overlap, double& score);
   /// Fraction of the valid pixels of `depth` (on a grid) that, moved by T_prev_curr, land on
   /// the previous frame's depth within icp_max_depth_diff.
