@@ -111,7 +111,9 @@ TEST(RgbdOdometry, TheDepthFallbackTracksATexturelessSequence) {
       const auto r = odo.track(blank, f.depth);
       lost += !r.tracked;
       by_depth += r.depth_tracked;
-      if (r.depth_tracked) EXPECT_GE(r.overlap, c.icp_min_overlap);
+      if (r.depth_tracked) {
+        EXPECT_GE(r.overlap, c.icp_min_overlap);
+      }
       est.T_WC.push_back(r.T_WC);
       gt.T_WC.push_back(ds->pose(0)->inverse() * *ds->pose(i));
     }
