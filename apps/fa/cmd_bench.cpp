@@ -204,6 +204,12 @@ void runBenchExplore(const BenchExploreOptions& b) {
                                   m["collisions"].get<double>(), m["planning_ms_median"]["median"].get<double>(),
                                   m["frontier_ms_median"]["median"].get<double>(), m["realtime_factor"]["median"].get<double>())
                           .c_str());
+  for (const auto& [planner, m] : s["planners"].items())
+    if (m.contains("ate_rmse_m"))
+      std::printf("%s", fmt::format("  {:<22} SLAM in the loop: ATE {:.3f} m median ({:.3f}-{:.3f}), {:.0f} frames lost (median)\n", planner,
+                                    m["ate_rmse_m"]["median"].get<double>(), m["ate_rmse_m"]["p10"].get<double>(),
+                                    m["ate_rmse_m"]["p90"].get<double>(), m["frames_lost"]["median"].get<double>())
+                            .c_str());
   for (const auto& [planner, per] : s["targets"].items())
     for (const auto& [q, m] : per.items()) {
       auto med = [&](const char* k) { return m.contains(k) && !m[k]["median"].is_null() ? fmt::format("{:.3g}", m[k]["median"].get<double>()) : std::string("-"); };
@@ -269,6 +275,9 @@ void registerBench(CLI::App& app, Settings& s) {
   exc->add_option("--minutes", ex->o.minutes, "mission length (sim time)")->capture_default_str();
   exc->add_option("--jobs", ex->o.jobs, "missions at a time (one per core)")->capture_default_str();
   exc->add_option("--seed", ex->o.seed0, "seed of the first run (run k: seed + k)")->capture_default_str();
+  exc->add_option("--poses", ex->o.poses, "gt, or slam (the SLAM in the loop; its ATE reported per planner)")
+      ->check(CLI::IsMember({"gt", "slam"}))
+      ->capture_default_str();
   exc->add_option("--set", ex->sets, "key=value passed to every mission");
   exc->callback([ex] { runBenchExplore(*ex); });
 }

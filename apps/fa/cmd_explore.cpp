@@ -24,8 +24,6 @@ struct ExploreOptions {
 };
 
 void runExplore(Settings& s, const ExploreOptions& o) {
-  if (o.poses != "gt")
-    throw std::invalid_argument("--poses slam is not available yet: the mission runs on ground-truth poses (see the README, \"Exploration\")");
   if (!o.then.empty() && !o.until_found) throw std::invalid_argument("--then needs --until-found (the next query starts when one is found)");
   resolveConfig(s, o.cfg, "");
   pipeline::MissionOptions m;
@@ -37,6 +35,9 @@ void runExplore(Settings& s, const ExploreOptions& o) {
   m.until_found = o.until_found;
   m.minutes = o.minutes;
   m.seed = o.seed;
+  m.poses = o.poses;
+  m.slam = slamSettings(s);
+  m.submap = s.submap;
   m.progress = !o.cfg.quiet;
   m.write_map = !o.no_map;
   m.mav = s.mav;
@@ -65,6 +66,11 @@ void runExplore(Settings& s, const ExploreOptions& o) {
                                 j["frontier_ms"]["median"].is_null() ? 0.0 : j["frontier_ms"]["median"].get<double>(), targets, o.out,
                                 o.no_map ? "" : ", map/")
                         .c_str());
+  if (j.contains("slam"))
+    std::printf("%s", fmt::format("  SLAM in the loop: ATE {:.3f} m (SE(3)), {} submaps; {}\n",
+                                  j["slam"]["ate_rmse_m"].is_null() ? -1.0 : j["slam"]["ate_rmse_m"].get<double>(),
+                                  j["slam"]["submaps"].get<std::size_t>(), j["slam"]["summary"].get<std::string>())
+                          .c_str());
 }
 
 }  // namespace
@@ -80,7 +86,7 @@ void registerExplore(CLI::App& app, Settings& s) {
   cmd->add_option("--score", o->score, "more targets to score (completeness, first observation) without querying them");
   cmd->add_option("--minutes", o->minutes, "mission length in sim time (minutes)");
   cmd->add_option("--seed", o->seed, "seed of the planner and the sensor noise");
-  cmd->add_option("--poses", o->poses, "gt (ground-truth poses, one map)")->check(CLI::IsMember({"gt", "slam"}));
+  cmd->add_option("--poses", o->poses, "gt (ground-truth poses, one map) or slam (our RGB-D + IMU SLAM in the loop, submaps; the camera at mav.slam_camera_rate_hz)")->check(CLI::IsMember({"gt", "slam"}));
   cmd->add_flag("--no-map", o->no_map, "do not write the map folder (benchmark runs)");
   addSetOption(cmd, o->cfg, "--planner", "semantic (FindAnything), geometric or nearest-frontier (planner.planner)", {"planner.planner"});
   addConfigOptions(cmd, o->cfg);

@@ -88,8 +88,9 @@ json runExploreBench(const ExploreBenchOptions& o) {
         ++done;
         continue;
       }
-      std::string cmd = fmt::format("{} explore {} --out {} --minutes {} --seed {} --planner {} --no-map -q", shellQuote(o.exe.string()),
-                                    shellQuote(o.scene.string()), shellQuote(j.dir.string()), o.minutes, j.seed, j.planner);
+      std::string cmd = fmt::format("{} explore {} --out {} --minutes {} --seed {} --planner {} --poses {} --no-map -q",
+                                    shellQuote(o.exe.string()), shellQuote(o.scene.string()), shellQuote(j.dir.string()), o.minutes,
+                                    j.seed, j.planner, shellQuote(o.poses));
       if (!j.query.empty()) {
         cmd += " --query " + shellQuote(j.query);
         for (const auto& q : o.queries)
@@ -121,6 +122,7 @@ json runExploreBench(const ExploreBenchOptions& o) {
   summary["scene"] = o.scene.string();
   summary["minutes"] = o.minutes;
   summary["jobs"] = o.jobs;
+  summary["poses"] = o.poses;
   writeFileAtomic(o.out / "bench_explore.json", summary.dump(1) + "\n");
   plotExploreBench(summary, o.out);
   // One run's picture a person reads at a glance: the first semantic run's top-down map.
@@ -167,6 +169,11 @@ json summariseExploreRuns(const fs::path& out, const std::vector<std::string>& q
                           "peak_rss_bytes"})
       if (r.contains(k) && !r[k].is_null()) pm[k].push_back(r[k].get<double>());
     if (!r["time_to_90_coverage_s"].is_null()) pm["time_to_90_coverage_s"].push_back(r["time_to_90_coverage_s"]);
+    if (r.contains("slam")) {  // the SLAM in the loop: its accuracy and losses per run
+      if (!r["slam"]["ate_rmse_m"].is_null()) pm["ate_rmse_m"].push_back(r["slam"]["ate_rmse_m"]);
+      pm["frames_lost"].push_back(r["slam"].value("frames_lost", 0.0));
+      pm["submaps"].push_back(r["slam"].value("submaps", 0.0));
+    }
     for (const char* k : {"planning_ms", "frontier_ms"})
       for (const char* q : {"median", "p90"})
         if (!r[k][q].is_null()) pm[std::string(k) + "_" + q].push_back(r[k][q]);

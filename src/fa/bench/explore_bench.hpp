@@ -23,6 +23,7 @@ struct ExploreBenchOptions {
   double minutes = 5;
   int jobs = 2;
   std::uint64_t seed0 = 1;
+  std::string poses = "gt";              ///< gt, or slam (the SLAM in the loop)
   std::vector<std::string> extra_args;   ///< passed to every fa explore (e.g. --set ...)
   bool progress = true;
 };

@@ -3,6 +3,7 @@
 // short deterministic mission that finds a visible object.
 #include <cmath>
 #include <filesystem>
+#include <random>
 
 #include <gtest/gtest.h>
 
@@ -213,6 +214,61 @@ TEST_F(PathsInAMap, NoPathEntersOccupiedOrUnknownSpace) {
   EXPECT_FALSE(planner.plan(view, start, Vec3(6, 6, 0.35), bounds).has_value());
   // Segments into unknown space are refused.
   EXPECT_FALSE(view.freeSegment(start, Vec3(6, 0, 0.35), cfg_.radius));
+}
+
+TEST(MapView, CullingAgreesWithEverySubmap) {
+  // Three submaps of the analytic scene, each from a few of the views, anchored at different
+  // (rotated) poses: MapView's culled state and log-odds against the plain combination over
+  // every submap, at random points and every scale from a voxel to four blocks.
+  const AnalyticScene scene;
+  const auto cam = map::test::testCamera();
+  const auto cfg = map::test::testMapConfig();
+  const auto views = aroundPoses(scene);
+  submap::SubmapManager mgr(submap::SubmapConfig{}, cfg, 0);
+  for (int k = 0; k < 3; ++k) {
+    const Transform T_WK = makeTransform(Eigen::AngleAxisd(0.4 * k, Vec3(0.2, 0.3, 1).normalized()).toRotationMatrix(), Vec3(0.3 * k, -0.2 * k, 0.1));
+    map::OccupancyMap m(cfg);
+    cv::Mat depth, colour, ids;
+    for (int v = k; v < int(views.size()); v += 3) {
+      scene.render(cam, views[std::size_t(v)], cfg.far_plane, depth, colour, ids);
+      m.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T_WK.inverse() * views[std::size_t(v)]));
+    }
+    mgr.addSubmap(std::uint64_t(k), T_WK, std::move(m), features::SegmentTable(0, features::FusionConfig{}));
+  }
+  const MapView view(mgr);
+  std::mt19937 rng(5);
+  const Vec3 c = scene.box.center();
+  std::uniform_real_distribution<double> U(-3, 3);
+  std::size_t known = 0;
+  for (int i = 0; i < 20000; ++i) {
+    const Vec3 p = c + Vec3(U(rng), U(rng), U(rng) / 2);
+    const int scale = i % 6;
+    bool occupied = false, free = false;
+    std::optional<float> best;
+    bool best_occupied = false;
+    for (std::size_t k = 0; k < mgr.size(); ++k) {
+      const auto& sm = mgr.submap(k);
+      const auto o = cellState(sm.map, sm.T_KW * p, scale);
+      occupied |= o == map::Occupancy::Occupied;
+      free |= o == map::Occupancy::Free;
+      const auto d = sm.map.data(sm.T_KW * p, scale);
+      if (best_occupied || !d || !d->weight) continue;
+      if (d->occupancy > cfg.occupied_threshold) {
+        best = d->occupancy, best_occupied = true;
+      } else if (d->observed && (!best || d->mean_occupancy > *best)) {
+        best = d->mean_occupancy;
+      }
+    }
+    const auto want = occupied ? map::Occupancy::Occupied : free ? map::Occupancy::Free : map::Occupancy::Unknown;
+    ASSERT_EQ(view.state(p, scale), want) << p.transpose() << " scale " << scale;
+    bool occ = false;
+    const auto l = view.logOdds(p, scale, occ);
+    ASSERT_EQ(occ, best_occupied) << p.transpose() << " scale " << scale;
+    ASSERT_EQ(l.has_value(), best.has_value()) << p.transpose() << " scale " << scale;
+    if (l) ASSERT_FLOAT_EQ(*l, *best);
+    known += want != map::Occupancy::Unknown;
+  }
+  EXPECT_GT(known, 2000u);  // the points probe known space, not only empty space
 }
 
 TEST_F(PathsInAMap, TheStartSphereIsFreeAtLaunchOnly) {

@@ -16,16 +16,41 @@ map::Occupancy cellState(const map::OccupancyMap& m, const Vec3& p_K, int scale)
   return Occupancy::Unknown;
 }
 
-MapView::MapView(const submap::SubmapManager& submaps) : submaps_(submaps), voxel_(submaps.mapConfig().voxel_size) {}
+MapView::MapView(const submap::SubmapManager& submaps) : submaps_(submaps), voxel_(submaps.mapConfig().voxel_size) {
+  // Culling (with the SLAM in the loop a mission holds a hundred submaps): a query looks only
+  // at the submaps whose known box (W) may hold its cell. The test keeps the unculled
+  // reference (MapView.CullingAgreesWithEverySubmap).
+  boxes_W_.reserve(submaps.size());
+  for (std::size_t i = 0; i < submaps.size(); ++i) {
+    const Eigen::AlignedBox3d& b_K = submaps.knownBoundsK(i);
+    Eigen::AlignedBox3d b_W;
+    if (!b_K.isEmpty())
+      for (int c = 0; c < 8; ++c) b_W.extend(submaps.submap(i).T_WK * b_K.corner(Eigen::AlignedBox3d::CornerType(c)));
+    boxes_W_.push_back(b_W);
+  }
+}
+
+template <class F>
+void MapView::forSubmapsAt(const Vec3& p_W, int scale, F&& f) const {
+  // The cell holding p_W at `scale` holds data only if it meets the submap's known box; it
+  // lies within one cell edge of p_W along the submap's axes, so within two along W's.
+  const double pad = 2 * voxel_ * double(1 << scale);
+  for (std::size_t i = 0; i < submaps_.size(); ++i) {
+    const auto& b = boxes_W_[i];
+    if (b.isEmpty() || (p_W.array() < b.min().array() - pad).any() || (p_W.array() > b.max().array() + pad).any()) continue;
+    if (!f(submaps_.submap(i))) return;
+  }
+}
 
 map::Occupancy MapView::state(const Vec3& p_W, int scale) const {
-  bool free = false;
-  for (std::size_t i = 0; i < submaps_.size(); ++i) {
-    const auto& s = submaps_.submap(i);
+  bool free = false, occupied = false;
+  forSubmapsAt(p_W, scale, [&](const submap::Submap& s) {
     const Occupancy o = cellState(s.map, s.T_KW * p_W, scale);
-    if (o == Occupancy::Occupied) return o;
+    occupied = o == Occupancy::Occupied;
     free |= o == Occupancy::Free;
-  }
+    return !occupied;
+  });
+  if (occupied) return Occupancy::Occupied;
   return free ? Occupancy::Free : Occupancy::Unknown;
 }
 
@@ -60,18 +85,19 @@ bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
 std::optional<float> MapView::logOdds(const Vec3& p_W, int scale, bool& occupied) const {
   occupied = false;
   std::optional<float> best;
-  for (std::size_t i = 0; i < submaps_.size(); ++i) {
-    const auto& s = submaps_.submap(i);
+  forSubmapsAt(p_W, scale, [&](const submap::Submap& s) {
     const auto d = s.map.data(s.T_KW * p_W, scale);
-    if (!d || !d->weight) continue;
+    if (!d || !d->weight) return true;
     if (d->occupancy > s.map.config().occupied_threshold) {
       occupied = true;
-      return d->occupancy;
+      best = d->occupancy;
+      return false;
     }
-    if (!d->observed) continue;  // partly observed and not occupied: counted as unknown
+    if (!d->observed) return true;  // partly observed and not occupied: counted as unknown
     const float l = d->mean_occupancy;
     if (!best || l > *best) best = l;
-  }
+    return true;
+  });
   return best;
 }
 

@@ -53,7 +53,13 @@ class MapView {
   double voxelSize() const { return voxel_; }
 
  private:
+  /// Submaps whose box of allocated blocks (W) may hold p_W at `scale` (all of them for
+  /// scales coarser than a block).
+  template <class F>
+  void forSubmapsAt(const Vec3& p_W, int scale, F&& f) const;
+
   const submap::SubmapManager& submaps_;
+  std::vector<Eigen::AlignedBox3d> boxes_W_;  // per submap: its allocated blocks' box in W (culling)
   Eigen::AlignedBox3d bounds_;
   double voxel_ = 0.05;
   Vec3 free_centre_ = Vec3::Zero();

@@ -515,6 +515,18 @@ void OccupancyMap::forEachOccupiedCell(const std::function<void(const Vec3&, dou
   }
 }
 
+Eigen::AlignedBox3d OccupancyMap::knownBoundsK() const {
+  const Impl& m = *impl_;
+  Eigen::AlignedBox3i b;  // voxel indices, [min, max)
+  for (const Block& k : m.blocks)
+    if (k.alive) b.extend(k.coord * kBlockSize), b.extend(k.coord * kBlockSize + Eigen::Vector3i::Constant(kBlockSize));
+  for (const Node& n : m.nodes)
+    if (n.alive && !n.hasChildren() && n.data.weight > 0) b.extend(n.corner), b.extend(n.corner + Eigen::Vector3i::Constant(n.size));
+  if (b.isEmpty()) return {};
+  const Eigen::Vector3i h = Eigen::Vector3i::Constant(m.half);
+  return {(b.min() - h).cast<double>() * m.v, (b.max() - h).cast<double>() * m.v};
+}
+
 void OccupancyMap::forEachBlock(const std::function<void(const BlockView&)>& f) const {
   const Impl& m = *impl_;
   for (const Block& b : m.blocks) {

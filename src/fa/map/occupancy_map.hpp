@@ -179,6 +179,9 @@ class OccupancyMap {
   /// Bytes held by the map (pools, blocks with their cells and attributes, the hash).
   std::size_t memoryBytes() const;
   void forEachBlock(const std::function<void(const BlockView&)>& f) const;
+  /// The box (K, m) of everything the map knows: every block and every coarse node holding
+  /// data. Outside it every query at a scale up to a block is Unknown. Empty for an empty map.
+  Eigen::AlignedBox3d knownBoundsK() const;
   /// Every occupied cell (observed, mean log-odds above occupied_threshold) of every block:
   /// its min corner in K (m), its edge (m) and its data. Reads the cells in place (no
   /// per-cell std::function), for segment statistics and evaluation.

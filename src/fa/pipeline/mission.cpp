@@ -15,6 +15,7 @@
 #include "fa/core/image_io.hpp"
 #include "fa/core/progress.hpp"
 #include "fa/dataset/ground_truth.hpp"
+#include "fa/dataset/trajectory_io.hpp"
 #include "fa/eval/mesh_distance.hpp"
 #include "fa/eval/semantic_eval.hpp"
 #include "fa/explore/frontiers.hpp"
@@ -26,6 +27,7 @@
 #include "fa/pipeline/frame_source.hpp"
 #include "fa/pipeline/id_sources.hpp"
 #include "fa/pipeline/map_folder.hpp"
+#include "fa/pipeline/pose_sources.hpp"
 #include "fa/pipeline/scheduler.hpp"
 #include "fa/pipeline/semantic_mapper.hpp"
 #include "fa/query/query.hpp"
@@ -208,7 +210,8 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
         frontiers_(o.map.voxel_size, o.planner.frontier_cell, o.planner.frontier_margin),
         planner_(o.planner, o.mav, gainConfig(o, simcfg), o.seed), distance_(scene.vertices_W, scene.triangles) {
     tables_ = tablesOf(scene);
-    rate_ = o.mav.camera_rate_hz;
+    slam_in_loop_ = o.poses == "slam";
+    rate_ = slam_in_loop_ ? o.mav.slam_camera_rate_hz : o.mav.camera_rate_hz;
     t_end_ = o.minutes * 60;
     start_ = mav_.state().p_W;
     text_ = features::makeTextEncoder("sim", o.sem.sim_encoder, &tables_);
@@ -222,6 +225,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
       targets_.back().queued_index = -1;
     }
     buildCoverageGrid();
+    if (slam_in_loop_) levelNavigationFrame();
   }
 
   // ---- FrameSource ----
@@ -229,6 +233,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   SensorRig rig() const override {
     SensorRig r;
     r.depth = true, r.imu = true, r.poses = true, r.instances = true;
+    r.T_SC = mav_.T_BC();  // the IMU sits at the body's centre, axes along the body's (ImuSynth)
     return r;
   }
   std::size_t size() const override { return std::size_t(std::floor(t_end_ * rate_)) + 1; }
@@ -244,6 +249,13 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   }
 
   void attach(SemanticMapper* m) { mapper_ = m; }
+  /// The SLAM in the loop: its belief of each frame's pose (in N) moves T_TN.
+  void attachNavigation(const LiveSlamPoses* nav) { nav_ = nav; }
+  /// The first frame's camera pose in N as the MAV knows it at launch: the datum's position and
+  /// heading, levelled by the accelerometer at rest.
+  const Transform& launchPose() const { return launch_T_NC0_; }
+  /// True world from the navigation frame (identity with ground-truth poses).
+  const Transform& T_TN() const { return T_TN_; }
   json report(const MapBuildResult& r, double wall_s) const;
   const explore::Mav& mav() const { return mav_; }
   void drawTopDown(const submap::SubmapManager& m, const std::filesystem::path& file) const;
@@ -273,6 +285,8 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   }
   void replan();
   void render(SensorFrame& f);
+  void levelNavigationFrame();
+  void followEstimate();
   /// What a frame taken from p_W can change: the sensor's range around it (and half a metre).
   void extendReach(const Vec3& p_W) {
     reach_.extend(p_W - Vec3::Constant(o_.map.far_plane + 0.5));
@@ -300,6 +314,14 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   dataset::GroundTruthTables tables_;
   std::unique_ptr<features::TextEncoder> text_;
   SemanticMapper* mapper_ = nullptr;
+  // The SLAM in the loop (poses = slam).
+  bool slam_in_loop_ = false;
+  const LiveSlamPoses* nav_ = nullptr;
+  Transform launch_T_NC0_ = Transform::Identity();
+  Transform T_TN_ = Transform::Identity();       // true world from N
+  Transform last_true_T_WC_ = Transform::Identity();  // the last frame's true camera pose
+  std::vector<double> nav_error_m_;              // per frame: the estimate's position error as the planner sees it (unaligned)
+  std::vector<Vec3> flown_nav_;                  // the flight as the MAV believes it (N)
   double rate_ = 5, t_end_ = 300;
   Vec3 start_;
   std::size_t index_ = 0;
@@ -372,9 +394,10 @@ void MissionSource::sampleCoverage() {
   if (!snap) return;
   const MapView view(*snap->submaps);
   const int scale = 0;
+  const Transform T_NT = T_TN_.inverse();  // the true cells in the map's frame
   std::size_t known = 0, known_free = 0;
   for (std::size_t i = 0; i < coverage_pts_.size(); ++i) {
-    const auto s = view.state(coverage_pts_[i], scale);
+    const auto s = view.state(T_NT * coverage_pts_[i], scale);
     if (s == map::Occupancy::Unknown) continue;
     ++known;
     known_free += coverage_free_[i] && s == map::Occupancy::Free;
@@ -418,7 +441,7 @@ void MissionSource::checkFound(const submap::SubmapManager& m) {
     for (std::size_t r = 0; r < act.size(); ++r) {
       const auto& info = s.segments.segments()[r];
       if (act[r] < o_.planner.beta || info.voxels < std::uint32_t(o_.planner.found_min_voxels)) continue;
-      const Vec3 c_W = s.T_WK * info.centroid_K;
+      const Vec3 c_W = T_TN_ * (s.T_WK * info.centroid_K);  // where it truly is
       bool on = false;
       for (const auto& b : tg.boxes) on |= Eigen::AlignedBox3d(b.min() - Vec3::Constant(0.2), b.max() + Vec3::Constant(0.2)).contains(c_W);
       tg.found_s = mav_.state().t;
@@ -455,8 +478,13 @@ void MissionSource::replan() {
   bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
   view.setBounds(bounds);
   const auto global = frontiers_.global(*snap->submaps);
-  const Vec3 from = mav_.nextStop();
-  const auto plan = planner_.plan(view, global, from, mav_.state().yaw, currentQuery());
+  // The planner works in the map's frame N: where the MAV will rest and its yaw as the
+  // estimate has them; the chosen path goes back to the controller through the same T_TN.
+  const Transform T_NT = T_TN_.inverse();
+  const double yaw_TN = std::atan2(T_TN_.linear()(1, 0), T_TN_.linear()(0, 0));
+  const Vec3 from_T = mav_.nextStop();
+  const Vec3 from = T_NT * from_T;
+  const auto plan = planner_.plan(view, global, from, mav_.state().yaw - yaw_TN, currentQuery());
   ++replans_;
   planning_ms_.push_back(plan.stats.total_ms);
   sample_ms_.push_back(plan.stats.sample_ms);
@@ -466,7 +494,10 @@ void MissionSource::replan() {
   last_cubes_ = plan.cubes;
   if (plan.best) {
     no_candidate_ = 0;
-    mav_.setPath(plan.best->in_place ? std::vector<Vec3>{from} : plan.best->path, plan.best->yaw);
+    std::vector<Vec3> path_T{from_T};
+    if (!plan.best->in_place)
+      for (std::size_t k = 1; k < plan.best->path.size(); ++k) path_T.push_back(T_TN_ * plan.best->path[k]);
+    mav_.setPath(path_T, plan.best->yaw + yaw_TN);
   } else {
     ++no_candidate_;
     mav_.stopAtNextVertex();
@@ -478,9 +509,38 @@ void MissionSource::replan() {
   next_replan_t_ = mav_.state().t + o_.planner.replan_period;
 }
 
+void MissionSource::levelNavigationFrame() {
+  // The MAV rests rest_s before launch: the accelerometer's mean reading is the specific
+  // force -g in S (acc_S = R_WS^T (a_W - g_W) with a_W = 0), i.e. "up". N is the launch
+  // datum's position and heading with z along that up: the minimal rotation taking up_S to
+  // N's z, then the heading about it. The samples are the same sensor's (same noise, same
+  // biases) but go to the levelling only, not to the SLAM.
+  Vec3 acc = Vec3::Zero();
+  const int n = std::max(1, int(std::lround(o_.mission.rest_s * imu_.rate())));
+  for (int k = 0; k < n; ++k) acc += imu_.sample(mav_.state()).acc_S;
+  const Vec3 up_S = acc.normalized();
+  const Mat3 R_level = Eigen::Quaterniond::FromTwoVectors(up_S, Vec3::UnitZ()).toRotationMatrix();
+  const Mat3 R_NS = Eigen::AngleAxisd(mav_.state().yaw, Vec3::UnitZ()).toRotationMatrix() * R_level;
+  const Transform T_SC = mav_.T_BC();
+  launch_T_NC0_ = makeTransform(R_NS * T_SC.linear(), mav_.state().p_W + R_NS * T_SC.translation());
+}
+
+void MissionSource::followEstimate() {
+  // The SLAM has just placed the previous frame (the mapper places a frame before asking for
+  // the next): its belief T_NC of that frame, taken at the true pose T_WC, gives the error
+  // T_TN = T_WC T_NC^-1 the next replanning sees the world through.
+  if (!nav_ || !nav_->lastEstimate()) return;
+  const Transform& T_NC = *nav_->lastEstimate();
+  if (!T_NC.matrix().allFinite()) return;
+  T_TN_ = last_true_T_WC_ * T_NC.inverse();
+  nav_error_m_.push_back((T_NC.translation() - last_true_T_WC_.translation()).norm());
+}
+
 void MissionSource::render(SensorFrame& f) {
   const auto t0 = SteadyClock::now();
-  const Transform T_WC = mav_.cameraPose();
+  const Transform T_WC = mav_.cameraPose();  // the true camera (W = the true world)
+  const Transform T_NC = T_TN_.inverse() * T_WC;  // as the MAV believes it
+  last_true_T_WC_ = T_WC;
   renderer_.render(cam_, T_WC, buf_, true, true);
   sim::applyDepthNoise(sim_, buf_.depth, buf_.cos_incidence, o_.seed * 1000003ULL + index_, f.depth);
   buf_.colour.copyTo(f.colour);
@@ -492,7 +552,7 @@ void MissionSource::render(SensorFrame& f) {
   f.timestamp = mav_.state().t;
   f.T_WC = T_WC;
   render_ms_.push_back(msSince(t0));
-  extendReach(T_WC.translation());
+  extendReach(T_NC.translation());  // in the map's frame
   updateFirstSeen(T_WC, buf_.depth);
 }
 
@@ -503,6 +563,7 @@ bool MissionSource::next(SensorFrame& f) {
     started_ = true;
     mapper_->publish();  // the first snapshot: change tracking on from the very first frame
     flown_.push_back(mav_.state().p_W);
+    flown_nav_.push_back(mav_.state().p_W);
     last_p_ = mav_.state().p_W;
     render(f);
     f.imu.push_back(imu_.sample(mav_.state()));
@@ -511,6 +572,7 @@ bool MissionSource::next(SensorFrame& f) {
   }
   ++frames_since_update_;
   if (done_) return false;
+  followEstimate();
   const double t = mav_.state().t;
   if (t >= next_stats_t_) {
     sampleCoverage();
@@ -548,6 +610,7 @@ bool MissionSource::next(SensorFrame& f) {
       if (hit && !in_collision_) ++collisions_;
       in_collision_ = hit;
       flown_.push_back(s.p_W);
+      flown_nav_.push_back(T_TN_.inverse() * s.p_W);
       next_clearance_t_ = s.t + o_.mission.clearance_every_s;
     }
   }
@@ -596,6 +659,7 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["frontier_update_ms"] = stats(frontier_ms_);
   j["frontier_cells_examined"] = stats(frontier_cells_examined_);
   j["render_ms"] = stats(render_ms_);
+  if (slam_in_loop_) j["nav_error_m"] = stats(nav_error_m_);
   for (const char* k : {"integrate", "segment", "encode", "track", "fuse", "render_ids", "publish", "geometry"})
     if (r.timing_ms.count(k)) j["map_ms"][k] = stats(r.timing_ms.at(k));
   // Where the wall time went: rendering the camera (the simulator), the per-frame mapper's
@@ -634,12 +698,13 @@ void MissionSource::drawTopDown(const submap::SubmapManager& m, const std::files
   cv::Mat img(h, w, CV_8UC3, cv::Scalar(40, 40, 40));  // unknown: dark grey
   // Per pixel column, from the map: occupied anywhere in the flight band -> black, free -> white.
   const MapView view(m);
+  const Transform T_NT = T_TN_.inverse();  // the true world's points in the map's frame
   for (int v = 0; v < h; ++v)
     for (int u = 0; u < w; ++u) {
       const double x = b.min().x() + (u + 0.5) / ppm, y = b.min().y() + (h - 1 - v + 0.5) / ppm;
       bool occ = false, fr = false;
       for (double z = o_.mav.z_min - 0.3; z <= o_.mav.z_max + 0.3; z += 0.2) {
-        const auto s = view.state({x, y, z}, 1);
+        const auto s = view.state(T_NT * Vec3(x, y, z), 1);
         occ |= s == map::Occupancy::Occupied;
         fr |= s == map::Occupancy::Free;
       }
@@ -656,15 +721,22 @@ void MissionSource::drawTopDown(const submap::SubmapManager& m, const std::files
   // Targets' true boxes (green), the query cubes (magenta), candidates (orange), path (red).
   for (const auto& tg : targets_)
     for (const auto& box : tg.boxes) cv::rectangle(img, toPx(box.min(), b, ppm, h), toPx(box.max(), b, ppm, h), cv::Scalar(60, 200, 60), 2);
-  for (const auto& c : last_cubes_) cv::rectangle(img, toPx(c.box_W.min(), b, ppm, h), toPx(c.box_W.max(), b, ppm, h), cv::Scalar(220, 60, 220), 1);
+  // What the planner knows is in N: drawn where it truly is (T_TN, the final error).
+  for (const auto& c : last_cubes_)
+    cv::rectangle(img, toPx(T_TN_ * c.box_W.min(), b, ppm, h), toPx(T_TN_ * c.box_W.max(), b, ppm, h), cv::Scalar(220, 60, 220), 1);
+  if (slam_in_loop_)  // the flight as the MAV believed it (yellow): its distance to the red line is the drift
+    for (std::size_t i = 1; i < flown_nav_.size(); ++i)
+      cv::line(img, toPx(flown_nav_[i - 1], b, ppm, h), toPx(flown_nav_[i], b, ppm, h), cv::Scalar(0, 200, 230), 1);
   for (std::size_t i = 1; i < flown_.size(); ++i) cv::line(img, toPx(flown_[i - 1], b, ppm, h), toPx(flown_[i], b, ppm, h), cv::Scalar(40, 40, 230), 2);
-  for (const auto& c : last_candidates_) cv::circle(img, toPx(c.p_W, b, ppm, h), 3, cv::Scalar(0, 165, 255), -1);
+  for (const auto& c : last_candidates_) cv::circle(img, toPx(T_TN_ * c.p_W, b, ppm, h), 3, cv::Scalar(0, 165, 255), -1);
   cv::circle(img, toPx(start_, b, ppm, h), 6, cv::Scalar(0, 200, 0), 2);
   cv::circle(img, toPx(mav_.state().p_W, b, ppm, h), 6, cv::Scalar(40, 40, 230), -1);
   cv::Mat canvas(h + 40, w, CV_8UC3, cv::Scalar(255, 255, 255));
   img.copyTo(canvas(cv::Rect(0, 40, w, h)));
   cv::putText(canvas, "map: white free, black occupied, grey unknown; blue: true rooms", {4, 15}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
-  cv::putText(canvas, "red: flown path; orange: last candidates; magenta: query cubes; green: true target", {4, 33}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  cv::putText(canvas, slam_in_loop_ ? "red: true path, yellow: SLAM's path; orange: last candidates; magenta: query cubes; green: true target"
+                                    : "red: flown path; orange: last candidates; magenta: query cubes; green: true target",
+              {4, 33}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
   writeImage(file, canvas);
 }
 
@@ -678,6 +750,10 @@ nlohmann::json runMission(const MissionOptions& o_in) {
   if (o.queries.empty() && o.planner.planner == "semantic")
     throw std::invalid_argument("the semantic planner needs a --query (or use --planner geometric)");
   if (!(o.minutes > 0)) throw std::invalid_argument("--minutes must be positive");
+  if (o.poses != "gt" && o.poses != "slam") throw std::invalid_argument(fmt::format("--poses '{}': gt or slam", o.poses));
+  const bool slam_in_loop = o.poses == "slam";
+  if (slam_in_loop && o.slam.odometry.input != "rgbd")
+    throw std::invalid_argument("the mission's SLAM runs on the MAV's RGB-D camera and IMU: slam.input must be rgbd");
   if (o.sim_from_scene) {
     const auto from_scene = sim::readSceneConfig(o.scene_dir);
     o.sim = from_scene;
@@ -690,10 +766,23 @@ nlohmann::json runMission(const MissionOptions& o_in) {
   auto seg = segments::makeSegmenter("sim", o.sem.sim_segmenter, o.sem.graph_segmenter, &source.tables());
   auto enc = features::makeImageEncoder("sim", o.sem.sim_encoder, &source.tables());
   TrackedIds ids("sim", std::move(seg), std::move(enc), o.sem.tracking, &source);
-  DatasetPoses poses;
+  // The pose source: the frames' true poses, or the SLAM in the loop re-expressed in N.
+  std::unique_ptr<SlamRunner> slam;
+  std::unique_ptr<PoseSource> poses;
+  if (slam_in_loop) {
+    slam = std::make_unique<SlamRunner>(source.camera(), source.rig(), o.slam, o.scene_dir);
+    auto live = std::make_unique<LiveSlamPoses>(*slam, [&o](const std::string& n) {
+      if (o.progress) fmt::print(stderr, "explore: {}\n", n);
+    });
+    live->anchorWorld(source.launchPose());
+    source.attachNavigation(live.get());
+    poses = std::move(live);
+  } else {
+    poses = std::make_unique<DatasetPoses>();
+  }
   MapperOptions mo;
   mo.snapshot_every = 0;  // the mission publishes when its planner needs a snapshot
-  SemanticMapper mapper(source.camera(), o.map, submap::SubmapConfig{}, o.sem.fusion, poses, ids, mo);
+  SemanticMapper mapper(source.camera(), o.map, o.submap, o.sem.fusion, *poses, ids, mo);
   source.attach(&mapper);
   runSchedule(source, mapper, o.sem.pipeline, false);
   auto result = mapper.takeResult();
@@ -705,16 +794,52 @@ nlohmann::json runMission(const MissionOptions& o_in) {
   j["scene"] = o.scene_dir.string();
   j["planner"] = o.planner.planner;
   j["seed"] = o.seed;
-  j["poses"] = "gt";
+  j["poses"] = o.poses;
   j["minutes"] = o.minutes;
   j["settings"] = {{"threads", o.map.threads}, {"voxel_size_m", o.map.voxel_size}, {"far_plane_m", o.map.far_plane},
                    {"width", source.camera().width}, {"height", source.camera().height}, {"beta", o.planner.beta},
                    {"candidates", o.planner.candidates}, {"pipeline_mode", o.sem.pipeline.mode}};
   // Per target: completeness and accuracy of the final mesh, first observation, found.
   const auto mesh = result->submaps.mesh();
+  // The mesh in the true world: as it is with ground-truth poses; with the SLAM through the
+  // Sim(3) that aligns its trajectory to the truth (point_gt = S_gt_W T_WN point_N).
+  Eigen::Matrix4d S_gt_N = Eigen::Matrix4d::Identity();
+  json extra = {{"explore", "explore.json"}};
+  if (slam) {
+    const auto rep = reportSlamTrajectory(*slam);
+    const auto* live = static_cast<const LiveSlamPoses*>(poses.get());
+    if (rep.S_gt_W) S_gt_N = *rep.S_gt_W * live->T_NW().inverse().matrix();
+    json& js = j["slam"];
+    js = slam->stats().toJson(false);
+    js["ate_rmse_m"] = rep.has_ate ? json(rep.ate_rmse_m) : json(nullptr);
+    js["sim3_scale"] = rep.scale;
+    js["trajectory_m"] = rep.path_length_m;
+    js["submaps"] = result->submaps.size();
+    js["pose_updates"] = result->pose_updates;
+    js["frames_left_out"] = result->skipped_no_pose;
+    js["summary"] = slam->stats().summary();
+    // The SLAM's wall time is in the split's "other" (it runs in the pose source): move it out.
+    double slam_s = 0;
+    for (double ms : slam->stats().frontend_ms) slam_s += ms / 1000;
+    for (double ms : slam->stats().backend_ms) slam_s += ms / 1000;
+    j["split_s"]["slam"] = slam_s;
+    j["split_s"]["other"] = std::max(0.0, j["split_s"]["other"].get<double>() - slam_s);
+    // The estimated trajectory (in N) and the true one, TUM format, beside explore.json.
+    std::vector<dataset::StampedPose> est, truth;
+    for (std::size_t k = 0; k < rep.T_WC.size() && k < slam->frames().size(); ++k) {
+      est.push_back({rep.timestamps[k], live->T_NW() * rep.T_WC[k]});
+      if (slam->frames()[k].ground_truth) truth.push_back({rep.timestamps[k], *slam->frames()[k].ground_truth});
+    }
+    dataset::writeTumTrajectory(o.out / "trajectory.txt", est);
+    dataset::writeTumTrajectory(o.out / "trajectory_true.txt", truth);
+    // map.json keeps the alignment from the map's frame (N) to the truth, as fa map does.
+    extra["S_gt_W"] = std::vector<double>(S_gt_N.data(), S_gt_N.data() + 16);
+    extra["S_gt_W_scale"] = rep.scale;
+    extra["slam"]["ate_rmse_m"] = rep.ate_rmse_m;
+  }
   std::vector<Vec3> mesh_W;
   mesh_W.reserve(mesh.vertices_K.size());
-  for (const auto& v : mesh.vertices_K) mesh_W.push_back(v.cast<double>());
+  for (const auto& v : mesh.vertices_K) mesh_W.push_back((S_gt_N * v.cast<double>().homogeneous()).hnormalized());
   j["targets"] = json::array();
   for (const auto& tg : source.targets()) {
     json t;
@@ -729,7 +854,7 @@ nlohmann::json runMission(const MissionOptions& o_in) {
     j["targets"].push_back(t);
   }
   if (o.write_map) {
-    writeMapOutputs(*result, MapOrigin{source.camera(), o.scene_dir.string(), "fa explore"}, o.out / "map", {{"explore", "explore.json"}});
+    writeMapOutputs(*result, MapOrigin{source.camera(), o.scene_dir.string(), "fa explore"}, o.out / "map", extra);
     std::error_code ec;
     std::filesystem::remove_all(o.out / "checkpoint", ec);  // the final map supersedes it
   }

@@ -9,7 +9,21 @@
 // machine allows, the networks' latency is spent in sim time (pipeline.clock=sim), and the
 // same seed gives the same flight.
 //
-// Poses: ground truth (one monolithic map in W). The planner plans in W.
+// Poses: ground truth (one monolithic map in W; the planner plans in W), or the SLAM in the
+// loop (poses = "slam"): our RGB-D + IMU SLAM tracks every frame, the map is a set of submaps
+// anchored to its keyframes and moved by its updates, and the planner, the map and the MAV's
+// controller all live in the estimated navigation frame N: origin and heading at the launch
+// point (the datum the operator gives, the scene's first pose), z up along the gravity the
+// IMU measures while the MAV rests before launch (MissionConfig::rest_s). The MAV itself
+// flies in the true world (so its IMU and its camera agree with its motion); what it knows
+// of where it is comes from the SLAM: T_TN (true world from N) is the estimate's error,
+// updated at every frame from the SLAM's belief of that frame. A replanning starts from the
+// estimate (T_TN^-1 of where the MAV will rest) and the chosen path, valid in the map's N,
+// goes to the controller through the same T_TN: the path is flown where the estimate said it
+// was, so a drifting estimate flies a drifted path (nav_error_m reports the error as the
+// planner saw it). Collisions, first observations and coverage are measured on the true
+// flight; completeness and accuracy on the mesh after a Sim(3) alignment of the SLAM's
+// trajectory to the truth.
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -21,7 +35,9 @@
 #include "fa/explore/explore_config.hpp"
 #include "fa/map/map_config.hpp"
 #include "fa/pipeline/map_builder.hpp"
+#include "fa/pipeline/slam_runner.hpp"
 #include "fa/sim/sim_config.hpp"
+#include "fa/submap/submap_config.hpp"
 
 namespace fa::pipeline {
 
@@ -33,6 +49,7 @@ struct MissionConfig {
   double coverage_cell = 0.2;     ///< m, cell of the explored-volume and coverage grids
   double progress_every_s = 10;   ///< s of sim time between progress lines
   double clearance_every_s = 0.02;///< s of sim time between clearance samples of the flown trajectory
+  double rest_s = 1;              ///< s the MAV rests before launch with the SLAM in the loop (its accelerometer levels N)
 
   template <class V>
   void visit(V&& v) {
@@ -42,6 +59,7 @@ struct MissionConfig {
     v("coverage_cell", coverage_cell, "m", "cell of the coverage grid");
     v("progress_every_s", progress_every_s, "s", "sim time between progress lines");
     v("clearance_every_s", clearance_every_s, "s", "sim time between clearance samples");
+    v("rest_s", rest_s, "s", "rest before launch with the SLAM in the loop: the mean accelerometer reading levels the navigation frame");
   }
 };
 
@@ -53,6 +71,9 @@ struct MissionOptions {
   bool until_found = false;
   double minutes = 5;               ///< sim time limit
   std::uint64_t seed = 1;           ///< planner and sensor noise
+  std::string poses = "gt";         ///< gt (ground truth, one map) or slam (the SLAM in the loop, submaps)
+  SlamSettings slam;                ///< with poses = slam
+  submap::SubmapConfig submap;      ///< with poses = slam
   bool progress = true;
   bool write_map = true;            ///< the final map folder (and checkpoints)
   explore::MavConfig mav;

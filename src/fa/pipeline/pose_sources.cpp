@@ -52,11 +52,18 @@ std::vector<std::optional<Transform>> associatePoses(const dataset::Dataset& ds,
 
 FramePlacement LiveSlamPoses::place(const SensorFrame& frame) {
   const slam::SlamResult r = slam_.track(frame);
+  if (first_) {
+    first_ = false;
+    if (T_NC0_) T_NW_ = *T_NC0_ * r.T_WC.inverse();
+  }
   FramePlacement p;
-  if (r.odometry.tracked) p.T_WC = r.T_WC;  // the lost-frame rule: a lost frame is not absorbed into the map
+  const Transform T_NC = T_NW_ * r.T_WC;
+  last_ = T_NC;
+  last_tracked_ = r.odometry.tracked;
+  if (r.odometry.tracked) p.T_WC = T_NC;  // the lost-frame rule: a lost frame is not absorbed into the map
   p.keyframe_id = r.keyframe_id;
-  p.T_WK = r.T_WK;
-  p.updated = r.updated;
+  p.T_WK = T_NW_ * r.T_WK;
+  for (const auto& [id, T_WK] : r.updated) p.updated[id] = T_NW_ * T_WK;
   if (note_)
     for (const auto& lc : r.loops) note_(loopNote(r, lc));
   return p;

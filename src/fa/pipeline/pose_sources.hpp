@@ -79,6 +79,11 @@ std::vector<std::optional<Transform>> associatePoses(const dataset::Dataset& ds,
 /// The live SLAM: each frame gets the pose the SLAM has for it at that moment, in the submap
 /// of its keyframe; a lost frame gets none (it is not absorbed into the map). `note`, when
 /// given, receives the progress note of each loop closure.
+///
+/// The SLAM's own world is its first frame's camera. anchorWorld() re-expresses everything in
+/// another frame N instead (e.g. a robot's gravity-aligned navigation frame): given the first
+/// frame's pose T_NC0, every pose handed out is T_NW T_WC with T_NW = T_NC0 T_WC0^-1, fixed at
+/// the first frame.
 class LiveSlamPoses : public PoseSource {
  public:
   explicit LiveSlamPoses(SlamRunner& slam, std::function<void(const std::string&)> note = {}) : slam_(slam), note_(std::move(note)) {}
@@ -86,9 +91,23 @@ class LiveSlamPoses : public PoseSource {
   bool keyframeAnchored() const override { return true; }
   std::string name() const override { return "slam"; }
 
+  /// The first frame's pose in the output frame N (call before the first frame).
+  void anchorWorld(const Transform& T_NC0) { T_NC0_ = T_NC0; }
+  /// T_NW (identity without anchorWorld, or before the first frame).
+  const Transform& T_NW() const { return T_NW_; }
+  /// The SLAM's belief of the last frame's pose in N, tracked or not (a lost frame's is the
+  /// SLAM's prediction: IMU dead reckoning or constant velocity); nullopt before any frame.
+  const std::optional<Transform>& lastEstimate() const { return last_; }
+  /// Whether the last frame was tracked.
+  bool lastTracked() const { return last_tracked_; }
+
  private:
   SlamRunner& slam_;
   std::function<void(const std::string&)> note_;
+  std::optional<Transform> T_NC0_;
+  Transform T_NW_ = Transform::Identity();
+  bool first_ = true, last_tracked_ = false;
+  std::optional<Transform> last_;
 };
 
 /// Placements recorded from another pose source (Recorder), played back in order: the same

@@ -224,6 +224,7 @@ map::IntegrationStats SubmapManager::integrateInto(std::size_t submap_id, const 
   const auto stats = s.map.integrate(in);
   ++s.frames;
   if (stats.blocks_allocated > 0) bounds_[submap_id].dirty = true;
+  bounds_[submap_id].known_dirty = true;
   // Snapshots compare content versions; the blocks this frame changed are kept for the next.
   ++s.content_version;
   if (track_changes_) {
@@ -333,8 +334,10 @@ std::shared_ptr<const SubmapManager> SubmapManager::snapshot(const SubmapManager
       changed_voxels_[i].setEmpty();
     }
   }
-  for (std::size_t i = 0; i < snap->submaps_.size(); ++i)
+  for (std::size_t i = 0; i < snap->submaps_.size(); ++i) {
     if (snap->bounds_[i].dirty) snap->computeBounds(i);
+    if (snap->bounds_[i].known_dirty) snap->computeKnownBounds(i);
+  }
   return snap;
 }
 
@@ -392,6 +395,11 @@ void SubmapManager::computeBounds(std::size_t i) const {
     b.box_K.max() += Vec3::Constant(pad);
   }
   b.dirty = false;
+}
+
+void SubmapManager::computeKnownBounds(std::size_t i) const {
+  bounds_[i].known_K = submaps_[i]->map.knownBoundsK();
+  bounds_[i].known_dirty = false;
 }
 
 void SubmapManager::render(const PinholeCamera& cam, const Transform& T_WC, map::RenderOutput& out) const {

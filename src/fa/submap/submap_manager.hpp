@@ -286,6 +286,13 @@ class SubmapManager {
   const Submap& submap(std::size_t i) const { return *submaps_.at(i); }
   /// The submap anchored to keyframe_id, nullptr if none.
   const Submap* findByKeyframe(std::uint64_t keyframe_id) const;
+  /// The box (K) of everything submap i knows (OccupancyMap::knownBoundsK): outside it the
+  /// submap answers Unknown. Computed lazily after integrations (so not on a manager other
+  /// threads read; a snapshot's boxes are computed when it is published).
+  const Eigen::AlignedBox3d& knownBoundsK(std::size_t i) const {
+    if (bounds_.at(i).known_dirty) computeKnownBounds(i);
+    return bounds_[i].known_K;
+  }
   /// The submap that receives frames, nullptr before the first frame.
   const Submap* active() const { return submaps_.empty() ? nullptr : submaps_.back().get(); }
 
@@ -319,7 +326,10 @@ class SubmapManager {
   struct Bounds {
     Eigen::AlignedBox3d box_K;
     bool dirty = true;
+    Eigen::AlignedBox3d known_K;  // knownBoundsK(): blocks and coarse free space
+    bool known_dirty = true;
   };
+  void computeKnownBounds(std::size_t i) const;
   mutable std::vector<Bounds> bounds_;
 };
 
