@@ -55,6 +55,7 @@ map::Occupancy MapView::state(const Vec3& p_W, int scale) const {
 }
 
 bool MapView::freePoint(const Vec3& p_W) const {
+  if (body_radius_ > 0 && (p_W - body_centre_).norm() <= body_radius_) return true;
   const Occupancy o = state(p_W, check_scale_);
   if (o == Occupancy::Free) return true;
   return o == Occupancy::Unknown && free_radius_ > 0 && (p_W - free_centre_).norm() <= free_radius_;

@@ -3,6 +3,7 @@
 // W. A point is free when it is observed free in at least one submap and occupied in none
 // (reference-notes.md, "Across submaps"); unknown space is never free. The start sphere is
 // taken as free at launch (the robot sits there; its own body hides it from the camera).
+#include <cmath>
 #include <optional>
 #include <vector>
 
@@ -23,6 +24,13 @@ class MapView {
   explicit MapView(const submap::SubmapManager& submaps);
   /// A sphere taken as free where it is unknown (the start region at launch).
   void assumeFree(const Vec3& centre_W, double radius) { free_centre_ = centre_W, free_radius_ = radius; }
+  /// The robot's own body: the space it occupies is free whatever the map says (with the SLAM
+  /// in the loop, a correction can move a submap's surface into where the robot is). After
+  /// this, freeSphere(centre_W, radius) holds; paths out of the sphere are checked as usual.
+  void assumeBodyFree(const Vec3& centre_W, double radius) {
+    body_centre_ = centre_W;
+    body_radius_ = radius + voxel_ * double(1 << check_scale_) * std::sqrt(3.0) / 2;  // every cell a sphere check of `radius` reads
+  }
 
   /// Combined state of the cell of edge 2^scale voxels containing p_W: occupied in any submap
   /// -> Occupied; free in at least one -> Free; else Unknown.
@@ -59,11 +67,13 @@ class MapView {
   void forSubmapsAt(const Vec3& p_W, int scale, F&& f) const;
 
   const submap::SubmapManager& submaps_;
-  std::vector<Eigen::AlignedBox3d> boxes_W_;  // per submap: its allocated blocks' box in W (culling)
+  std::vector<Eigen::AlignedBox3d> boxes_W_;  // per submap: its known box in W (culling)
   Eigen::AlignedBox3d bounds_;
   double voxel_ = 0.05;
   Vec3 free_centre_ = Vec3::Zero();
   double free_radius_ = 0;
+  Vec3 body_centre_ = Vec3::Zero();
+  double body_radius_ = 0;
   int check_scale_ = 1;
 };
 

@@ -346,7 +346,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   std::vector<double> frontier_cells_examined_;
   double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
   Vec3 min_clearance_at_ = Vec3::Zero();
-  std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0;
+  std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0, body_freed_ = 0;
   bool in_collision_ = false;
   Vec3 last_p_ = Vec3::Zero();
   std::vector<Vec3> flown_;
@@ -484,6 +484,13 @@ void MissionSource::replan() {
   const double yaw_TN = std::atan2(T_TN_.linear()(1, 0), T_TN_.linear()(0, 0));
   const Vec3 from_T = mav_.nextStop();
   const Vec3 from = T_NT * from_T;
+  // The robot is where it is: when the map says its body is not free (a SLAM correction moved
+  // a submap's surface into it, or noise), that sphere is taken as free for this replanning.
+  const double body_r = o_.mav.radius + o_.mav.safety_margin;
+  if (!view.freeSphere(from, body_r)) {
+    view.assumeBodyFree(from, body_r);
+    ++body_freed_;
+  }
   const auto plan = planner_.plan(view, global, from, mav_.state().yaw - yaw_TN, currentQuery());
   ++replans_;
   planning_ms_.push_back(plan.stats.total_ms);
@@ -653,6 +660,7 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["time_to_90_coverage_s"] = t90_ ? json(*t90_) : json(nullptr);
   j["path_m"] = path_m_;
   j["replans"] = replans_;
+  j["replans_body_freed"] = body_freed_;  // replannings whose start the map did not hold free (MapView::assumeBodyFree)
   j["planning_ms"] = stats(planning_ms_);
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
   j["frontier_ms"] = stats(frontier_ms_per_frame_);
