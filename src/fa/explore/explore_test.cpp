@@ -341,6 +341,7 @@ TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
   o.write_map = false;
   o.mission.checkpoint_s = 0;
   o.planner.found_min_voxels = 10;
+  o.planner.rrt_time = 10;  // paths bounded by their iteration count only: the same flight however loaded the machine
   o.out = dir / "a";
   const auto a = pipeline::runMission(o);
   o.out = dir / "b";
@@ -361,6 +362,57 @@ TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
   EXPECT_EQ(a["targets"][0]["found_s"], b["targets"][0]["found_s"]);
   EXPECT_EQ(a["explored_m3"], b["explored_m3"]);
   std::filesystem::remove_all(dir);
+}
+
+TEST(Mission, TheSlamInTheLoopTracksAndMapsTheVisibleObjectWhereItIs) {
+  // The same 20 s in the demo building at 320 x 240 (the SLAM's features need more than
+  // 160 x 120), with our RGB-D + IMU SLAM in the loop at 10 Hz: the map is a set of submaps in
+  // the navigation frame, the MAV flies through the estimate's error, the mesh is scored after
+  // the Sim(3) alignment; tracking must hold, the estimate stay close, nothing collide.
+  const auto dir = std::filesystem::temp_directory_path() / "fa_mission_slam_test";
+  std::filesystem::remove_all(dir);
+  pipeline::MissionOptions o;
+  o.sim = sim::test::smallScene(320, 240, 0);
+  o.sim_from_scene = false;
+  o.scene_dir = dir / "scene";
+  o.queries = {"first-aid kit"};
+  o.minutes = 20.0 / 60;
+  o.seed = 3;
+  o.progress = false;
+  o.write_map = false;
+  o.mission.checkpoint_s = 0;
+  o.planner.found_min_voxels = 10;
+  o.planner.rrt_time = 10;
+  o.poses = "slam";
+  o.out = dir / "a";
+  const auto a = pipeline::runMission(o);
+  EXPECT_EQ(a["poses"], "slam");
+  ASSERT_TRUE(a.contains("slam")) << a.dump(1);
+  const auto& s = a["slam"];
+  EXPECT_EQ(a["frames"].get<int>(), 201);  // 10 Hz
+  EXPECT_LE(s["frames_lost"].get<int>(), 10) << s.dump(1);
+  ASSERT_FALSE(s["ate_rmse_m"].is_null());
+  EXPECT_LT(s["ate_rmse_m"].get<double>(), 0.10);
+  EXPECT_GE(s["submaps"].get<int>(), 1);
+  EXPECT_LT(a["nav_error_m"]["median"].get<double>(), 0.15);
+  EXPECT_EQ(a["collisions"].get<int>(), 0);
+  EXPECT_GT(a["path_m"].get<double>(), 0.5);
+  // The kit, in view from the start, is reconstructed where it truly is: the mesh after the
+  // Sim(3) alignment covers most of its surface, within the RMSE of a ground-truth map. (Which
+  // segment is "found" first is the sim encoder's: at 320 x 240 a 17-voxel patch near the
+  // ceiling scores 0.59 before the kit's own segment passes found_min_voxels.)
+  const auto& t = a["targets"][0];
+  ASSERT_FALSE(t["completeness"].is_null());
+  EXPECT_GT(t["completeness"].get<double>(), 50.0);
+  ASSERT_FALSE(t["rmse_m"].is_null());
+  EXPECT_LT(t["rmse_m"].get<double>(), 0.04);
+  EXPECT_FALSE(t["first_seen_s"].is_null());
+  EXPECT_TRUE(std::filesystem::exists(dir / "a" / "trajectory.txt"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "a" / "trajectory_true.txt"));
+  // A bad pose mode is refused.
+  o.poses = "odometry";
+  EXPECT_THROW(pipeline::runMission(o), std::invalid_argument);
+  if (!::testing::Test::HasFailure()) std::filesystem::remove_all(dir);
 }
 
 }  // namespace

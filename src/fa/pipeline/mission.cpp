@@ -435,29 +435,33 @@ void MissionSource::checkFound(const submap::SubmapManager& m) {
   if (!q) return;
   Target& tg = targets_[current_];  // the queried targets come first
   if (tg.found_s) return;
+  // The best-scoring segment above beta with enough voxels, over every submap.
+  float best = -1;
+  std::size_t best_i = 0, best_r = 0;
   for (std::size_t i = 0; i < m.size(); ++i) {
     const auto& s = m.submap(i);
     const auto act = query::activations(s.segments, *q);
-    for (std::size_t r = 0; r < act.size(); ++r) {
-      const auto& info = s.segments.segments()[r];
-      if (act[r] < o_.planner.beta || info.voxels < std::uint32_t(o_.planner.found_min_voxels)) continue;
-      const Vec3 c_W = T_TN_ * (s.T_WK * info.centroid_K);  // where it truly is
-      bool on = false;
-      for (const auto& b : tg.boxes) on |= Eigen::AlignedBox3d(b.min() - Vec3::Constant(0.2), b.max() + Vec3::Constant(0.2)).contains(c_W);
-      tg.found_s = mav_.state().t;
-      tg.found_on_target = on;
-      events_.push_back({{"event", "found"}, {"t_s", *tg.found_s}, {"query", tg.query}, {"score", act[r]}, {"segment", info.id},
-                         {"submap", i}, {"centroid_W", {c_W.x(), c_W.y(), c_W.z()}}, {"voxels", info.voxels}, {"on_target", on}});
-      if (o_.progress)
-        fmt::print(stderr, "explore: t={:.1f}s found '{}' (score {:.3f}, {} voxels, {} the true object)\n", *tg.found_s, tg.query, act[r],
-                   info.voxels, on ? "on" : "NOT on");
-      if (o_.until_found && current_ + 1 < query_features_.size()) {
-        ++current_;
-        events_.push_back({{"event", "query"}, {"t_s", mav_.state().t}, {"query", targets_[current_].query}});
-        if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s now exploring under '{}'\n", mav_.state().t, targets_[current_].query);
-      }
-      return;
-    }
+    for (std::size_t r = 0; r < act.size(); ++r)
+      if (act[r] >= o_.planner.beta && s.segments.segments()[r].voxels >= std::uint32_t(o_.planner.found_min_voxels) && act[r] > best)
+        best = act[r], best_i = i, best_r = r;
+  }
+  if (best < 0) return;
+  const auto& s = m.submap(best_i);
+  const auto& info = s.segments.segments()[best_r];
+  const Vec3 c_W = T_TN_ * (s.T_WK * info.centroid_K);  // where it truly is
+  bool on = false;
+  for (const auto& b : tg.boxes) on |= Eigen::AlignedBox3d(b.min() - Vec3::Constant(0.2), b.max() + Vec3::Constant(0.2)).contains(c_W);
+  tg.found_s = mav_.state().t;
+  tg.found_on_target = on;
+  events_.push_back({{"event", "found"}, {"t_s", *tg.found_s}, {"query", tg.query}, {"score", best}, {"segment", info.id},
+                     {"submap", best_i}, {"centroid_W", {c_W.x(), c_W.y(), c_W.z()}}, {"voxels", info.voxels}, {"on_target", on}});
+  if (o_.progress)
+    fmt::print(stderr, "explore: t={:.1f}s found '{}' (score {:.3f}, {} voxels, {} the true object)\n", *tg.found_s, tg.query, best,
+               info.voxels, on ? "on" : "NOT on");
+  if (o_.until_found && current_ + 1 < query_features_.size()) {
+    ++current_;
+    events_.push_back({{"event", "query"}, {"t_s", mav_.state().t}, {"query", targets_[current_].query}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s now exploring under '{}'\n", mav_.state().t, targets_[current_].query);
   }
 }
 
@@ -466,7 +470,7 @@ void MissionSource::replan() {
   const auto snap = mapper_->latest();
   const auto fs = frontiers_.update(*snap->submaps, snap->changes, reach_);
   reach_.setEmpty();
-  extendReach(mav_.state().p_W);
+  extendReach(T_TN_.inverse() * mav_.state().p_W);  // in the map's frame
   frontier_ms_.push_back(fs.ms);
   frontier_ms_per_frame_.push_back(fs.ms / double(std::max<std::size_t>(1, frames_since_update_)));
   frontier_cells_examined_.push_back(double(fs.cells_examined));
