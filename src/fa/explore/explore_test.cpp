@@ -325,13 +325,12 @@ TEST(Mav, ANewPathWaitsForTheCurrentSegmentsEnd) {
   EXPECT_NEAR((mav.state().p_W - Vec3(2, 1, 0)).norm(), 0, 1e-9);
 }
 
-TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
-  // The demo building at 160 x 120; the first-aid kit on the corridor's south wall is in view
-  // from the start. 20 s of sim time, twice with the same seed.
-  const auto dir = std::filesystem::temp_directory_path() / "fa_mission_test";
+/// 20 s of sim time in the demo building at w x h, querying the first-aid kit on the
+/// corridor's south wall (in view from the start), seed 3, into dir/a (dir emptied).
+pipeline::MissionOptions kitMission(const std::filesystem::path& dir, int w, int h) {
   std::filesystem::remove_all(dir);
   pipeline::MissionOptions o;
-  o.sim = sim::test::smallScene(160, 120, 0);
+  o.sim = sim::test::smallScene(w, h, 0);
   o.sim_from_scene = false;
   o.scene_dir = dir / "scene";
   o.queries = {"first-aid kit"};
@@ -343,6 +342,14 @@ TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
   o.planner.found_min_voxels = 10;
   o.planner.rrt_time = 10;  // paths bounded by their iteration count only: the same flight however loaded the machine
   o.out = dir / "a";
+  return o;
+}
+
+TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
+  // The demo building at 160 x 120; the first-aid kit on the corridor's south wall is in view
+  // from the start. 20 s of sim time, twice with the same seed.
+  const auto dir = std::filesystem::temp_directory_path() / "fa_mission_test";
+  auto o = kitMission(dir, 160, 120);
   const auto a = pipeline::runMission(o);
   o.out = dir / "b";
   const auto b = pipeline::runMission(o);
@@ -370,21 +377,8 @@ TEST(Mission, TheSlamInTheLoopTracksAndMapsTheVisibleObjectWhereItIs) {
   // the navigation frame, the MAV flies through the estimate's error, the mesh is scored after
   // the Sim(3) alignment; tracking must hold, the estimate stay close, nothing collide.
   const auto dir = std::filesystem::temp_directory_path() / "fa_mission_slam_test";
-  std::filesystem::remove_all(dir);
-  pipeline::MissionOptions o;
-  o.sim = sim::test::smallScene(320, 240, 0);
-  o.sim_from_scene = false;
-  o.scene_dir = dir / "scene";
-  o.queries = {"first-aid kit"};
-  o.minutes = 20.0 / 60;
-  o.seed = 3;
-  o.progress = false;
-  o.write_map = false;
-  o.mission.checkpoint_s = 0;
-  o.planner.found_min_voxels = 10;
-  o.planner.rrt_time = 10;
+  auto o = kitMission(dir, 320, 240);
   o.poses = "slam";
-  o.out = dir / "a";
   const auto a = pipeline::runMission(o);
   EXPECT_EQ(a["poses"], "slam");
   ASSERT_TRUE(a.contains("slam")) << a.dump(1);
