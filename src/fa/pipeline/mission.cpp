@@ -319,6 +319,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   const LiveSlamPoses* nav_ = nullptr;
   Transform launch_T_NC0_ = Transform::Identity();
   Transform T_TN_ = Transform::Identity();       // true world from N
+  Transform T_NT_ = Transform::Identity();       // T_TN_^-1, kept with it
   Transform last_true_T_WC_ = Transform::Identity();  // the last frame's true camera pose
   std::vector<double> nav_error_m_;              // per frame: the estimate's position error as the planner sees it (unaligned)
   std::vector<Vec3> flown_nav_;                  // the flight as the MAV believes it (N)
@@ -394,10 +395,9 @@ void MissionSource::sampleCoverage() {
   if (!snap) return;
   const MapView view(*snap->submaps);
   const int scale = 0;
-  const Transform T_NT = T_TN_.inverse();  // the true cells in the map's frame
   std::size_t known = 0, known_free = 0;
   for (std::size_t i = 0; i < coverage_pts_.size(); ++i) {
-    const auto s = view.state(T_NT * coverage_pts_[i], scale);
+    const auto s = view.state(T_NT_ * coverage_pts_[i], scale);  // the true cells in the map's frame
     if (s == map::Occupancy::Unknown) continue;
     ++known;
     known_free += coverage_free_[i] && s == map::Occupancy::Free;
@@ -470,7 +470,7 @@ void MissionSource::replan() {
   const auto snap = mapper_->latest();
   const auto fs = frontiers_.update(*snap->submaps, snap->changes, reach_);
   reach_.setEmpty();
-  extendReach(T_TN_.inverse() * mav_.state().p_W);  // in the map's frame
+  extendReach(T_NT_ * mav_.state().p_W);  // in the map's frame
   frontier_ms_.push_back(fs.ms);
   frontier_ms_per_frame_.push_back(fs.ms / double(std::max<std::size_t>(1, frames_since_update_)));
   frontier_cells_examined_.push_back(double(fs.cells_examined));
@@ -484,10 +484,9 @@ void MissionSource::replan() {
   const auto global = frontiers_.global(*snap->submaps);
   // The planner works in the map's frame N: where the MAV will rest and its yaw as the
   // estimate has them; the chosen path goes back to the controller through the same T_TN.
-  const Transform T_NT = T_TN_.inverse();
   const double yaw_TN = std::atan2(T_TN_.linear()(1, 0), T_TN_.linear()(0, 0));
   const Vec3 from_T = mav_.nextStop();
-  const Vec3 from = T_NT * from_T;
+  const Vec3 from = T_NT_ * from_T;
   // The robot is where it is: when the map says its body is not free (a SLAM correction moved
   // a submap's surface into it, or noise), that sphere is taken as free for this replanning.
   const double body_r = o_.mav.radius + o_.mav.safety_margin;
@@ -544,13 +543,14 @@ void MissionSource::followEstimate() {
   const Transform& T_NC = *nav_->lastEstimate();
   if (!T_NC.matrix().allFinite()) return;
   T_TN_ = last_true_T_WC_ * T_NC.inverse();
+  T_NT_ = T_TN_.inverse();
   nav_error_m_.push_back((T_NC.translation() - last_true_T_WC_.translation()).norm());
 }
 
 void MissionSource::render(SensorFrame& f) {
   const auto t0 = SteadyClock::now();
   const Transform T_WC = mav_.cameraPose();  // the true camera (W = the true world)
-  const Transform T_NC = T_TN_.inverse() * T_WC;  // as the MAV believes it
+  const Transform T_NC = T_NT_ * T_WC;  // as the MAV believes it
   last_true_T_WC_ = T_WC;
   renderer_.render(cam_, T_WC, buf_, true, true);
   sim::applyDepthNoise(sim_, buf_.depth, buf_.cos_incidence, o_.seed * 1000003ULL + index_, f.depth);
@@ -621,7 +621,7 @@ bool MissionSource::next(SensorFrame& f) {
       if (hit && !in_collision_) ++collisions_;
       in_collision_ = hit;
       flown_.push_back(s.p_W);
-      flown_nav_.push_back(T_TN_.inverse() * s.p_W);
+      flown_nav_.push_back(T_NT_ * s.p_W);
       next_clearance_t_ = s.t + o_.mission.clearance_every_s;
     }
   }
@@ -710,13 +710,12 @@ void MissionSource::drawTopDown(const submap::SubmapManager& m, const std::files
   cv::Mat img(h, w, CV_8UC3, cv::Scalar(40, 40, 40));  // unknown: dark grey
   // Per pixel column, from the map: occupied anywhere in the flight band -> black, free -> white.
   const MapView view(m);
-  const Transform T_NT = T_TN_.inverse();  // the true world's points in the map's frame
   for (int v = 0; v < h; ++v)
     for (int u = 0; u < w; ++u) {
       const double x = b.min().x() + (u + 0.5) / ppm, y = b.min().y() + (h - 1 - v + 0.5) / ppm;
       bool occ = false, fr = false;
       for (double z = o_.mav.z_min - 0.3; z <= o_.mav.z_max + 0.3; z += 0.2) {
-        const auto s = view.state(T_NT * Vec3(x, y, z), 1);
+        const auto s = view.state(T_NT_ * Vec3(x, y, z), 1);  // the true world's points in the map's frame
         occ |= s == map::Occupancy::Occupied;
         fr |= s == map::Occupancy::Free;
       }
@@ -845,9 +844,9 @@ nlohmann::json runMission(const MissionOptions& o_in) {
     dataset::writeTumTrajectory(o.out / "trajectory.txt", est);
     dataset::writeTumTrajectory(o.out / "trajectory_true.txt", truth);
     // map.json keeps the alignment from the map's frame (N) to the truth, as fa map does.
-    extra["S_gt_W"] = std::vector<double>(S_gt_N.data(), S_gt_N.data() + 16);
-    extra["S_gt_W_scale"] = rep.scale;
-    extra["slam"]["ate_rmse_m"] = rep.ate_rmse_m;
+    auto in_N = rep;
+    if (rep.S_gt_W) in_N.S_gt_W = S_gt_N;
+    in_N.addTo(extra);
   }
   std::vector<Vec3> mesh_W;
   mesh_W.reserve(mesh.vertices_K.size());

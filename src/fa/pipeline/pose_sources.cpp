@@ -59,7 +59,6 @@ FramePlacement LiveSlamPoses::place(const SensorFrame& frame) {
   FramePlacement p;
   const Transform T_NC = T_NW_ * r.T_WC;
   last_ = T_NC;
-  last_tracked_ = r.odometry.tracked;
   if (r.odometry.tracked) p.T_WC = T_NC;  // the lost-frame rule: a lost frame is not absorbed into the map
   p.keyframe_id = r.keyframe_id;
   p.T_WK = T_NW_ * r.T_WK;

@@ -98,15 +98,13 @@ class LiveSlamPoses : public PoseSource {
   /// The SLAM's belief of the last frame's pose in N, tracked or not (a lost frame's is the
   /// SLAM's prediction: IMU dead reckoning or constant velocity); nullopt before any frame.
   const std::optional<Transform>& lastEstimate() const { return last_; }
-  /// Whether the last frame was tracked.
-  bool lastTracked() const { return last_tracked_; }
 
  private:
   SlamRunner& slam_;
   std::function<void(const std::string&)> note_;
   std::optional<Transform> T_NC0_;
   Transform T_NW_ = Transform::Identity();
-  bool first_ = true, last_tracked_ = false;
+  bool first_ = true;
   std::optional<Transform> last_;
 };
 
