@@ -265,7 +265,9 @@ TEST(MapView, CullingAgreesWithEverySubmap) {
     const auto l = view.logOdds(p, scale, occ);
     ASSERT_EQ(occ, best_occupied) << p.transpose() << " scale " << scale;
     ASSERT_EQ(l.has_value(), best.has_value()) << p.transpose() << " scale " << scale;
-    if (l) ASSERT_FLOAT_EQ(*l, *best);
+    if (l) {
+      ASSERT_FLOAT_EQ(*l, *best);
+    }
     known += want != map::Occupancy::Unknown;
   }
   EXPECT_GT(known, 2000u);  // the points probe known space, not only empty space
@@ -323,6 +325,33 @@ TEST(Mav, ANewPathWaitsForTheCurrentSegmentsEnd) {
   mav.setPath({Vec3(2, 0, 0), Vec3(2, 1, 0)}, 0);
   for (int i = 0; i < 1000 && !mav.idle(); ++i) mav.advance(0.01);
   EXPECT_NEAR((mav.state().p_W - Vec3(2, 1, 0)).norm(), 0, 1e-9);
+}
+
+TEST(Mav, BrakesOnTheSegmentWithinItsLimits) {
+  MavConfig cfg;
+  for (const double t_brake : {0.3, 1.5, 3.0}) {  // accelerating, cruising, braking already
+    Mav mav(cfg, Vec3::Zero(), 0);
+    mav.setPath({Vec3::Zero(), Vec3(4, 0, 0), Vec3(4, 3, 0)}, 1.0);
+    const double dt = 0.005;
+    for (double t = 0; t < t_brake; t += dt) mav.advance(dt);
+    const double v0 = mav.state().v_W.norm(), x0 = mav.state().p_W.x();
+    mav.brake();
+    const Vec3 stop = mav.nextStop();
+    EXPECT_NEAR(stop.x(), std::min(4.0, x0 + v0 * v0 / (2 * cfg.a_max)), 1e-9) << t_brake;
+    EXPECT_LE(stop.x(), 4.0 + 1e-12);
+    Vec3 v_prev = mav.state().v_W;
+    for (int i = 0; i < 4000 && !mav.idle(); ++i) {
+      mav.advance(dt);
+      const auto& s = mav.state();
+      EXPECT_LE((s.v_W - v_prev).norm() / dt, cfg.a_max + 1e-6);
+      EXPECT_LE(s.p_W.x(), stop.x() + 1e-9);
+      EXPECT_NEAR(s.p_W.y(), 0, 1e-12);  // the rest of the path was dropped
+      v_prev = s.v_W;
+    }
+    EXPECT_TRUE(mav.idle());
+    EXPECT_NEAR((mav.state().p_W - stop).norm(), 0, 1e-9);
+    mav.setPath({stop, Vec3(0, 0, 0)}, 0);  // a new path starts where it rests
+  }
 }
 
 /// 20 s of sim time in the demo building at w x h, querying the first-aid kit on the

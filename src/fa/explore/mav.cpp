@@ -77,7 +77,31 @@ void Mav::stopAtNextVertex() {
   goal_yaw_ = s_.yaw;
 }
 
+void Mav::brake() {
+  stopAtNextVertex();
+  if (!flying_ || braking_) return;
+  double s, v, a;
+  trapezoid(seg_len_, cfg_.v_max, cfg_.a_max, seg_t_, s, v, a);
+  // The trapezoid brakes at a_max from any speed it reaches with at least v^2 / (2 a_max)
+  // left, so the rest point is never past the segment's end.
+  const double d = std::min(v * v / (2 * cfg_.a_max), seg_len_ - s);
+  seg_a_ = s_.p_W;
+  seg_b_ = s_.p_W + d * seg_dir_;
+  seg_len_ = d;
+  seg_t_ = 0;
+  seg_T_ = v / cfg_.a_max;
+  brake_v0_ = v;
+  braking_ = true;
+  if (d <= 1e-12) {  // already at rest (the segment's start or end)
+    s_.p_W = seg_b_;
+    s_.v_W.setZero();
+    s_.a_W.setZero();
+    flying_ = braking_ = false;
+  }
+}
+
 void Mav::startSegment() {
+  braking_ = false;
   if (has_pending_path_) {
     goal_yaw_ = pending_yaw_;
     has_pending_path_ = false;
@@ -111,7 +135,12 @@ void Mav::advance(double dt) {
   }
   seg_t_ += dt;
   double s, v, a;
-  trapezoid(seg_len_, cfg_.v_max, cfg_.a_max, seg_t_, s, v, a);
+  if (braking_) {
+    const double t = std::min(seg_t_, seg_T_);
+    s = std::min(seg_len_, brake_v0_ * t - 0.5 * cfg_.a_max * t * t), v = brake_v0_ - cfg_.a_max * t, a = t < seg_T_ ? -cfg_.a_max : 0;
+  } else {
+    trapezoid(seg_len_, cfg_.v_max, cfg_.a_max, seg_t_, s, v, a);
+  }
   s_.p_W = seg_a_ + s * seg_dir_;
   s_.v_W = v * seg_dir_;
   s_.a_W = a * seg_dir_;

@@ -36,6 +36,11 @@ class Mav {
   void setPath(const std::vector<Vec3>& path_W, double goal_yaw);
   /// Drops what is left of the path after the current segment (the MAV stops at its end).
   void stopAtNextVertex();
+  /// Stops as soon as the limits allow: brakes at a_max along the current segment (the rest
+  /// point lies on it, between the MAV and the segment's end: a trapezoid can always stop
+  /// before its end) and drops the rest of the path. nextStop() is that rest point. For a
+  /// path found invalid while it is being flown (a map update, a SLAM correction).
+  void brake();
   /// Moves sim time on by dt (s).
   void advance(double dt);
 
@@ -44,6 +49,9 @@ class Mav {
   Vec3 nextStop() const;
   /// Resting with nothing left to fly or turn.
   bool idle() const;
+  /// Flying a path segment (braking included), and braking (brake()).
+  bool flying() const { return flying_; }
+  bool braking() const { return braking_; }
   /// Body pose T_WB, and the camera's T_WC = T_WB T_BC.
   Transform bodyPose() const;
   Transform cameraPose() const;
@@ -66,6 +74,9 @@ class Mav {
   bool flying_ = false;
   Vec3 seg_a_ = Vec3::Zero(), seg_b_ = Vec3::Zero(), seg_dir_ = Vec3::Zero();
   double seg_len_ = 0, seg_t_ = 0, seg_T_ = 0, seg_vpeak_ = 0;
+  // Braking: from seg_a_ at brake_v0_ along seg_dir_, decelerating at a_max to seg_b_.
+  bool braking_ = false;
+  double brake_v0_ = 0;
 };
 
 /// Distance travelled after time t on a rest-to-rest trapezoidal profile over length L

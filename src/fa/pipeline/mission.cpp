@@ -284,6 +284,10 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
     return g;
   }
   void replan();
+  /// False when the rest of the segment being flown is no longer free in the latest snapshot
+  /// seen through the latest estimate (T_NT).
+  bool segmentStillFree();
+  MapView planningView(const submap::SubmapManager& m) const;
   void render(SensorFrame& f);
   void levelNavigationFrame();
   void followEstimate();
@@ -347,7 +351,12 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   std::vector<double> frontier_cells_examined_;
   double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
   Vec3 min_clearance_at_ = Vec3::Zero();
-  std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0, body_freed_ = 0;
+  std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0, body_freed_ = 0, brakes_ = 0;
+  std::vector<double> revalidate_ms_;
+  // The last re-check that passed: the same snapshot, estimate and segment need no other.
+  const submap::SubmapManager* checked_map_ = nullptr;
+  Transform checked_T_NT_ = Transform::Identity();
+  Vec3 checked_end_ = Vec3::Constant(std::nan(""));
   bool in_collision_ = false;
   Vec3 last_p_ = Vec3::Zero();
   std::vector<Vec3> flown_;
@@ -476,11 +485,7 @@ void MissionSource::replan() {
   frontier_cells_examined_.push_back(double(fs.cells_examined));
   frames_since_update_ = 0;
   checkFound(*snap->submaps);
-  MapView view(*snap->submaps);
-  view.assumeFree(start_, o_.mav.start_free_radius);
-  Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
-  bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
-  view.setBounds(bounds);
+  MapView view = planningView(*snap->submaps);
   const auto global = frontiers_.global(*snap->submaps);
   // The planner works in the map's frame N: where the MAV will rest and its yaw as the
   // estimate has them; the chosen path goes back to the controller through the same T_TN.
@@ -517,6 +522,36 @@ void MissionSource::replan() {
     }
   }
   next_replan_t_ = mav_.state().t + o_.planner.replan_period;
+}
+
+MapView MissionSource::planningView(const submap::SubmapManager& m) const {
+  MapView view(m);
+  view.assumeFree(start_, o_.mav.start_free_radius);
+  Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
+  bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
+  view.setBounds(bounds);
+  return view;
+}
+
+bool MissionSource::segmentStillFree() {
+  // The segment was free when it was planned; since then the map has grown (a surface seen
+  // late, a thin board) and, with the SLAM in the loop, the estimate and the submaps have
+  // moved. What is left of it, from where the MAV is, is checked like a planned path, in the
+  // map's frame through today's T_NT.
+  if (!mav_.flying() || mav_.braking()) return true;
+  const auto snap = mapper_->latest();
+  if (!snap) return true;
+  const Vec3 end_T = mav_.nextStop();
+  if (snap->submaps.get() == checked_map_ && T_NT_.isApprox(checked_T_NT_, 0) && end_T == checked_end_) return true;
+  const auto t0 = SteadyClock::now();
+  MapView view = planningView(*snap->submaps);
+  const double body_r = o_.mav.radius + o_.mav.safety_margin;
+  const Vec3 from = T_NT_ * mav_.state().p_W, to = T_NT_ * end_T;
+  if (!view.freeSphere(from, body_r)) view.assumeBodyFree(from, body_r);  // as a replanning does
+  const bool ok = view.freeSegment(from, to, body_r);
+  revalidate_ms_.push_back(msSince(t0));
+  if (ok) checked_map_ = snap->submaps.get(), checked_T_NT_ = T_NT_, checked_end_ = end_T;
+  return ok;
 }
 
 void MissionSource::levelNavigationFrame() {
@@ -589,8 +624,17 @@ bool MissionSource::next(SensorFrame& f) {
     sampleCoverage();
     next_stats_t_ = t + o_.mission.stats_every_s;
   }
-  // Replan when the goal is reached (after a replanning that found nothing: when its period is up).
-  if ((mav_.idle() && no_candidate_ == 0) || t >= next_replan_t_) replan();
+  // The segment being flown no longer free: stop on it at once and replan from the rest point.
+  if (o_.mission.revalidate && !segmentStillFree()) {
+    mav_.brake();
+    ++brakes_;
+    events_.push_back({{"event", "brake"}, {"t_s", t}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s the segment ahead is no longer free: braking\n", t);
+    replan();
+  } else if ((mav_.idle() && no_candidate_ == 0) || t >= next_replan_t_) {
+    // Replan when the goal is reached (after a replanning that found nothing: when its period is up).
+    replan();
+  }
   if (done_) return false;
   if (o_.mission.checkpoint_s > 0 && o_.write_map && t >= next_checkpoint_t_) {
     if (t > 0) checkpoint();
@@ -664,7 +708,9 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["time_to_90_coverage_s"] = t90_ ? json(*t90_) : json(nullptr);
   j["path_m"] = path_m_;
   j["replans"] = replans_;
-  j["replans_body_freed"] = body_freed_;  // replannings whose start the map did not hold free (MapView::assumeBodyFree)
+  j["replans_body_freed"] = body_freed_;
+  j["brakes"] = brakes_;  // segments found no longer free while flown (mission.revalidate)
+  j["revalidate_ms"] = stats(revalidate_ms_);  // replannings whose start the map did not hold free (MapView::assumeBodyFree)
   j["planning_ms"] = stats(planning_ms_);
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
   j["frontier_ms"] = stats(frontier_ms_per_frame_);

@@ -50,6 +50,7 @@ struct MissionConfig {
   double progress_every_s = 10;   ///< s of sim time between progress lines
   double clearance_every_s = 0.02;///< s of sim time between clearance samples of the flown trajectory
   double rest_s = 1;              ///< s the MAV rests before launch with the SLAM in the loop (its accelerometer levels N)
+  bool revalidate = true;         ///< re-check the segment being flown at every frame against the latest map and pose estimate; brake and replan when it is no longer free
 
   template <class V>
   void visit(V&& v) {
@@ -60,6 +61,7 @@ struct MissionConfig {
     v("progress_every_s", progress_every_s, "s", "sim time between progress lines");
     v("clearance_every_s", clearance_every_s, "s", "sim time between clearance samples");
     v("rest_s", rest_s, "s", "rest before launch with the SLAM in the loop: the mean accelerometer reading levels the navigation frame");
+    v("revalidate", revalidate, "", "re-check the segment being flown at every frame (latest map, latest estimate); brake and replan when it is no longer free");
   }
 };
 
