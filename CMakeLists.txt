@@ -33,6 +33,7 @@ find_library(FA_OMPL_LIBRARY NAMES ompl PATHS ${OMPL_LIBRARY_DIRS} REQUIRED)
 find_package(nanoflann REQUIRED)  # k-d tree of the semantic evaluation (Debian libnanoflann-dev, header-only)
 
 # Root of the shared, read-only data (../shared/data from the project root).
+include(GNUInstallDirs)
 set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared RGB-D data")
 
 # The library: one folder per pipeline stage under src/fa/ (the benchmarks and their peers
@@ -40,7 +41,7 @@ set(FA_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared R
 file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
   src/fa/core/*.cpp src/fa/dataset/*.cpp src/fa/sim/*.cpp src/fa/map/*.cpp src/fa/eval/*.cpp
   src/fa/slam/*.cpp src/fa/submap/*.cpp src/fa/segments/*.cpp src/fa/features/*.cpp src/fa/query/*.cpp src/fa/pipeline/*.cpp
-  src/fa/explore/*.cpp src/fa/viz/*.cpp)
+  src/fa/explore/*.cpp src/fa/viz/*.cpp src/fa/serve/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 add_library(findanything ${FA_LIB_SOURCES})
 add_library(FindAnything::findanything ALIAS findanything)
@@ -68,7 +69,8 @@ target_compile_definitions(findanything_bench PRIVATE FA_BUILD_TYPE="${CMAKE_BUI
 file(GLOB FA_APP_SOURCES CONFIGURE_DEPENDS apps/fa/*.cpp)
 add_executable(fa ${FA_APP_SOURCES})
 target_link_libraries(fa PRIVATE findanything_bench findanything CLI11::CLI11)
-target_compile_definitions(fa PRIVATE FA_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config" FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
+target_compile_definitions(fa PRIVATE FA_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config" FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
+  FA_VIEWER_BUILD_DIR="${CMAKE_BINARY_DIR}/viewer" FA_VIEWER_INSTALL_DIR="${CMAKE_INSTALL_FULL_DATADIR}/findanything/viewer")
 
 if(FA_BUILD_TESTS)
   enable_testing()

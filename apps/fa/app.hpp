@@ -14,6 +14,7 @@
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/pipeline/map_folder.hpp"
 #include "fa/query/query.hpp"
+#include "fa/serve/serve_config.hpp"
 #include "fa/sim/sim_config.hpp"
 #include "fa/pipeline/slam_runner.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
@@ -39,6 +40,7 @@ struct Settings {
   explore::MavConfig mav;
   explore::PlannerConfig planner;
   pipeline::MissionConfig mission;
+  serve::ServeConfig serve;
   ConfigSchema schema;
 
   Settings() {
@@ -63,6 +65,7 @@ struct Settings {
     schema.section("mav", mav);
     schema.section("planner", planner);
     schema.section("mission", mission);
+    schema.section("serve", serve);
   }
   Settings(const Settings&) = delete;
 };
@@ -104,6 +107,7 @@ void registerEval(CLI::App& app, Settings& s);   // fa eval
 void registerEvalTraj(CLI::App& app, Settings& s);  // fa eval-traj
 void registerSlam(CLI::App& app, Settings& s);   // fa slam
 void registerExplore(CLI::App& app, Settings& s);  // fa explore
+void registerServe(CLI::App& app, Settings& s);    // fa serve
 void registerTokenize(CLI::App& app);            // fa tokenize
 void registerModels(CLI::App& app);              // fa models tiny
 

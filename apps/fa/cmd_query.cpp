@@ -43,26 +43,6 @@ std::vector<std::string> queryTemplates(const std::string& which) {
   throw InputError("--templates " + which, "expected imagenet (CLIP's 80), photo (\"a photo of a {}.\") or none");
 }
 
-nlohmann::json hitJson(const query::SubmapHit& h, const submap::SubmapManager& submaps) {
-  const auto& seg = h.hit.segment;
-  nlohmann::json j;
-  j["segment"] = seg.id;
-  j["score"] = h.hit.score;
-  j["voxels"] = seg.voxels;
-  j["centroid"] = {h.centroid_W.x(), h.centroid_W.y(), h.centroid_W.z()};  // W
-  if (!h.box_W.isEmpty()) {
-    j["bbox_min"] = {h.box_W.min().x(), h.box_W.min().y(), h.box_W.min().z()};
-    j["bbox_max"] = {h.box_W.max().x(), h.box_W.max().y(), h.box_W.max().z()};
-  }
-  j["pixels"] = seg.pixels;
-  j["submap"] = h.submap;
-  j["keyframe_id"] = submaps.submap(h.submap).keyframe_id;
-  nlohmann::json merged = nlohmann::json::array();
-  for (const auto& [sm, id] : h.merged) merged.push_back({{"submap", sm}, {"segment", id}});
-  j["merged"] = merged;
-  return j;
-}
-
 void runQuery(Settings& s, const QueryOptions& o) {
   resolveConfig(s, o.cfg, "");
   printConfig(s, o.cfg);
@@ -80,7 +60,7 @@ void runQuery(Settings& s, const QueryOptions& o) {
   j["templates"] = o.templates;
   j["submaps"] = m.submaps.size();
   j["top"] = nlohmann::json::array();
-  for (const auto& h : hits) j["top"].push_back(hitJson(h, m.submaps));
+  for (const auto& h : hits) j["top"].push_back(query::hitJson(h, m.submaps));
   if (!o.png.empty() || !o.ply.empty()) {
     const auto mesh = query::activationMesh(m.submaps, act);
     if (!o.ply.empty()) map::writeMeshPly(mesh, o.ply);

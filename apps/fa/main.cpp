@@ -72,6 +72,7 @@ int main(int argc, char** argv) {
   fa::app::registerEvalTraj(app, settings);
   fa::app::registerSlam(app, settings);
   fa::app::registerExplore(app, settings);
+  fa::app::registerServe(app, settings);
   fa::app::registerTokenize(app);
   fa::app::registerModels(app);
   try {

@@ -200,4 +200,24 @@ map::Mesh activationMesh(const submap::SubmapManager& submaps, const std::vector
   });
 }
 
+nlohmann::json hitJson(const SubmapHit& h, const submap::SubmapManager& submaps) {
+  const auto& seg = h.hit.segment;
+  nlohmann::json j;
+  j["segment"] = seg.id;
+  j["score"] = h.hit.score;
+  j["voxels"] = seg.voxels;
+  j["centroid"] = {h.centroid_W.x(), h.centroid_W.y(), h.centroid_W.z()};  // W
+  if (!h.box_W.isEmpty()) {
+    j["bbox_min"] = {h.box_W.min().x(), h.box_W.min().y(), h.box_W.min().z()};
+    j["bbox_max"] = {h.box_W.max().x(), h.box_W.max().y(), h.box_W.max().z()};
+  }
+  j["pixels"] = seg.pixels;
+  j["submap"] = h.submap;
+  j["keyframe_id"] = submaps.submap(h.submap).keyframe_id;
+  nlohmann::json merged = nlohmann::json::array();
+  for (const auto& [sm, id] : h.merged) merged.push_back({{"submap", sm}, {"segment", id}});
+  j["merged"] = merged;
+  return j;
+}
+
 }  // namespace fa::query

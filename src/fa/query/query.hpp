@@ -9,6 +9,8 @@
 #include <utility>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "fa/features/encoder.hpp"
 #include "fa/features/segment_table.hpp"
 #include "fa/map/mesher.hpp"
@@ -81,6 +83,10 @@ std::vector<std::vector<float>> activations(const submap::SubmapManager& submaps
 /// query.cpp).
 std::vector<SubmapHit> searchSubmaps(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& activation,
                                      std::size_t k, const QueryConfig& cfg = {});
+
+/// A hit as fa query --json and the operator service list it: segment, score, voxels,
+/// centroid and box in W, pixels, submap, its anchor keyframe, the merged (submap, segment).
+nlohmann::json hitJson(const SubmapHit& h, const submap::SubmapManager& submaps);
 
 /// The merged mesh of all submaps (in W) coloured by activation, one heat range for all.
 map::Mesh activationMesh(const submap::SubmapManager& submaps, const std::vector<std::vector<float>>& activation);

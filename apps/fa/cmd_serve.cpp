@@ -1,0 +1,93 @@
+// fa serve MAP_DIR [--listen ADDR:PORT]: the operator service on a saved map (the JSON API,
+// the browser viewer). fa map / fa explore --serve run the same service on the live map.
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+
+#include <fmt/format.h>
+
+#include "app.hpp"
+#include "fa/core/error.hpp"
+#include "fa/features/encoders.hpp"
+#include "fa/pipeline/map_folder.hpp"
+#include "fa/serve/http_server.hpp"
+#include "fa/serve/map_service.hpp"
+
+namespace fa::app {
+
+std::string viewerDir(const std::string& configured) {
+  if (!configured.empty()) {
+    if (!std::filesystem::is_directory(configured)) throw InputError(configured, "serve.static_dir: no such folder");
+    return configured;
+  }
+  for (const auto& p : {std::filesystem::path(FA_VIEWER_BUILD_DIR), std::filesystem::path(FA_VIEWER_INSTALL_DIR)})
+    if (std::filesystem::exists(p / "index.html")) return p.string();
+  return {};
+}
+
+int waitForSignal() {
+  // The server's threads run; this one waits for Ctrl-C or a TERM, then the caller stops it.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  int sig = 0;
+  sigwait(&set, &sig);
+  return sig;
+}
+
+void blockStopSignals() {
+  // Before any thread starts, so every thread inherits the mask and sigwait() receives them.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+}
+
+namespace {
+
+struct ServeOptions {
+  ConfigOptions cfg;
+  std::string map;
+};
+
+void runServe(Settings& s, const ServeOptions& o) {
+  resolveConfig(s, o.cfg, "");
+  printConfig(s, o.cfg);
+  s.serve.validate();
+  s.query.validate();
+  auto m = pipeline::loadMapFolder(o.map);
+  if (m.submaps.featureDim() == 0) std::fprintf(stderr, "serve: %s has no features (built with --encoder none): queries will answer 400\n", o.map.c_str());
+  auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
+  const auto snap = serve::snapshotOf(std::move(m.submaps));
+  serve::MapService service(s.serve, [snap] { return snap; }, std::move(text), {}, s.query);
+  const auto dir = viewerDir(s.serve.static_dir);
+  blockStopSignals();
+  serve::HttpServer server(s.serve, [&service](const serve::Request& r) { return service.handle(r); }, dir);
+  server.start();
+  std::fprintf(stderr, "%s", fmt::format("serve: {} ({} submaps, {} segments) at {}\n{}", o.map, snap->submaps->size(),
+                                         snap->submaps->segmentCount(), server.url(),
+                                         dir.empty() ? "serve: no viewer files found (build them with make; the API answers)\n" : "")
+                                  .c_str());
+  std::fflush(stderr);
+  const int sig = waitForSignal();
+  std::fprintf(stderr, "serve: signal %d: stopping (%llu requests, %llu refused)\n", sig,
+               static_cast<unsigned long long>(server.stats().requests.load()), static_cast<unsigned long long>(server.stats().rejected.load()));
+  server.stop();
+}
+
+}  // namespace
+
+void registerServe(CLI::App& app, Settings& s) {
+  auto o = std::make_shared<ServeOptions>();
+  auto* cmd = app.add_subcommand("serve", "serve a saved map to a browser and to API clients (query, segments, mesh, status)");
+  cmd->add_option("map", o->map, "map folder written by fa map or fa explore")->required();
+  addConfigOptions(cmd, o->cfg);
+  addSetOption(cmd, o->cfg, "--listen", "ADDR:PORT to listen on (default 127.0.0.1:8080)", {"serve.listen"});
+  addSetOption(cmd, o->cfg, "--token", "access token (required off loopback; generated when empty)", {"serve.token"});
+  addSetOption(cmd, o->cfg, "--allow-origin", "comma-separated web origins allowed to call the API", {"serve.allow_origin"});
+  cmd->callback([&s, o] { runServe(s, *o); });
+}
+
+}  // namespace fa::app

@@ -1,0 +1,100 @@
+#pragma once
+// The operator service's API, apart from any network code: a request (method, path, query
+// string, body) in, a reply (status, content type, body) out, every error a 4xx with a JSON
+// body {"error": ...}. The HTTP server (http_server.hpp) and the tests call handle() alike.
+//
+// The map is read from snapshots (pipeline/map_snapshot.hpp): the live mapper's latest, or a
+// saved map folder wrapped in one. A snapshot is immutable, so any number of requests read it
+// at once while the mapper goes on; nothing a request does changes the map.
+//
+//   POST /api/query {"text": "...", "top": 5}  ranking, NMS and fields of fa query --json,
+//        plus "activation" (per submap: segment ids and cosines, to colour the mesh),
+//        "match" (false when the best cosine is under serve.no_match_below: "top" is then
+//        empty) and the time split (encode_ms: the text encoder; rank_ms: similarity, ranking
+//        and NMS).
+//   GET  /api/segments/{id}   the segment in every submap that holds it (W).
+//   GET  /api/status          frames, submaps, segments, memory, snapshot version, pose.
+//   GET  /api/mesh            binary, per submap (its pose and its mesh in K): mesh_codec.hpp.
+#include <chrono>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "fa/features/encoder.hpp"
+#include "fa/pipeline/map_snapshot.hpp"
+#include "fa/query/query.hpp"
+#include "fa/serve/mesh_codec.hpp"
+#include "fa/serve/serve_config.hpp"
+
+namespace fa::serve {
+
+struct Request {
+  std::string method;  ///< GET, POST, ...
+  std::string path;    ///< without the query string, percent-decoded
+  std::string body;
+};
+
+struct Reply {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  static Reply json(int status, const nlohmann::json& j) { return {status, "application/json", j.dump()}; }
+  static Reply error(int status, const std::string& message) { return json(status, {{"error", message}}); }
+};
+
+/// Where the map comes from: the newest snapshot (nullptr while there is none).
+using SnapshotFn = std::function<std::shared_ptr<const pipeline::MapSnapshot>()>;
+
+/// A saved map as a snapshot (version 1, no change list).
+std::shared_ptr<const pipeline::MapSnapshot> snapshotOf(submap::SubmapManager submaps);
+
+/// True for well-formed UTF-8 (no overlongs, no surrogates, nothing past U+10FFFF).
+bool validUtf8(const std::string& s);
+
+class MapService {
+ public:
+  /// `text` embeds queries (calls are serialised: one encoder, any thread); `templates` are
+  /// the prompt templates (fa query's imagenet set by default).
+  MapService(ServeConfig cfg, SnapshotFn latest, std::unique_ptr<features::TextEncoder> text,
+             std::vector<std::string> templates, query::QueryConfig query = {});
+
+  /// Any thread, any number at once.
+  Reply handle(const Request& r) const;
+
+  /// What GET /api/status adds (the mission's query and goal when exploring); any thread.
+  void setStatusExtra(std::function<nlohmann::json()> f) { status_extra_ = std::move(f); }
+
+  /// The query's reply as JSON (what POST /api/query answers with status 200); throws
+  /// std::invalid_argument with the message of a 400.
+  nlohmann::json query(const std::string& text, int top) const;
+
+  const ServeConfig& config() const { return cfg_; }
+
+ private:
+  Reply postQuery(const std::string& body) const;
+  Reply getSegment(const std::string& id) const;
+  Reply getStatus() const;
+  Reply getMesh() const;
+
+  ServeConfig cfg_;
+  SnapshotFn latest_;
+  std::unique_ptr<features::TextEncoder> text_;
+  std::vector<std::string> templates_;
+  query::QueryConfig qcfg_;
+  mutable std::mutex text_mutex_;
+  struct MeshEntry {
+    std::uint64_t content_version = 0;
+    std::unique_ptr<SubmapMesh> mesh;
+  };
+  mutable std::mutex mesh_mutex_;
+  mutable std::map<std::size_t, MeshEntry> mesh_cache_;
+  std::function<nlohmann::json()> status_extra_;
+  std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
+};
+
+}  // namespace fa::serve

@@ -1,0 +1,286 @@
+// The operator service: the API on a small map of two submaps (box and floor, with features
+// that name them), every bad input answered with its 4xx and a JSON error, the map never
+// changed; then the same over a real loopback socket with the server's security checks.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "fa/serve/http_server.hpp"
+#include "fa/serve/map_service.hpp"
+#include "fa/serve/mesh_codec.hpp"
+#include "fa/submap/submap_test_util.hpp"
+
+namespace fa::serve {
+namespace {
+
+using json = nlohmann::json;
+using map::test::AnalyticScene;
+
+/// The test's text encoder: the two words of the analytic scene's feature space ("floor" =
+/// (1, 0), "box" = (0, 1)); any other text lies between, away from both.
+class TwoWordEncoder : public features::TextEncoder {
+ public:
+  int dim() const override { return 2; }
+  std::vector<float> embed(const std::string& t) override {
+    if (t == "floor") return {1.f, 0.f};
+    if (t == "box") return {0.f, 1.f};
+    return {0.3f, -0.954f};
+  }
+};
+
+struct Fixture {
+  AnalyticScene scene;
+  std::shared_ptr<const pipeline::MapSnapshot> snap = snapshotOf(submap::test::twoSubmapsOfTheBox(scene));
+  MapService service{ServeConfig{}, [this] { return snap; }, std::make_unique<TwoWordEncoder>(), {"{}"}};
+  Reply post(const std::string& body) { return service.handle({"POST", "/api/query", body}); }
+  Reply get(const std::string& path) { return service.handle({"GET", path, ""}); }
+};
+
+json body(const Reply& r) { return json::parse(r.body); }
+
+TEST(Serve, QueryRanksLikeFaQueryAndAnswersNoMatchBelowTheThreshold) {
+  Fixture f;
+  const auto r = f.post(R"({"text": "box", "top": 3})");
+  ASSERT_EQ(r.status, 200) << r.body;
+  const auto j = body(r);
+  EXPECT_TRUE(j["match"].get<bool>());
+  ASSERT_FALSE(j["top"].empty());
+  EXPECT_EQ(j["top"][0]["segment"].get<std::uint32_t>(), f.scene.box_id);
+  EXPECT_NEAR(j["top"][0]["score"].get<double>(), 1.0, 1e-3);
+  EXPECT_EQ(j["top"][0]["merged"].size(), 1u) << "the box seen from both submaps is one hit";
+  EXPECT_LE(j["top"].size(), 3u);
+  // The activation of every segment of every submap, to colour the mesh.
+  ASSERT_EQ(j["activation"].size(), 2u);
+  for (const auto& a : j["activation"]) {
+    ASSERT_EQ(a["segments"].size(), a["scores"].size());
+    for (std::size_t k = 0; k < a["segments"].size(); ++k)
+      if (a["segments"][k] == f.scene.box_id) {
+        EXPECT_NEAR(a["scores"][k].get<double>(), 1.0, 1e-3);
+      }
+  }
+  EXPECT_GE(j["encode_ms"].get<double>(), 0);
+  EXPECT_GE(j["rank_ms"].get<double>(), 0);
+  EXPECT_EQ(body(f.post(R"({"text": "floor"})"))["top"][0]["segment"].get<std::uint32_t>(), f.scene.floor_id);
+  // Nothing like it in the map: "no match", no list.
+  const auto none = body(f.post(R"({"text": "giraffe"})"));
+  EXPECT_FALSE(none["match"].get<bool>());
+  EXPECT_TRUE(none["top"].empty());
+  EXPECT_LT(none["best_score"].get<double>(), f.service.config().no_match_below);
+}
+
+TEST(Serve, BadInputGetsItsStatusAndAJsonErrorAndNeverChangesTheMap) {
+  Fixture f;
+  const auto segments_before = f.snap->submaps->segmentCount();
+  const std::string long_text(300, 'a');
+  const std::vector<std::pair<std::string, int>> posts = {
+      {"", 400},
+      {"{not json", 400},
+      {"[1, 2]", 400},
+      {R"({"top": 3})", 400},
+      {R"({"text": 7})", 400},
+      {R"({"text": ""})", 400},
+      {R"({"text": "   "})", 400},
+      {R"({"text": ")" + long_text + R"("})", 400},
+      {"{\"text\": \"\xff\xfe\"}", 400},
+      {"{\"text\": \"\xc0\xaf\"}", 400},  // an overlong '/'
+      {R"({"text": "box", "top": 0})", 400},
+      {R"({"text": "box", "top": 101})", 400},
+      {R"({"text": "box", "top": "3"})", 400},
+      {R"({"text": "box", "top": 2.5})", 400},
+  };
+  for (const auto& [b, want] : posts) {
+    const auto r = f.post(b);
+    EXPECT_EQ(r.status, want) << b;
+    EXPECT_TRUE(body(r).contains("error")) << b;
+  }
+  EXPECT_EQ(f.get("/api/segments/999999").status, 404);
+  EXPECT_EQ(f.get("/api/segments/abc").status, 400);
+  EXPECT_EQ(f.get("/api/segments/0").status, 400);
+  EXPECT_EQ(f.get("/api/segments/99999999999999").status, 400);
+  EXPECT_EQ(f.get("/api/nothing").status, 404);
+  EXPECT_EQ(f.get("/api/query").status, 405);
+  EXPECT_EQ(f.service.handle({"POST", "/api/status", ""}).status, 405);
+  EXPECT_EQ(f.snap->submaps->segmentCount(), segments_before);
+  EXPECT_EQ(f.post(R"({"text": "box"})").status, 200) << "still answering";
+}
+
+TEST(Serve, SegmentsStatusAndMeshDescribeTheMap) {
+  Fixture f;
+  const auto seg = f.get("/api/segments/" + std::to_string(f.scene.box_id));
+  ASSERT_EQ(seg.status, 200) << seg.body;
+  const auto s = body(seg);
+  ASSERT_EQ(s["parts"].size(), 2u) << "the box is in both submaps";
+  for (const auto& p : s["parts"]) {
+    const Vec3 c(p["centroid"][0], p["centroid"][1], p["centroid"][2]);
+    EXPECT_LT((c - f.scene.box.center()).norm(), 0.4);
+  }
+  const auto st = body(f.get("/api/status"));
+  EXPECT_EQ(st["submaps"].get<int>(), 2);
+  EXPECT_EQ(st["segments"].get<std::size_t>(), f.snap->submaps->segmentCount());
+  EXPECT_GT(st["rss_bytes"].get<std::size_t>(), 0u);
+
+  const auto mesh = f.get("/api/mesh");
+  ASSERT_EQ(mesh.status, 200);
+  EXPECT_EQ(mesh.content_type, "application/octet-stream");
+  std::uint64_t version = 0;
+  const auto parts = decodeMeshes(mesh.body, &version);
+  EXPECT_EQ(version, 1u);
+  ASSERT_EQ(parts.size(), 2u);
+  for (std::size_t i = 0; i < parts.size(); ++i) {
+    const auto& sm = f.snap->submaps->submap(i);
+    const auto ref = map::extractMesh(sm.map);
+    EXPECT_EQ(parts[i].mesh.vertices_K.size(), ref.vertices_K.size());
+    EXPECT_EQ(parts[i].mesh.triangles.size(), ref.triangles.size());
+    EXPECT_EQ(parts[i].mesh.segments, ref.segments);
+    EXPECT_TRUE(parts[i].T_WK.isApprox(sm.T_WK, 1e-6));
+    EXPECT_NE(std::find(ref.segments.begin(), ref.segments.end(), f.scene.box_id), ref.segments.end());
+  }
+  EXPECT_EQ(f.get("/api/mesh").body, mesh.body) << "cached, the same bytes";
+  // A truncated or foreign buffer is refused.
+  EXPECT_THROW(decodeMeshes(mesh.body.substr(0, mesh.body.size() - 5)), std::invalid_argument);
+  EXPECT_THROW(decodeMeshes("GLTF" + mesh.body), std::invalid_argument);
+}
+
+TEST(Serve, Utf8Validation) {
+  EXPECT_TRUE(validUtf8("fire extinguisher"));
+  EXPECT_TRUE(validUtf8("Feuerl\xc3\xb6scher \xe6\xb6\x88\xe7\x81\xab\xe5\x99\xa8 \xf0\x9f\x94\xa5"));
+  EXPECT_FALSE(validUtf8("\x80"));
+  EXPECT_FALSE(validUtf8("\xc3"));            // truncated
+  EXPECT_FALSE(validUtf8("\xe0\x80\xaf"));    // overlong
+  EXPECT_FALSE(validUtf8("\xed\xa0\x80"));    // a surrogate
+  EXPECT_FALSE(validUtf8("\xf4\x90\x80\x80"));// past U+10FFFF
+}
+
+// ---- over a socket ------------------------------------------------------------------------
+
+struct HttpReply {
+  int status = 0;
+  std::string headers, body;
+};
+
+/// One request on a fresh connection (Connection: close), the whole reply read.
+HttpReply roundTrip(int port, const std::string& request) {
+  HttpReply out;
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return out;
+  }
+  for (std::size_t sent = 0; sent < request.size();) {
+    const auto n = ::send(fd, request.data() + sent, request.size() - sent, MSG_NOSIGNAL);
+    if (n <= 0) break;
+    sent += std::size_t(n);
+  }
+  std::string all;
+  char buf[65536];
+  for (ssize_t n; (n = ::recv(fd, buf, sizeof buf, 0)) > 0;) all.append(buf, std::size_t(n));
+  ::close(fd);
+  const auto sp = all.find(' ');
+  if (sp == std::string::npos) return out;
+  out.status = std::stoi(all.substr(sp + 1, 3));
+  const auto end = all.find("\r\n\r\n");
+  out.headers = all.substr(0, end);
+  if (end != std::string::npos) out.body = all.substr(end + 4);
+  return out;
+}
+
+std::string request(const std::string& method, const std::string& target, int port, const std::string& body = "",
+                    const std::string& extra = "", const std::string& host = "") {
+  std::string r = method + " " + target + " HTTP/1.1\r\nHost: " + (host.empty() ? "127.0.0.1:" + std::to_string(port) : host) +
+                  "\r\nConnection: close\r\n" + extra;
+  if (!body.empty() || method == "POST") r += "Content-Type: application/json\r\nContent-Length: " + std::to_string(body.size()) + "\r\n";
+  return r + "\r\n" + body;
+}
+
+struct ServerFixture : Fixture {
+  std::filesystem::path dir = std::filesystem::temp_directory_path() / "fa_serve_test";
+  std::unique_ptr<HttpServer> server;
+  int port = 0;
+  explicit ServerFixture(ServeConfig cfg = {}) {
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir / "www");
+    std::ofstream(dir / "www" / "index.html") << "<!doctype html><title>viewer</title>";
+    std::ofstream(dir / "secret.txt") << "secret";
+    std::filesystem::create_symlink(dir / "secret.txt", dir / "www" / "link.txt");
+    cfg.listen = "127.0.0.1:0";
+    server = std::make_unique<HttpServer>(cfg, [this](const Request& r) { return service.handle(r); }, (dir / "www").string());
+    port = server->start();
+  }
+  ~ServerFixture() {
+    server->stop();
+    std::filesystem::remove_all(dir);
+  }
+  HttpReply call(const std::string& method, const std::string& target, const std::string& body = "", const std::string& extra = "",
+                 const std::string& host = "") {
+    return roundTrip(port, request(method, target, port, body, extra, host));
+  }
+};
+
+TEST(Serve, TheServerAnswersOverLoopbackAndRefusesWhatItMust) {
+  ServerFixture s;
+  ASSERT_GT(s.port, 0);
+  EXPECT_EQ(s.server->token(), "") << "loopback needs no token";
+  EXPECT_EQ(s.call("GET", "/api/status").status, 200);
+  const auto q = s.call("POST", "/api/query", R"({"text": "box", "top": 2})");
+  ASSERT_EQ(q.status, 200) << q.body;
+  EXPECT_EQ(json::parse(q.body)["top"][0]["segment"].get<std::uint32_t>(), s.scene.box_id);
+  EXPECT_EQ(s.call("POST", "/api/query", "{bad").status, 400);
+  // Body limit: 413, with a JSON error.
+  const auto big = s.call("POST", "/api/query", R"({"text": ")" + std::string(100000, 'a') + R"("})");
+  EXPECT_EQ(big.status, 413);
+  EXPECT_NE(big.body.find("error"), std::string::npos);
+  // DNS rebinding: a foreign Host; a foreign Origin (no CORS by default).
+  EXPECT_EQ(s.call("GET", "/api/status", "", "", "evil.example:80").status, 403);
+  EXPECT_EQ(s.call("GET", "/api/status", "", "Origin: http://evil.example\r\n").status, 403);
+  EXPECT_EQ(s.call("GET", "/api/status", "", "Origin: http://127.0.0.1:" + std::to_string(s.port) + "\r\n").status, 200) << "same origin";
+  EXPECT_EQ(s.call("GET", "/api/status", "", "", "localhost:" + std::to_string(s.port)).status, 200);
+  // Static files, and nothing outside their folder.
+  const auto page = s.call("GET", "/");
+  EXPECT_EQ(page.status, 200);
+  EXPECT_NE(page.body.find("viewer"), std::string::npos);
+  EXPECT_NE(page.headers.find("text/html"), std::string::npos);
+  EXPECT_EQ(s.call("GET", "/../secret.txt").status, 400);
+  EXPECT_EQ(s.call("GET", "/%2e%2e/secret.txt").status, 400);
+  EXPECT_EQ(s.call("GET", "/link.txt").status, 400) << "a link out of the folder";
+  EXPECT_EQ(s.call("GET", "/missing.js").status, 404);
+  EXPECT_EQ(s.call("GET", "/%zz").status, 400);
+  EXPECT_EQ(s.call("DELETE", "/index.html").status, 405);
+  // A malformed request line.
+  EXPECT_EQ(roundTrip(s.port, "NOT HTTP AT ALL\r\n\r\n").status, 400);
+  EXPECT_GE(s.server->stats().rejected.load(), 4u) << "413, two 403s, the malformed 400";
+  EXPECT_EQ(s.call("GET", "/api/status").status, 200) << "still serving";
+}
+
+TEST(Serve, ATokenGuardsEveryRequestAsHeaderQueryOrCookie) {
+  ServeConfig cfg;
+  cfg.token = "s3cret-token-1234";
+  ServerFixture s(cfg);
+  EXPECT_EQ(s.call("GET", "/api/status").status, 401);
+  EXPECT_EQ(s.call("GET", "/api/status?token=wrong-token-xyz").status, 401);
+  EXPECT_EQ(s.call("GET", "/api/status", "", "Authorization: Bearer s3cret-token-1234\r\n").status, 200);
+  const auto viaQuery = s.call("GET", "/?token=s3cret-token-1234");
+  EXPECT_EQ(viaQuery.status, 200);
+  EXPECT_NE(viaQuery.headers.find("Set-Cookie: fa_token=s3cret-token-1234"), std::string::npos) << viaQuery.headers;
+  EXPECT_EQ(s.call("GET", "/api/status", "", "Cookie: other=1; fa_token=s3cret-token-1234\r\n").status, 200);
+  EXPECT_NE(s.server->url().find("?token=s3cret-token-1234"), std::string::npos);
+  // Off loopback, a token is generated when none is given.
+  ServeConfig any;
+  any.listen = "0.0.0.0:0";
+  HttpServer open(any, [](const Request&) { return Reply::error(404, "x"); }, "");
+  EXPECT_EQ(open.token().size(), 32u);
+  EXPECT_TRUE(isLoopback("127.0.0.1") && isLoopback("localhost") && isLoopback("::1") && !isLoopback("10.0.0.1"));
+}
+
+}  // namespace
+}  // namespace fa::serve
