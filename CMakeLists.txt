@@ -56,6 +56,32 @@ target_include_directories(findanything SYSTEM PRIVATE ${OMPL_INCLUDE_DIR})
 # Reported by the benchmarks (fa bench).
 target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 
+# The operator viewer (viewer/src, served by fa serve): its files and three.js, pinned by
+# viewer/package-lock.json and installed with npm ci, into build/viewer.
+find_program(FA_NPM npm)
+set(FA_VIEWER_OUT ${CMAKE_BINARY_DIR}/viewer)
+if(FA_NPM)
+  set(FA_VIEWER_STAMP ${CMAKE_SOURCE_DIR}/viewer/node_modules/.fa-npm-ci)
+  add_custom_command(OUTPUT ${FA_VIEWER_STAMP}
+    COMMAND ${FA_NPM} ci --no-audit --no-fund --loglevel=error
+    COMMAND ${CMAKE_COMMAND} -E touch ${FA_VIEWER_STAMP}
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer
+    DEPENDS ${CMAKE_SOURCE_DIR}/viewer/package-lock.json ${CMAKE_SOURCE_DIR}/viewer/package.json
+    COMMENT "viewer: npm ci")
+  file(GLOB FA_VIEWER_SOURCES CONFIGURE_DEPENDS viewer/src/*)
+  set(FA_THREE ${CMAKE_SOURCE_DIR}/viewer/node_modules/three)
+  add_custom_target(viewer ALL
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${FA_VIEWER_OUT}/vendor/addons/controls
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different ${FA_VIEWER_SOURCES} ${FA_VIEWER_OUT}/
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different ${FA_THREE}/build/three.module.js ${FA_VIEWER_OUT}/vendor/
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different ${FA_THREE}/examples/jsm/controls/OrbitControls.js ${FA_VIEWER_OUT}/vendor/addons/controls/
+    DEPENDS ${FA_VIEWER_STAMP} ${FA_VIEWER_SOURCES}
+    COMMENT "viewer: files into ${FA_VIEWER_OUT}")
+  install(DIRECTORY ${FA_VIEWER_OUT}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/findanything/viewer)
+else()
+  message(WARNING "npm not found: the viewer is not built (fa serve still answers its API)")
+endif()
+
 # Benchmarks, their peers (OctoMap) and the demo report and ablations: src/fa/bench/.
 file(GLOB FA_BENCH_LIB_SOURCES CONFIGURE_DEPENDS src/fa/bench/*.cpp)
 list(FILTER FA_BENCH_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
@@ -96,6 +122,15 @@ if(FA_BUILD_TESTS)
   # not in the sanitizer builds (the consumer is built without the sanitizers' runtimes).
   if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
     add_test(NAME InstallExport.FindPackageBuildsAConsumer COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-install.sh ${CMAKE_BINARY_DIR})
+  endif()
+  # The viewer in headless Chromium (node:test + playwright-core, viewer/test/): fa serve on
+  # make demo's map (skips without it, or without Chromium).
+  find_program(FA_NODE node)
+  if(FA_NODE AND FA_NPM AND NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+    add_test(NAME Viewer.BrowserQueryAndPick COMMAND ${FA_NODE} --test ${CMAKE_SOURCE_DIR}/viewer/test/viewer.test.mjs
+             WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer)
+    set_tests_properties(Viewer.BrowserQueryAndPick PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "# skipped 1"
+                         ENVIRONMENT "FA_BIN=${CMAKE_BINARY_DIR}/fa;FA_VIEWER_DIR=${FA_VIEWER_OUT}")
   endif()
 endif()
 

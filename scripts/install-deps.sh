@@ -25,6 +25,7 @@ PACKAGES=(
   libopenblas0-pthread   # a fast BLAS for libtorch (Debian's default reference BLAS is 10x slower)
   libceres-dev           # SLAM backend: bundle adjustment and pose-graph optimisation
   libompl-dev            # exploration paths: informed RRT* (OMPL 1.5)
+  chromium               # the viewer's browser tests (headless, driven by npm's playwright-core)
   libboost-dev           # Boost.Beast: the operator service's HTTP and WebSocket server (Boost 1.74, as OMPL)
 )
 

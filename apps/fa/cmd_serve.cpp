@@ -63,6 +63,7 @@ void runServe(Settings& s, const ServeOptions& o) {
   const auto snap = serve::snapshotOf(std::move(m.submaps));
   serve::MapService service(s.serve, [snap] { return snap; }, std::move(text), {}, s.query);
   const auto dir = viewerDir(s.serve.static_dir);
+  (void)service.handle({"GET", "/api/mesh", ""});  // meshed once before the first viewer asks
   blockStopSignals();
   serve::HttpServer server(s.serve, [&service](const serve::Request& r) { return service.handle(r); }, dir);
   server.start();

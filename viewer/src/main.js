@@ -1,0 +1,299 @@
+// The FindAnything operator viewer: the map's mesh (per-vertex colour, one geometry per
+// submap placed by its pose), a text query whose activation is painted on the mesh as a heat
+// map, the best objects with their 3-D boxes, and picking through per-vertex segment ids.
+// Talks to the server it was loaded from (same origin; the token cookie rides along).
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const $ = (id) => document.getElementById(id);
+const state = {
+  submaps: [],          // {id, mesh, segments: Uint32Array, base: Uint8Array (RGB), colour: BufferAttribute}
+  boxes: [],
+  hits: [],
+  version: -1,
+  lastQuery: null,
+  selected: null,
+  timings: {},
+};
+
+// ---- scene ------------------------------------------------------------------------------
+const container = $('view');
+const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+renderer.setPixelRatio(window.devicePixelRatio);
+// A cut above head height takes the ceiling off, so the rooms are seen from above.
+const ceilingCut = new THREE.Plane(new THREE.Vector3(0, 0, -1), 1e9);
+renderer.clippingPlanes = [ceilingCut];
+container.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0x15171a);
+const camera = new THREE.PerspectiveCamera(60, 1, 0.05, 500);
+camera.up.set(0, 0, 1);  // the map's W is z-up
+const controls = new OrbitControls(camera, renderer.domElement);
+controls.enableDamping = false;
+scene.add(new THREE.HemisphereLight(0xffffff, 0x444450, 2.2));
+const sun = new THREE.DirectionalLight(0xffffff, 1.2);
+sun.position.set(3, -5, 10);
+scene.add(sun);
+const cameraMarker = new THREE.Mesh(new THREE.ConeGeometry(0.15, 0.35, 4), new THREE.MeshBasicMaterial({ color: 0x44d7ff }));
+cameraMarker.visible = false;
+scene.add(cameraMarker);
+
+function resize() {
+  const w = container.clientWidth, h = container.clientHeight;
+  renderer.setSize(w, h, false);
+  renderer.domElement.style.width = w + 'px';
+  renderer.domElement.style.height = h + 'px';
+  camera.aspect = w / Math.max(1, h);
+  camera.updateProjectionMatrix();
+  render();
+}
+function render() { renderer.render(scene, camera); }
+controls.addEventListener('change', render);
+window.addEventListener('resize', resize);
+
+// ---- the mesh (GET /api/mesh, FAMESH01: see src/fa/serve/mesh_codec.hpp) -----------------
+function parseMeshes(buf) {
+  const magic = new TextDecoder().decode(new Uint8Array(buf, 0, 8));
+  if (magic !== 'FAMESH01') throw new Error('not an FAMESH01 buffer');
+  const dv = new DataView(buf);
+  let at = 8;
+  const version = dv.getUint32(at, true), count = dv.getUint32(at + 4, true);
+  at += 8;
+  const out = [];
+  for (let k = 0; k < count; ++k) {
+    const id = dv.getUint32(at, true), n = dv.getUint32(at + 4, true), t = dv.getUint32(at + 8, true);
+    at += 16;
+    const T = new Float32Array(buf, at, 16); at += 64;
+    const positions = new Float32Array(buf, at, 3 * n); at += 12 * n;
+    const rgba = new Uint8Array(buf, at, 4 * n); at += 4 * n;
+    const segments = new Uint32Array(buf, at, n); at += 4 * n;
+    const index = new Uint32Array(buf, at, 3 * t); at += 12 * t;
+    out.push({ id, T, positions, rgba, segments, index });
+  }
+  return { version, submaps: out };
+}
+
+async function loadMesh() {
+  const t0 = performance.now();
+  const res = await fetch('api/mesh');
+  if (!res.ok) throw new Error('GET /api/mesh: ' + res.status);
+  const buf = await res.arrayBuffer();
+  const t1 = performance.now();
+  const parsed = parseMeshes(buf);
+  for (const s of state.submaps) { scene.remove(s.mesh); s.mesh.geometry.dispose(); }
+  state.submaps = [];
+  const material = new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide });
+  const bounds = new THREE.Box3();
+  let triangles = 0;
+  for (const p of parsed.submaps) {
+    const n = p.segments.length;
+    const base = new Uint8Array(3 * n);
+    for (let i = 0; i < n; ++i) { base[3 * i] = p.rgba[4 * i]; base[3 * i + 1] = p.rgba[4 * i + 1]; base[3 * i + 2] = p.rgba[4 * i + 2]; }
+    const g = new THREE.BufferGeometry();
+    g.setAttribute('position', new THREE.BufferAttribute(p.positions, 3));
+    const colour = new THREE.BufferAttribute(base.slice(), 3, true);
+    g.setAttribute('color', colour);
+    g.setIndex(new THREE.BufferAttribute(p.index, 1));
+    g.computeVertexNormals();
+    g.computeBoundingBox();
+    g.computeBoundingSphere();
+    const mesh = new THREE.Mesh(g, material);
+    mesh.matrixAutoUpdate = false;
+    mesh.matrix.fromArray(p.T);  // column-major T_WK
+    mesh.matrixWorldNeedsUpdate = true;
+    mesh.userData.submap = p.id;
+    scene.add(mesh);
+    mesh.updateMatrixWorld(true);
+    bounds.union(g.boundingBox.clone().applyMatrix4(mesh.matrix));
+    triangles += p.index.length / 3;
+    state.submaps.push({ id: p.id, mesh, segments: p.segments, base, colour });
+  }
+  state.version = parsed.version;
+  state.triangles = triangles;
+  if (state.lastQuery) paintActivation(state.lastQuery);
+  const first = state.bounds === undefined;
+  state.bounds = bounds;
+  if (!bounds.isEmpty()) ceilingCut.constant = Math.min(bounds.max.z - 0.3, bounds.min.z + 2.0);
+  if (first && !bounds.isEmpty()) frame(bounds, 0.9);
+  render();
+  state.timings.mesh_fetch_ms = t1 - t0;
+  state.timings.mesh_build_ms = performance.now() - t1;
+  state.timings.mesh_bytes = buf.byteLength;
+}
+
+/// Looks at a box from above and a little south (over the ceiling cut), far enough to hold it.
+function frame(box, scale) {
+  const c = box.getCenter(new THREE.Vector3()), size = box.getSize(new THREE.Vector3());
+  const r = Math.max(size.x, size.y, size.z, 0.5) * scale;
+  controls.target.copy(c);
+  camera.position.set(c.x, c.y - 0.45 * r, c.z + 1.0 * r);
+  camera.lookAt(c);
+  controls.update();
+}
+
+// ---- queries ----------------------------------------------------------------------------
+// The heat colour map (turbo, polynomial fit), from the median activation (dark blue) to the
+// best (red), the same range rule as fa query --png; segments below the median and vertices
+// without a segment are grey, so the best matches stand out.
+function turbo(x) {
+  x = Math.min(1, Math.max(0, x));
+  const r = 0.13572138 + x * (4.61539260 + x * (-42.66032258 + x * (132.13108234 + x * (-152.94239396 + x * 59.28637943))));
+  const g = 0.09140261 + x * (2.19418839 + x * (4.84296658 + x * (-14.18503333 + x * (4.27729857 + x * 2.82956604))));
+  const b = 0.10667330 + x * (12.64194608 + x * (-60.58204836 + x * (110.36276771 + x * (-89.90310912 + x * 27.34824973))));
+  return [r, g, b].map((v) => Math.round(255 * Math.min(1, Math.max(0, v))));
+}
+
+function paintActivation(reply) {
+  const t0 = performance.now();
+  const all = [];
+  const bySubmap = new Map();
+  for (const a of reply.activation) {
+    const m = new Map();
+    for (let k = 0; k < a.segments.length; ++k) { m.set(a.segments[k], a.scores[k]); all.push(a.scores[k]); }
+    bySubmap.set(a.submap, m);
+  }
+  all.sort((x, y) => x - y);
+  const lo = all.length ? all[Math.floor(all.length / 2)] : 0, hi = all.length ? all[all.length - 1] : 1;
+  const span = Math.max(1e-6, hi - lo);
+  const lut = new Map();  // score -> colour, computed once per distinct score
+  for (const s of state.submaps) {
+    const m = bySubmap.get(s.id) || new Map();
+    const c = s.colour.array;
+    const seg = s.segments;
+    let lastId = -1, lastCol = null;
+    for (let i = 0; i < seg.length; ++i) {
+      const id = seg[i];
+      if (id !== lastId) {
+        lastId = id;
+        const score = id ? m.get(id) : undefined;
+        if (score === undefined || score < lo) lastCol = null;
+        else {
+          lastCol = lut.get(score);
+          if (!lastCol) { lastCol = turbo((score - lo) / span); lut.set(score, lastCol); }
+        }
+      }
+      if (lastCol) { c[3 * i] = lastCol[0]; c[3 * i + 1] = lastCol[1]; c[3 * i + 2] = lastCol[2]; }
+      else { c[3 * i] = 90; c[3 * i + 1] = 90; c[3 * i + 2] = 90; }
+    }
+    s.colour.needsUpdate = true;
+  }
+  render();
+  state.timings.recolour_ms = performance.now() - t0;
+}
+
+function showHits(reply) {
+  for (const b of state.boxes) scene.remove(b);
+  state.boxes = [];
+  state.hits = reply.top;
+  const list = $('hits');
+  list.innerHTML = '';
+  const answer = $('answer');
+  answer.className = reply.match ? '' : 'nomatch';
+  answer.textContent = reply.match
+    ? `"${reply.text}": best ${reply.best_score.toFixed(3)} (encode ${reply.encode_ms.toFixed(1)} ms, rank ${reply.rank_ms.toFixed(1)} ms)`
+    : `"${reply.text}": no match (best ${reply.best_score === null ? '-' : reply.best_score.toFixed(3)} < ${reply.no_match_below})`;
+  reply.top.forEach((h, k) => {
+    const li = document.createElement('li');
+    li.innerHTML = `segment ${h.segment} <span class="score">${h.score.toFixed(3)}</span><br><small>${h.voxels} voxels at (${h.centroid.map((v) => v.toFixed(2)).join(', ')})</small>`;
+    li.onclick = () => select(h.segment, h.submap);
+    li.dataset.segment = h.segment;
+    list.appendChild(li);
+    if (h.bbox_min) {
+      const box = new THREE.Box3(new THREE.Vector3(...h.bbox_min), new THREE.Vector3(...h.bbox_max));
+      const helper = new THREE.Box3Helper(box, k === 0 ? 0xff3030 : 0xffa040);
+      helper.userData.segment = h.segment;
+      scene.add(helper);
+      state.boxes.push(helper);
+    }
+  });
+}
+
+async function runQuery(text) {
+  const t0 = performance.now();
+  const res = await fetch('api/query', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify({ text, top: 5 }) });
+  const reply = await res.json();
+  const t1 = performance.now();
+  if (!res.ok) { $('answer').className = 'nomatch'; $('answer').textContent = reply.error; return reply; }
+  state.lastQuery = reply;
+  paintActivation(reply);
+  showHits(reply);
+  state.timings.query_roundtrip_ms = t1 - t0;
+  state.timings.query_to_paint_ms = performance.now() - t1;
+  return reply;
+}
+
+// ---- picking (segment ids per vertex) ---------------------------------------------------
+const raycaster = new THREE.Raycaster();
+function pickAt(clientX, clientY) {
+  const t0 = performance.now();
+  const r = renderer.domElement.getBoundingClientRect();
+  const ndc = new THREE.Vector2(((clientX - r.left) / r.width) * 2 - 1, -((clientY - r.top) / r.height) * 2 + 1);
+  raycaster.setFromCamera(ndc, camera);
+  // The first surface that is drawn: the ceiling cut hides what lies above it.
+  const hit = raycaster.intersectObjects(state.submaps.map((s) => s.mesh), false).find((h) => ceilingCut.distanceToPoint(h.point) >= 0);
+  state.timings.pick_ms = performance.now() - t0;
+  if (!hit) return null;
+  const s = state.submaps.find((x) => x.mesh === hit.object);
+  const id = s.segments[hit.face.a] || s.segments[hit.face.b] || s.segments[hit.face.c];
+  return id ? { segment: id, submap: s.id, point: hit.point.toArray() } : null;
+}
+
+async function select(segment, submap) {
+  state.selected = { segment, submap };
+  for (const li of $('hits').children) li.classList.toggle('selected', Number(li.dataset.segment) === segment);
+  const res = await fetch('api/segments/' + segment);
+  const info = await res.json();
+  const box = $('selection');
+  box.style.display = 'block';
+  if (!res.ok) { box.textContent = info.error; return; }
+  const part = info.parts.find((p) => p.submap === submap) || info.parts[0];
+  let score = null;
+  if (state.lastQuery) for (const a of state.lastQuery.activation) if (a.submap === part.submap) { const k = a.segments.indexOf(segment); if (k >= 0) score = a.scores[k]; }
+  state.selected.score = score;
+  box.textContent = `segment ${segment} (submap ${part.submap})\n${part.voxels} voxels, centroid (${part.centroid.map((v) => v.toFixed(2)).join(', ')})` +
+    (score === null ? '' : `\nscore for "${state.lastQuery.text}": ${score.toFixed(3)}`);
+  if (part.bbox_min) {
+    const b = new THREE.Box3(new THREE.Vector3(...part.bbox_min), new THREE.Vector3(...part.bbox_max));
+    frame(b.expandByScalar(1.0), 2.5);
+    render();
+  }
+}
+
+renderer.domElement.addEventListener('pointerdown', (e) => { state.down = [e.clientX, e.clientY]; });
+renderer.domElement.addEventListener('pointerup', (e) => {
+  if (!state.down || Math.hypot(e.clientX - state.down[0], e.clientY - state.down[1]) > 4) return;  // a drag, not a click
+  const p = pickAt(e.clientX, e.clientY);
+  if (p) select(p.segment, p.submap);
+});
+
+// ---- status and live updates ------------------------------------------------------------
+async function poll() {
+  try {
+    const st = await (await fetch('api/status')).json();
+    const mb = (x) => (x / 1048576).toFixed(0) + ' MB';
+    $('status').textContent = `map v${st.version}: ${st.submaps} submap(s), ${st.segments} segments, ${st.frames} frames\n` +
+      `server ${mb(st.rss_bytes)} (map ${mb(st.map_bytes || 0)}), ${(state.triangles || 0).toLocaleString()} triangles shown` +
+      (st.mission ? `\nmission: ${JSON.stringify(st.mission)}` : '');
+    if (st.T_WC) {
+      cameraMarker.visible = true;
+      cameraMarker.position.set(...st.T_WC.p);
+    }
+    if (st.version !== state.version && st.version > 0) await loadMesh();
+  } catch (e) {
+    $('status').textContent = 'server unreachable: ' + e.message;
+  }
+  setTimeout(poll, 2000);
+}
+
+$('query-form').addEventListener('submit', (e) => { e.preventDefault(); const t = $('query').value.trim(); if (t) runQuery(t); });
+
+// For tests and scripts: window.faViewer.
+window.faViewer = { state, runQuery, pickAt, select, render, camera, scene, ready: null };
+resize();
+window.faViewer.ready = (async () => {
+  const t0 = performance.now();
+  await loadMesh();
+  state.timings.load_ms = performance.now() - t0;
+  poll();
+  return state.timings;
+})();

@@ -1,0 +1,25 @@
+// Helpers of the viewer's browser tests: a fa serve child process on a free port, and Debian's
+// Chromium through playwright-core (no browser download).
+import { spawn } from 'node:child_process';
+import { chromium } from 'playwright-core';
+
+export const chromiumPath = process.env.FA_CHROMIUM || '/usr/bin/chromium';
+
+/// Starts `fa serve MAP --listen 127.0.0.1:0` and resolves with {url, proc} once it prints its URL.
+export function startServer(fa, map, extra = []) {
+  return new Promise((resolve, reject) => {
+    const proc = spawn(fa, ['serve', map, '-q', '--listen', '127.0.0.1:0', ...extra], { stdio: ['ignore', 'ignore', 'pipe'] });
+    let err = '';
+    const timer = setTimeout(() => { proc.kill(); reject(new Error('fa serve did not start:\n' + err)); }, 60000);
+    proc.stderr.on('data', (d) => {
+      err += d;
+      const m = /at (http:\/\/\S+)/.exec(err);
+      if (m) { clearTimeout(timer); resolve({ url: m[1], proc, stderr: () => err }); }
+    });
+    proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`fa serve exited ${code}:\n${err}`)); });
+  });
+}
+
+export async function launch() {
+  return chromium.launch({ executablePath: chromiumPath, args: ['--use-gl=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist'] });
+}
