@@ -282,6 +282,25 @@ TEST_F(PathsInAMap, TheStartSphereIsFreeAtLaunchOnly) {
   EXPECT_FALSE(view.freePoint(far + Vec3(0.5, 0, 0)));
 }
 
+TEST_F(PathsInAMap, TheRobotMayLeaveWhatTheMapPutsInItsBodyButNeverApproachIt) {
+  MapView view(*mgr_);
+  const Vec3 c = scene_.box.center();
+  // Beside the box's -x face, 5 cm off it: the body (0.1 m) overlaps the box in the map.
+  const Vec3 body(scene_.box.min().x() - 0.05, c.y(), 0.35);
+  const double r = cfg_.radius;
+  ASSERT_FALSE(view.freeSphere(body, r));
+  const Vec3 away = body - Vec3(0.4, 0, 0), towards = body + Vec3(0.02, 0, 0), along = body + Vec3(0, 0.3, 0);
+  ASSERT_TRUE(view.freeSphere(away, r));
+  EXPECT_FALSE(view.freeSegment(body, away, r)) << "not before assumeBodyFree";
+  view.assumeBodyFree(body, r);
+  EXPECT_TRUE(view.freeSphere(body, r));
+  EXPECT_TRUE(view.freeSegment(body, away, r)) << "backing away";
+  EXPECT_FALSE(view.freeSegment(body, towards, r)) << "2 cm towards the box";
+  EXPECT_FALSE(view.freeSegment(body, along, r)) << "along the face: cells ahead of the motion are in the body";
+  EXPECT_FALSE(view.freeSegment(away, body, r)) << "coming back in is checked as usual";
+  EXPECT_FALSE(view.freeSphere(body + Vec3(-0.01, 0, 0), r)) << "only the centre is the body";
+}
+
 TEST(Mav, RespectsItsLimitsAndFollowsThePath) {
   MavConfig cfg;
   Mav mav(cfg, Vec3(0, 0, 1), 0);

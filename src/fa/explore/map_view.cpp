@@ -55,7 +55,6 @@ map::Occupancy MapView::state(const Vec3& p_W, int scale) const {
 }
 
 bool MapView::freePoint(const Vec3& p_W) const {
-  if (body_radius_ > 0 && (p_W - body_centre_).norm() <= body_radius_) return true;
   const Occupancy o = state(p_W, check_scale_);
   if (o == Occupancy::Free) return true;
   return o == Occupancy::Unknown && free_radius_ > 0 && (p_W - free_centre_).norm() <= free_radius_;
@@ -72,12 +71,15 @@ bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
   const Eigen::Vector3i i0 = (lo / cell).array().floor().cast<int>(), i1 = (hi / cell).array().floor().cast<int>();
   const Vec3 ab = b - a;
   const double L2 = ab.squaredNorm();
+  // Leaving the robot's own body (assumeBodyFree): cells in it not ahead of the motion are left behind.
+  const bool from_body = body_radius_ > 0 && (a - body_centre_).squaredNorm() < 1e-18;
   for (int z = i0.z(); z <= i1.z(); ++z)
     for (int y = i0.y(); y <= i1.y(); ++y)
       for (int x = i0.x(); x <= i1.x(); ++x) {
         const Vec3 p = (Vec3(x, y, z) + Vec3::Constant(0.5)) * cell;
         const double u = L2 > 0 ? std::clamp((p - a).dot(ab) / L2, 0.0, 1.0) : 0.0;
         if ((p - (a + u * ab)).squaredNorm() > reach * reach) continue;
+        if (from_body && (p - a).norm() <= body_radius_ && ab.dot(p - a) <= 0) continue;
         if (!freePoint(p)) return false;
       }
   return true;

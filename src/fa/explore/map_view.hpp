@@ -24,9 +24,13 @@ class MapView {
   explicit MapView(const submap::SubmapManager& submaps);
   /// A sphere taken as free where it is unknown (the start region at launch).
   void assumeFree(const Vec3& centre_W, double radius) { free_centre_ = centre_W, free_radius_ = radius; }
-  /// The robot's own body: the space it occupies is free whatever the map says (with the SLAM
-  /// in the loop, a correction can move a submap's surface into where the robot is). After
-  /// this, freeSphere(centre_W, radius) holds; paths out of the sphere are checked as usual.
+  /// The robot's own body: with the SLAM in the loop a correction can move a submap's surface
+  /// into where the robot is, and the robot must still be able to leave. After this, a cell
+  /// within the body sphere (radius plus half a check cell) that the map does not hold free
+  /// is passed over only by a capsule that starts at the centre and does not move towards it,
+  /// (b - a) . (cell - a) <= 0: the robot may back away from what the map puts in its body,
+  /// never approach it. freeSphere(centre_W, radius) then holds; any other capsule or point
+  /// is checked as usual.
   void assumeBodyFree(const Vec3& centre_W, double radius) {
     body_centre_ = centre_W;
     body_radius_ = radius + voxel_ * double(1 << check_scale_) * std::sqrt(3.0) / 2;  // every cell a sphere check of `radius` reads
