@@ -43,7 +43,48 @@ file(GLOB FA_LIB_SOURCES CONFIGURE_DEPENDS
   src/fa/slam/*.cpp src/fa/submap/*.cpp src/fa/segments/*.cpp src/fa/features/*.cpp src/fa/query/*.cpp src/fa/pipeline/*.cpp
   src/fa/explore/*.cpp src/fa/viz/*.cpp src/fa/serve/*.cpp)
 list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
+# The Foxglove protocol's messages (src/fa/serve/foxglove_bridge.cpp): .proto files generated
+# from npm's @foxglove/schemas (viewer/tools/foxglove-proto.mjs, after npm ci), compiled with
+# Debian's protoc into the library.
+find_package(Protobuf REQUIRED)  # libprotobuf-dev, protobuf-compiler
+find_program(FA_NODE node)
+find_program(FA_NPM npm)
+set(FA_PROTO_DIR ${CMAKE_BINARY_DIR}/proto)
+set(FA_FOXGLOVE_MESSAGES ArrowPrimitive Color CubePrimitive CylinderPrimitive FrameTransform FrameTransforms KeyValuePair
+    LinePrimitive ModelPrimitive Point3 Pose Quaternion SceneEntity SceneEntityDeletion SceneUpdate SpherePrimitive TextPrimitive
+    TriangleListPrimitive Vector3)
+set(FA_VIEWER_STAMP ${CMAKE_SOURCE_DIR}/viewer/node_modules/.fa-npm-ci)
+if(FA_NODE AND FA_NPM)
+  add_custom_command(OUTPUT ${FA_VIEWER_STAMP}
+    COMMAND ${FA_NPM} ci --no-audit --no-fund --loglevel=error
+    COMMAND ${CMAKE_COMMAND} -E touch ${FA_VIEWER_STAMP}
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer
+    DEPENDS ${CMAKE_SOURCE_DIR}/viewer/package-lock.json ${CMAKE_SOURCE_DIR}/viewer/package.json
+    COMMENT "viewer: npm ci")
+  set(FA_PROTOS "")
+  set(FA_PROTO_SOURCES "")
+  foreach(m ${FA_FOXGLOVE_MESSAGES})
+    list(APPEND FA_PROTOS ${FA_PROTO_DIR}/foxglove/${m}.proto)
+    list(APPEND FA_PROTO_SOURCES ${FA_PROTO_DIR}/foxglove/${m}.pb.cc)
+  endforeach()
+  add_custom_command(OUTPUT ${FA_PROTOS}
+    COMMAND ${FA_NODE} ${CMAKE_SOURCE_DIR}/viewer/tools/foxglove-proto.mjs ${FA_PROTO_DIR}
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer
+    DEPENDS ${FA_VIEWER_STAMP} ${CMAKE_SOURCE_DIR}/viewer/tools/foxglove-proto.mjs
+    COMMENT "foxglove: .proto files from @foxglove/schemas")
+  add_custom_command(OUTPUT ${FA_PROTO_SOURCES}
+    COMMAND protobuf::protoc --cpp_out=${FA_PROTO_DIR} -I ${FA_PROTO_DIR} ${FA_PROTOS}
+    DEPENDS ${FA_PROTOS}
+    COMMENT "foxglove: protoc")
+  list(APPEND FA_LIB_SOURCES ${FA_PROTO_SOURCES})
+else()
+  message(FATAL_ERROR "node and npm (Node.js 18 or 20) are needed: the viewer and the Foxglove protocol's schemas come from npm")
+endif()
 add_library(findanything ${FA_LIB_SOURCES})
+if(FA_NODE AND FA_NPM)
+  target_include_directories(findanything SYSTEM PRIVATE $<BUILD_INTERFACE:${FA_PROTO_DIR}>)
+  target_link_libraries(findanything PRIVATE protobuf::libprotobuf)
+endif()
 add_library(FindAnything::findanything ALIAS findanything)
 target_include_directories(findanything PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src> $<INSTALL_INTERFACE:include>)
 target_link_libraries(findanything PUBLIC
@@ -58,16 +99,8 @@ target_compile_definitions(findanything PRIVATE FA_BUILD_TYPE="${CMAKE_BUILD_TYP
 
 # The operator viewer (viewer/src, served by fa serve): its files and three.js, pinned by
 # viewer/package-lock.json and installed with npm ci, into build/viewer.
-find_program(FA_NPM npm)
 set(FA_VIEWER_OUT ${CMAKE_BINARY_DIR}/viewer)
 if(FA_NPM)
-  set(FA_VIEWER_STAMP ${CMAKE_SOURCE_DIR}/viewer/node_modules/.fa-npm-ci)
-  add_custom_command(OUTPUT ${FA_VIEWER_STAMP}
-    COMMAND ${FA_NPM} ci --no-audit --no-fund --loglevel=error
-    COMMAND ${CMAKE_COMMAND} -E touch ${FA_VIEWER_STAMP}
-    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer
-    DEPENDS ${CMAKE_SOURCE_DIR}/viewer/package-lock.json ${CMAKE_SOURCE_DIR}/viewer/package.json
-    COMMENT "viewer: npm ci")
   file(GLOB FA_VIEWER_SOURCES CONFIGURE_DEPENDS viewer/src/*)
   set(FA_THREE ${CMAKE_SOURCE_DIR}/viewer/node_modules/three)
   add_custom_target(viewer ALL
@@ -123,14 +156,22 @@ if(FA_BUILD_TESTS)
   if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
     add_test(NAME InstallExport.FindPackageBuildsAConsumer COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-install.sh ${CMAKE_BINARY_DIR})
   endif()
-  # The viewer in headless Chromium (node:test + playwright-core, viewer/test/): fa serve on
-  # make demo's map (skips without it, or without Chromium).
-  find_program(FA_NODE node)
-  if(FA_NODE AND FA_NPM AND NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
-    add_test(NAME Viewer.BrowserQueryAndPick COMMAND ${FA_NODE} --test ${CMAKE_SOURCE_DIR}/viewer/test/viewer.test.mjs
-             WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer)
-    set_tests_properties(Viewer.BrowserQueryAndPick PROPERTIES TIMEOUT 300 SKIP_REGULAR_EXPRESSION "# skipped 1"
-                         ENVIRONMENT "FA_BIN=${CMAKE_BINARY_DIR}/fa;FA_VIEWER_DIR=${FA_VIEWER_OUT}")
+  # The operator service from outside (node:test, viewer/test/): the demo map built once by
+  # a fixture (fa demo without ablations or mission, about 2 minutes), then the viewer in
+  # headless Chromium (playwright-core) and a Foxglove protocol client (@foxglove/ws-protocol).
+  if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+    set(FA_TEST_DEMO ${CMAKE_BINARY_DIR}/test-demo)
+    add_test(NAME Viewer.DemoMapFixture COMMAND fa demo --out ${FA_TEST_DEMO} --no-ablations --explore-minutes 0 -q)
+    set_tests_properties(Viewer.DemoMapFixture PROPERTIES FIXTURES_SETUP demo_map TIMEOUT 900)
+    foreach(t BrowserQueryAndPick:viewer FoxgloveProtocolClient:foxglove)
+      string(REPLACE ":" ";" parts ${t})
+      list(GET parts 0 name)
+      list(GET parts 1 file)
+      add_test(NAME Viewer.${name} COMMAND ${FA_NODE} --test ${CMAKE_SOURCE_DIR}/viewer/test/${file}.test.mjs
+               WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}/viewer)
+      set_tests_properties(Viewer.${name} PROPERTIES TIMEOUT 300 FIXTURES_REQUIRED demo_map SKIP_REGULAR_EXPRESSION "# skipped 1"
+                           ENVIRONMENT "FA_BIN=${CMAKE_BINARY_DIR}/fa;FA_TEST_MAP=${FA_TEST_DEMO}/map")
+    endforeach()
   endif()
 endif()
 

@@ -26,6 +26,7 @@ PACKAGES=(
   libceres-dev           # SLAM backend: bundle adjustment and pose-graph optimisation
   libompl-dev            # exploration paths: informed RRT* (OMPL 1.5)
   chromium               # the viewer's browser tests (headless, driven by npm's playwright-core)
+  libprotobuf-dev protobuf-compiler  # the Foxglove protocol's protobuf messages (.proto from npm's @foxglove/schemas)
   libboost-dev           # Boost.Beast: the operator service's HTTP and WebSocket server (Boost 1.74, as OMPL)
 )
 

@@ -1,6 +1,7 @@
 #pragma once
 // Shared plumbing of the fa subcommands: configuration assembly and error handling.
 #include <filesystem>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -14,7 +15,12 @@
 #include "fa/pipeline/map_builder.hpp"
 #include "fa/pipeline/map_folder.hpp"
 #include "fa/query/query.hpp"
+#include "fa/serve/foxglove_bridge.hpp"
+#include "fa/serve/http_server.hpp"
+#include "fa/serve/map_service.hpp"
 #include "fa/serve/serve_config.hpp"
+#include "fa/pipeline/semantic_mapper.hpp"
+#include "fa/features/encoders.hpp"
 #include "fa/sim/sim_config.hpp"
 #include "fa/pipeline/slam_runner.hpp"
 #include "fa/slam/rgbd_odometry.hpp"
@@ -108,6 +114,32 @@ void registerEvalTraj(CLI::App& app, Settings& s);  // fa eval-traj
 void registerSlam(CLI::App& app, Settings& s);   // fa slam
 void registerExplore(CLI::App& app, Settings& s);  // fa explore
 void registerServe(CLI::App& app, Settings& s);    // fa serve
+
+/// The operator service on a live mapper (fa map / fa explore --serve): the server starts at
+/// once; hook() goes into the mapping job's on_mapper and feeds the service every snapshot.
+class LiveService {
+ public:
+  /// `encoder`: the map's text side (sim, clip or none).
+  LiveService(Settings& s, const std::string& encoder, features::ClipConfig clip);
+  ~LiveService();
+  std::function<void(pipeline::SemanticMapper*)> hook();
+  /// What GET /api/status shows under "mission" (any thread).
+  void setStatus(nlohmann::json j);
+  /// After the job: keeps serving its final map until Ctrl-C or TERM.
+  void serveUntilSignal();
+
+ private:
+  Settings& settings_;
+  std::mutex mutex_;
+  std::shared_ptr<const pipeline::MapSnapshot> latest_;
+  nlohmann::json status_;
+  std::shared_ptr<serve::MeshCache> cache_;
+  std::unique_ptr<serve::MapService> service_;
+  std::unique_ptr<serve::FoxgloveBridge> bridge_;
+  std::unique_ptr<serve::HttpServer> server_;
+};
+/// The viewer's files: serve.static_dir, else the build tree's, else the install tree's (empty: none).
+std::string viewerDir(const std::string& configured);
 void registerTokenize(CLI::App& app);            // fa tokenize
 void registerModels(CLI::App& app);              // fa models tiny
 

@@ -19,6 +19,8 @@ struct ExploreOptions {
   std::string query;
   std::vector<std::string> then, score;
   bool until_found = false, no_map = false;
+  std::string serve;  ///< --serve [ADDR:PORT]
+  CLI::Option* serve_opt = nullptr;
   double minutes = 5;
   std::uint64_t seed = 1;
 };
@@ -46,7 +48,15 @@ void runExplore(Settings& s, const ExploreOptions& o) {
   m.map = s.map;
   m.sem = s.semantic;
   if (m.sem.pipeline.mode == "online") m.sem.pipeline.clock = "sim";  // the mission's clock is sim time
+  const bool serving = o.serve_opt && o.serve_opt->count() > 0;
+  if (serving && !o.serve.empty()) s.serve.listen = o.serve;
   printConfig(s, o.cfg);
+  std::unique_ptr<LiveService> live;
+  if (serving) {
+    live = std::make_unique<LiveService>(s, "sim", s.semantic.clip);  // the mission's backends are the simulator's
+    m.on_mapper = live->hook();
+    m.on_status = [l = live.get()](const nlohmann::json& st) { l->setStatus(st); };
+  }
   const auto j = runMission(m);
   std::string targets;
   for (const auto& t : j["targets"]) {
@@ -71,6 +81,11 @@ void runExplore(Settings& s, const ExploreOptions& o) {
                                   j["slam"]["ate_rmse_m"].is_null() ? -1.0 : j["slam"]["ate_rmse_m"].get<double>(),
                                   j["slam"]["submaps"].get<std::size_t>(), j["slam"]["summary"].get<std::string>())
                           .c_str());
+  if (live) {
+    live->setStatus({{"done", true}, {"end", j["end"]}, {"sim_s", j["sim_s"]}, {"collisions", j["collisions"]}, {"explored_m3", j["explored_m3"]},
+                     {"coverage", j["coverage"]}, {"targets", j["targets"]}});
+    live->serveUntilSignal();
+  }
 }
 
 }  // namespace
@@ -88,6 +103,8 @@ void registerExplore(CLI::App& app, Settings& s) {
   cmd->add_option("--seed", o->seed, "seed of the planner and the sensor noise");
   cmd->add_option("--poses", o->poses, "gt (ground-truth poses, one map) or slam (our RGB-D + IMU SLAM in the loop, submaps; the camera at mav.slam_camera_rate_hz)")->check(CLI::IsMember({"gt", "slam"}));
   cmd->add_flag("--no-map", o->no_map, "do not write the map folder (benchmark runs)");
+  o->serve_opt = cmd->add_option("--serve", o->serve, "serve the live map and the mission's state while it flies (ADDR:PORT, default serve.listen), then until Ctrl-C")
+                     ->expected(0, 1);
   addSetOption(cmd, o->cfg, "--planner", "semantic (FindAnything), geometric or nearest-frontier (planner.planner)", {"planner.planner"});
   addConfigOptions(cmd, o->cfg);
   cmd->callback([&s, o] { runExplore(s, *o); });

@@ -33,6 +33,8 @@ struct MapOptions {
   std::size_t frames = 0, every = 1;
   bool dense = false;
   int dense_stride = 4;
+  std::string serve;  ///< --serve [ADDR:PORT]
+  CLI::Option* serve_opt = nullptr;
 };
 
 struct MeshOptions {
@@ -50,7 +52,13 @@ void runMap(Settings& s, const MapOptions& o) {
   const bool has_gt = bool(dataset::openGroundTruth(*ds));
   if (pipe.segmenter == "auto") pipe.segmenter = has_gt ? "sim" : (ds->hasInstances() ? "gt" : "none");
   if (pipe.encoder == "auto") pipe.encoder = has_gt && pipe.segmenter != "none" && pipe.segmenter != "gt" ? "sim" : "none";
+  // Served live: snapshots every 10 frames unless set (the viewer and the API read them).
+  const bool serving = o.serve_opt && o.serve_opt->count() > 0;
+  if (serving && !o.serve.empty()) s.serve.listen = o.serve;
+  if (serving && pipe.snapshot_every == 0) pipe.snapshot_every = 10;
   printConfig(s, o.cfg);
+  std::unique_ptr<LiveService> live;
+  if (serving) live = std::make_unique<LiveService>(s, pipe.encoder, s.semantic.clip);
   pipeline::MapBuildOptions opts;
   opts.max_frames = o.frames;
   opts.every = o.every;
@@ -84,6 +92,7 @@ void runMap(Settings& s, const MapOptions& o) {
   opts.dense.pixel_stride = o.dense_stride;
   std::fprintf(stderr, "segmenter %s, encoder %s, poses %s%s\n", opts.segmenter.c_str(), opts.encoder.c_str(), o.poses.c_str(),
                live_slam ? (s.submap.enabled ? " (live, submaps)" : " (live, monolithic: submap.enabled=false)") : "");
+  if (live) opts.on_mapper = live->hook();
   const auto r = pipeline::buildMap(*ds, s.map, opts, s.semantic);
   nlohmann::json extra;
   extra["poses"] = o.poses;
@@ -138,6 +147,7 @@ void runMap(Settings& s, const MapOptions& o) {
     std::printf("%s", fmt::format("  dense per-voxel baseline: {} voxels with features, {:.1f} MiB (segment features: {:.2f} MiB)\n",
                                   r.dense->size(), r.dense->memoryBytes() / 1048576.0, r.segments().featureBytes() / 1048576.0)
                           .c_str());
+  if (live) live->serveUntilSignal();
 }
 
 }  // namespace
@@ -162,6 +172,8 @@ void registerMap(CLI::App& app, Settings& s) {
   addSetOption(cmd, o->cfg, "--models", "folder of the TorchScript models", {"clip.models", "efficientsam.models"});
   addSetFlag(cmd, o->cfg, "--no-fusion", "ablation: keep each segment's first feature", {"fusion.fuse=false"});
   addSetFlag(cmd, o->cfg, "--no-oversegmentation", "ablation: masks largest first, no finer-segment rule", {"tracking.prefer_smallest=false"});
+  o->serve_opt = cmd->add_option("--serve", o->serve, "serve the live map while it is built (ADDR:PORT, default serve.listen), then until Ctrl-C")
+                     ->expected(0, 1);
   cmd->add_flag("--dense-baseline", o->dense, "also fuse one feature per voxel (RayFronts-style baseline, memory report)");
   cmd->callback([&s, o] { runMap(s, *o); });
 

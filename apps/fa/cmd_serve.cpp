@@ -10,6 +10,7 @@
 #include "fa/core/error.hpp"
 #include "fa/features/encoders.hpp"
 #include "fa/pipeline/map_folder.hpp"
+#include "fa/serve/foxglove_bridge.hpp"
 #include "fa/serve/http_server.hpp"
 #include "fa/serve/map_service.hpp"
 
@@ -45,6 +46,63 @@ void blockStopSignals() {
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
 }
 
+LiveService::LiveService(Settings& s, const std::string& encoder, features::ClipConfig clip) : settings_(s) {
+  s.serve.validate();
+  cache_ = std::make_shared<serve::MeshCache>();
+  std::unique_ptr<features::TextEncoder> text;
+  if (encoder != "none") text = features::makeTextEncoder(encoder, s.semantic.sim_encoder, nullptr, clip);
+  service_ = std::make_unique<serve::MapService>(s.serve, [this] {
+    std::lock_guard lock(mutex_);
+    return latest_;
+  }, std::move(text), std::vector<std::string>{}, s.query, cache_);
+  service_->setStatusExtra([this]() -> nlohmann::json {
+    std::lock_guard lock(mutex_);
+    return status_;
+  });
+  auto latest = [this] {
+    std::lock_guard lock(mutex_);
+    return latest_;
+  };
+  bridge_ = std::make_unique<serve::FoxgloveBridge>(s.serve, *service_, latest);
+  service_->setQueryListener([b = bridge_.get()](const nlohmann::json& j) { b->onQuery(j); });
+  server_ = std::make_unique<serve::HttpServer>(s.serve, [this](const serve::Request& r) { return service_->handle(r); },
+                                                viewerDir(s.serve.static_dir), bridge_->handler());
+  server_->start();
+  bridge_->start();
+  std::fprintf(stderr, "serve: the live map at %s\n", server_->url().c_str());
+}
+
+LiveService::~LiveService() {
+  bridge_->stop();
+  server_->stop();
+}
+
+std::function<void(pipeline::SemanticMapper*)> LiveService::hook() {
+  return [this](pipeline::SemanticMapper* m) {
+    if (!m) return;
+    m->setPublishListener([this](const std::shared_ptr<const pipeline::MapSnapshot>& snap) {
+      cache_->onSnapshot(snap);  // merges the change list; meshing happens when a client asks
+      std::lock_guard lock(mutex_);
+      latest_ = snap;
+    });
+  };
+}
+
+void LiveService::setStatus(nlohmann::json j) {
+  std::lock_guard lock(mutex_);
+  status_ = std::move(j);
+}
+
+void LiveService::serveUntilSignal() {
+  blockStopSignals();
+  std::fprintf(stderr, "serve: done; still serving the map at %s (Ctrl-C stops)\n", server_->url().c_str());
+  std::fflush(stderr);
+  const int sig = waitForSignal();
+  std::fprintf(stderr, "serve: signal %d: stopping\n", sig);
+  bridge_->stop();
+  server_->stop();
+}
+
 namespace {
 
 struct ServeOptions {
@@ -65,8 +123,11 @@ void runServe(Settings& s, const ServeOptions& o) {
   const auto dir = viewerDir(s.serve.static_dir);
   (void)service.handle({"GET", "/api/mesh", ""});  // meshed once before the first viewer asks
   blockStopSignals();
-  serve::HttpServer server(s.serve, [&service](const serve::Request& r) { return service.handle(r); }, dir);
+  serve::FoxgloveBridge bridge(s.serve, service, [snap] { return snap; });
+  service.setQueryListener([&bridge](const nlohmann::json& j) { bridge.onQuery(j); });
+  serve::HttpServer server(s.serve, [&service](const serve::Request& r) { return service.handle(r); }, dir, bridge.handler());
   server.start();
+  bridge.start();
   std::fprintf(stderr, "%s", fmt::format("serve: {} ({} submaps, {} segments) at {}\n{}", o.map, snap->submaps->size(),
                                          snap->submaps->segmentCount(), server.url(),
                                          dir.empty() ? "serve: no viewer files found (build them with make; the API answers)\n" : "")
@@ -75,6 +136,7 @@ void runServe(Settings& s, const ServeOptions& o) {
   const int sig = waitForSignal();
   std::fprintf(stderr, "serve: signal %d: stopping (%llu requests, %llu refused)\n", sig,
                static_cast<unsigned long long>(server.stats().requests.load()), static_cast<unsigned long long>(server.stats().rejected.load()));
+  bridge.stop();
   server.stop();
 }
 

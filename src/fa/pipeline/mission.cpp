@@ -522,6 +522,18 @@ void MissionSource::replan() {
     }
   }
   next_replan_t_ = mav_.state().t + o_.planner.replan_period;
+  if (o_.on_status) {
+    const auto& p = mav_.state().p_W;
+    const Vec3 g = mav_.remainingPath().back();
+    json st = {{"t_s", mav_.state().t}, {"query", current_ < query_features_.size() ? json(targets_[current_].query) : json(nullptr)},
+               {"position_W", {p.x(), p.y(), p.z()}}, {"goal_W", {g.x(), g.y(), g.z()}}, {"explored_m3", explored_m3_},
+               {"coverage", coverage_}, {"replans", replans_}, {"collisions", collisions_}, {"done", done_}};
+    json found = json::array();
+    for (const auto& tg : targets_)
+      if (tg.found_s) found.push_back({{"query", tg.query}, {"t_s", *tg.found_s}, {"on_target", tg.found_on_target.value_or(false)}});
+    st["found"] = found;
+    o_.on_status(st);
+  }
 }
 
 MapView MissionSource::planningView(const submap::SubmapManager& m) const {
@@ -841,7 +853,14 @@ nlohmann::json runMission(const MissionOptions& o_in) {
   mo.snapshot_every = 0;  // the mission publishes when its planner needs a snapshot
   SemanticMapper mapper(source.camera(), o.map, o.submap, o.sem.fusion, *poses, ids, mo);
   source.attach(&mapper);
-  runSchedule(source, mapper, o.sem.pipeline, false);
+  if (o.on_mapper) o.on_mapper(&mapper);
+  try {
+    runSchedule(source, mapper, o.sem.pipeline, false);
+  } catch (...) {
+    if (o.on_mapper) o.on_mapper(nullptr);
+    throw;
+  }
+  if (o.on_mapper) o.on_mapper(nullptr);
   auto result = mapper.takeResult();
   result->segmenter = "sim";
   result->encoder = "sim";

@@ -26,6 +26,7 @@
 // trajectory to the truth.
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -78,6 +79,12 @@ struct MissionOptions {
   submap::SubmapConfig submap;      ///< with poses = slam
   bool progress = true;
   bool write_map = true;            ///< the final map folder (and checkpoints)
+  /// Called with the mission's mapper before the first frame (a live viewer attaches to its
+  /// snapshots) and with nullptr after the last.
+  std::function<void(SemanticMapper*)> on_mapper;
+  /// Called after every replanning (mission thread) with the mission's state: sim time, query,
+  /// position and goal (W), explored volume, coverage, events so far.
+  std::function<void(const nlohmann::json&)> on_status;
   explore::MavConfig mav;
   explore::PlannerConfig planner;
   MissionConfig mission;

@@ -183,8 +183,9 @@ void SemanticMapper::publish() {
   snap->T_WC = last_T_WC_;
   {
     std::lock_guard lock(snapshot_mutex_);
-    latest_ = std::move(snap);
+    latest_ = snap;
   }
+  if (listener_) listener_(snap);
   result_->timing_ms["publish"].push_back(sw.lap());
   ++result_->snapshots;
 }

@@ -15,6 +15,7 @@
 // The mapper owns the map's one segment-id allocator, and publishes immutable snapshots
 // (map_snapshot.hpp) for reader threads every pipeline.snapshot_every frames.
 #include <cstddef>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -82,6 +83,9 @@ class SemanticMapper {
   /// The newest snapshot (nullptr before the first); any thread, never blocks the mapper
   /// for longer than a pointer copy.
   std::shared_ptr<const MapSnapshot> latest() const;
+  /// Called with every snapshot publish() makes, on the mapping thread, once it is the latest
+  /// (a live viewer's mesh cache merges its change list): keep it cheap. Set before mapping.
+  void setPublishListener(std::function<void(const std::shared_ptr<const MapSnapshot>&)> f) { listener_ = std::move(f); }
 
   const IdSource& ids() const { return ids_; }
   IdSource& ids() { return ids_; }
@@ -117,6 +121,7 @@ class SemanticMapper {
   mutable std::mutex snapshot_mutex_;
   std::shared_ptr<const MapSnapshot> latest_;
   std::uint64_t version_ = 0;
+  std::function<void(const std::shared_ptr<const MapSnapshot>&)> listener_;
 };
 
 }  // namespace fa::pipeline

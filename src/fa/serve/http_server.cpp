@@ -1,6 +1,7 @@
 // The one translation unit with Boost.Beast in it (see http_server.hpp).
 #include "fa/serve/http_server.hpp"
 
+#include <csignal>
 #include <deque>
 #include <filesystem>
 #include <fstream>
@@ -271,9 +272,12 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
 
   bool send(std::string message, bool binary) override {
     if (closed_) return false;
+    queued_bytes_ += message.size();  // counted at once: the caller's backpressure check sees it
     net::post(ws_.get_executor(), [self = shared_from_this(), m = std::move(message), binary]() mutable {
-      if (self->closed_) return;
-      self->queued_bytes_ += m.size();
+      if (self->closed_) {
+        self->queued_bytes_ -= m.size();
+        return;
+      }
       self->queue_.emplace_back(std::move(m), binary);
       if (self->queued_bytes_ > kMaxQueuedBytes) return self->close(1008, "send queue full: client too slow");
       if (self->queue_.size() == 1) self->write();
@@ -289,6 +293,7 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     });
   }
   std::uint64_t id() const override { return id_; }
+  std::size_t queuedBytes() const override { return queued_bytes_.load(); }
 
  private:
   static constexpr std::size_t kMaxQueuedBytes = std::size_t(256) << 20;
@@ -328,7 +333,7 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
   std::uint64_t id_;
   beast::flat_buffer buffer_;
   std::deque<std::pair<std::string, bool>> queue_;
-  std::size_t queued_bytes_ = 0;
+  std::atomic<std::size_t> queued_bytes_{0};
   std::atomic<bool> closed_{false};
   bool open_ = false;
 };
@@ -466,7 +471,14 @@ int HttpServer::start() {
   I.port = I.acceptor->local_endpoint().port();
   I.accept();
   I.running = true;
+  // The I/O threads never take Ctrl-C or TERM: the thread that waits for them does (fa serve).
+  sigset_t stop, old;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop, &old);
   for (int i = 0; i < I.cfg.threads; ++i) I.threads.emplace_back([&I] { I.ioc.run(); });
+  pthread_sigmask(SIG_SETMASK, &old, nullptr);
   return I.port;
 }
 

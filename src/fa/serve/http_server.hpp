@@ -29,6 +29,8 @@ class WsConnection {
   /// Closes with a WebSocket close code and reason.
   virtual void close(int code, const std::string& reason) = 0;
   virtual std::uint64_t id() const = 0;
+  /// Bytes queued and not yet written (backpressure).
+  virtual std::size_t queuedBytes() const = 0;
 };
 
 /// What the server does with WebSocket clients (the Foxglove protocol's channels, later).

@@ -74,9 +74,10 @@ bool validUtf8(const std::string& s) {
 }
 
 MapService::MapService(ServeConfig cfg, SnapshotFn latest, std::unique_ptr<features::TextEncoder> text,
-                       std::vector<std::string> templates, query::QueryConfig query)
+                       std::vector<std::string> templates, query::QueryConfig query, std::shared_ptr<MeshCache> mesh)
     : cfg_(std::move(cfg)), latest_(std::move(latest)), text_(std::move(text)),
-      templates_(templates.empty() ? eval::imagenetTemplates() : std::move(templates)), qcfg_(query) {
+      templates_(templates.empty() ? eval::imagenetTemplates() : std::move(templates)), qcfg_(query),
+      mesh_(mesh ? std::move(mesh) : std::make_shared<MeshCache>()) {
   cfg_.validate();
   qcfg_.validate();
 }
@@ -177,7 +178,9 @@ Reply MapService::postQuery(const std::string& body) const {
     top = int(t);
   }
   try {
-    return Reply::json(200, query(req["text"].get<std::string>(), top));
+    const json j = query(req["text"].get<std::string>(), top);
+    if (query_listener_) query_listener_(j);
+    return Reply::json(200, j);
   } catch (const std::invalid_argument& e) {
     return Reply::error(400, e.what());
   } catch (const std::runtime_error& e) {
@@ -243,23 +246,8 @@ Reply MapService::getStatus() const {
 Reply MapService::getMesh() const {
   const auto snap = latest_();
   if (!snap || !snap->submaps) return Reply::error(503, "no map yet");
-  const auto& sm = *snap->submaps;
-  // Each submap is meshed once per content version (a moved submap only changes its pose).
-  std::lock_guard lock(mesh_mutex_);
-  std::vector<const SubmapMesh*> parts;
-  for (std::size_t i = 0; i < sm.size(); ++i) {
-    const auto& s = sm.submap(i);
-    auto& e = mesh_cache_[s.id];
-    if (!e.mesh || e.content_version != s.content_version) {
-      e.mesh = std::make_unique<SubmapMesh>();
-      e.mesh->submap = s.id;
-      e.mesh->mesh = map::extractMesh(s.map);
-      e.content_version = s.content_version;
-    }
-    e.mesh->T_WK = s.T_WK;
-    parts.push_back(e.mesh.get());
-  }
-  return {200, "application/octet-stream", encodeMeshes(snap->version, parts)};
+  mesh_->onSnapshot(snap);  // a no-op for a snapshot the mapper already handed over
+  return {200, "application/octet-stream", mesh_->encoded()};
 }
 
 }  // namespace fa::serve

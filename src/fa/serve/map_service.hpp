@@ -28,7 +28,7 @@
 #include "fa/features/encoder.hpp"
 #include "fa/pipeline/map_snapshot.hpp"
 #include "fa/query/query.hpp"
-#include "fa/serve/mesh_codec.hpp"
+#include "fa/serve/mesh_cache.hpp"
 #include "fa/serve/serve_config.hpp"
 
 namespace fa::serve {
@@ -59,15 +59,20 @@ bool validUtf8(const std::string& s);
 class MapService {
  public:
   /// `text` embeds queries (calls are serialised: one encoder, any thread); `templates` are
-  /// the prompt templates (fa query's imagenet set by default).
+  /// the prompt templates (fa query's imagenet set by default). `mesh`: the block meshes the
+  /// mapper feeds with every snapshot (live); without one, the service keeps its own, fed
+  /// with latest() at each mesh request (a gap re-meshes everything).
   MapService(ServeConfig cfg, SnapshotFn latest, std::unique_ptr<features::TextEncoder> text,
-             std::vector<std::string> templates, query::QueryConfig query = {});
+             std::vector<std::string> templates, query::QueryConfig query = {}, std::shared_ptr<MeshCache> mesh = {});
+  MeshCache& meshCache() const { return *mesh_; }
 
   /// Any thread, any number at once.
   Reply handle(const Request& r) const;
 
   /// What GET /api/status adds (the mission's query and goal when exploring); any thread.
   void setStatusExtra(std::function<nlohmann::json()> f) { status_extra_ = std::move(f); }
+  /// Told every answered query (the Foxglove bridge draws its objects); set before serving.
+  void setQueryListener(std::function<void(const nlohmann::json&)> f) { query_listener_ = std::move(f); }
 
   /// The query's reply as JSON (what POST /api/query answers with status 200); throws
   /// std::invalid_argument with the message of a 400.
@@ -87,13 +92,9 @@ class MapService {
   std::vector<std::string> templates_;
   query::QueryConfig qcfg_;
   mutable std::mutex text_mutex_;
-  struct MeshEntry {
-    std::uint64_t content_version = 0;
-    std::unique_ptr<SubmapMesh> mesh;
-  };
-  mutable std::mutex mesh_mutex_;
-  mutable std::map<std::size_t, MeshEntry> mesh_cache_;
+  std::shared_ptr<MeshCache> mesh_;
   std::function<nlohmann::json()> status_extra_;
+  std::function<void(const nlohmann::json&)> query_listener_;
   std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
 };
 

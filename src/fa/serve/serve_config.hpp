@@ -28,6 +28,8 @@ struct ServeConfig {
   /// unrelated classes sit near 0.2-0.35, a match at 0.5 and above; CLIP's run lower: set per encoder).
   double no_match_below = 0.4;
   std::string static_dir;                    ///< the viewer's files (empty: the build or install tree's)
+  std::size_t ws_queue_limit = 16u << 20;    ///< bytes queued to one WebSocket client before it is skipped (backpressure)
+  double ws_period_s = 0.1;                  ///< s between the Foxglove channels' updates
 
   template <class V>
   void visit(V&& v) {
@@ -43,6 +45,8 @@ struct ServeConfig {
     v("top_max", top_max, "", "largest number of hits a query may ask for");
     v("no_match_below", no_match_below, "", "a query whose best cosine is below this answers no match");
     v("static_dir", static_dir, "", "folder of the viewer's files (empty: next to the binary)");
+    v("ws_queue_limit", ws_queue_limit, "bytes", "bytes queued to one WebSocket client before its updates are skipped (coalesced)");
+    v("ws_period_s", ws_period_s, "s", "time between updates of the Foxglove channels");
   }
   /// Throws std::invalid_argument naming the field (serve.*) for a value out of range.
   void validate() const;

@@ -8,6 +8,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <set>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -136,9 +137,11 @@ TEST(Serve, SegmentsStatusAndMeshDescribeTheMap) {
   for (std::size_t i = 0; i < parts.size(); ++i) {
     const auto& sm = f.snap->submaps->submap(i);
     const auto ref = map::extractMesh(sm.map);
-    EXPECT_EQ(parts[i].mesh.vertices_K.size(), ref.vertices_K.size());
+    // Block by block: the same triangles, a vertex on a block border once per block.
+    EXPECT_GE(parts[i].mesh.vertices_K.size(), ref.vertices_K.size());
     EXPECT_EQ(parts[i].mesh.triangles.size(), ref.triangles.size());
-    EXPECT_EQ(parts[i].mesh.segments, ref.segments);
+    EXPECT_EQ(std::set<std::uint32_t>(parts[i].mesh.segments.begin(), parts[i].mesh.segments.end()),
+              std::set<std::uint32_t>(ref.segments.begin(), ref.segments.end()));
     EXPECT_TRUE(parts[i].T_WK.isApprox(sm.T_WK, 1e-6));
     EXPECT_NE(std::find(ref.segments.begin(), ref.segments.end(), f.scene.box_id), ref.segments.end());
   }
@@ -146,6 +149,65 @@ TEST(Serve, SegmentsStatusAndMeshDescribeTheMap) {
   // A truncated or foreign buffer is refused.
   EXPECT_THROW(decodeMeshes(mesh.body.substr(0, mesh.body.size() - 5)), std::invalid_argument);
   EXPECT_THROW(decodeMeshes("GLTF" + mesh.body), std::invalid_argument);
+}
+
+/// The triangles of a mesh as sorted corner triples (positions rounded to 0.1 mm): two meshes
+/// with the same surface compare equal however their vertices are shared or ordered.
+std::multiset<std::array<std::int64_t, 9>> triangleSet(const std::vector<const map::Mesh*>& meshes) {
+  std::multiset<std::array<std::int64_t, 9>> out;
+  for (const auto* m : meshes)
+    for (const auto& t : m->triangles) {
+      std::array<std::array<std::int64_t, 3>, 3> c;
+      for (int k = 0; k < 3; ++k)
+        for (int d = 0; d < 3; ++d) c[k][d] = std::llround(double(m->vertices_K[std::size_t(t[k])][d]) * 1e4);
+      std::sort(c.begin(), c.end());
+      out.insert({c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2]});
+    }
+  return out;
+}
+
+// The fast path (re-mesh only the changed blocks and their neighbours, snapshot by snapshot)
+// against the slow reference (the whole submap meshed from scratch), after every snapshot,
+// also after a missed one.
+TEST(Serve, TheMeshCacheFollowsTheSnapshotsBlockByBlock) {
+  const AnalyticScene scene;
+  submap::SubmapConfig cfg;
+  cfg.enabled = false;
+  map::MapConfig mc = map::test::testMapConfig();
+  mc.map_size = 512;
+  submap::SubmapManager m(cfg, mc, 2);
+  m.trackChanges(true);
+  const auto poses = map::test::testPoses(scene);
+  MeshCache cache;
+  std::shared_ptr<const submap::SubmapManager> prev;
+  std::uint64_t version = 0, last_revision = 0;
+  for (std::size_t f = 0; f < poses.size(); ++f) {
+    submap::test::feedWithFeatures(m, scene, poses[f], 1, Transform::Identity(), int(f));
+    auto snap = std::make_shared<pipeline::MapSnapshot>();
+    snap->submaps = m.snapshot(prev.get(), snap->changes);
+    snap->version = ++version;
+    prev = snap->submaps;
+    if (f == 2) continue;  // a snapshot the cache never sees: the next one re-meshes it all
+    cache.onSnapshot(snap);
+    ASSERT_EQ(cache.refresh(), snap);
+    const auto got = cache.submapMeshes();
+    ASSERT_EQ(got.size(), 1u);
+    const auto ref = map::extractMesh(snap->submaps->submap(0).map);
+    EXPECT_EQ(triangleSet({&got[0].mesh}), triangleSet({&ref})) << "after frame " << f;
+    EXPECT_GT(cache.revision(), last_revision);
+    last_revision = cache.revision();
+    if (f == 1) {
+      EXPECT_LT(cache.lastRemeshed(), 3 * m.submap(0).map.blockCount()) << "only what changed, and around it";
+    }
+  }
+  // Catch-up: nothing is newer than the newest revision; everything is newer than 0.
+  std::lock_guard lock(cache.mutex());
+  std::vector<std::pair<BlockKey, const BlockMesh*>> changed;
+  std::vector<BlockKey> removed;
+  EXPECT_TRUE(cache.changedSince(cache.revision(), changed, removed));
+  EXPECT_TRUE(changed.empty());
+  EXPECT_TRUE(cache.changedSince(0, changed, removed));
+  EXPECT_EQ(changed.size(), cache.parts());
 }
 
 TEST(Serve, Utf8Validation) {
