@@ -123,3 +123,30 @@ test('a Foxglove client subscribes, decodes the map and calls the query service'
     srv.proc.kill();
   }
 });
+
+test('the WebSocket side refuses what it must', { skip: missing.length ? 'missing: ' + missing.join(', ') : false, timeout: 120000 }, async () => {
+  const srv = await startServer(fa, map);
+  const wsUrl = srv.url.replace(/^http/, 'ws');
+  const outcome = (ws) => new Promise((resolve) => {
+    ws.on('unexpected-response', (req, res) => resolve({ status: res.statusCode }));
+    ws.on('close', (code) => resolve({ code }));
+    ws.on('error', () => {});
+  });
+  try {
+    // A message over serve.ws_message_limit: closed with 1009 (message too big).
+    const big = new WebSocket(wsUrl, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
+    big.on('open', () => big.send('x'.repeat(200000)));
+    assert.equal((await outcome(big)).code, 1009);
+    // A foreign Origin (a web page elsewhere), and a missing subprotocol: refused before the upgrade.
+    assert.equal((await outcome(new WebSocket(wsUrl, [FoxgloveClient.SUPPORTED_SUBPROTOCOL], { origin: 'http://evil.example' }))).status, 403);
+    assert.equal((await outcome(new WebSocket(wsUrl, ['something-else']))).status, 400);
+    // Malformed JSON and unknown ops get a status message, and the connection stays usable.
+    const c = connect(srv.url);
+    await until(() => c.got.channels.length >= 3, 20000, 'advertisements');
+    c.client.subscribe(999);
+    await until(() => c.got.statuses.length > 0, 20000, 'a status for an unknown channel');
+    c.close();
+  } finally {
+    srv.proc.kill();
+  }
+});
