@@ -108,6 +108,7 @@ if(FA_NPM)
     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${FA_VIEWER_SOURCES} ${FA_VIEWER_OUT}/
     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${FA_THREE}/build/three.module.js ${FA_VIEWER_OUT}/vendor/
     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${FA_THREE}/examples/jsm/controls/OrbitControls.js ${FA_VIEWER_OUT}/vendor/addons/controls/
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different ${CMAKE_SOURCE_DIR}/viewer/node_modules/three-mesh-bvh/build/index.module.js ${FA_VIEWER_OUT}/vendor/three-mesh-bvh.module.js
     DEPENDS ${FA_VIEWER_STAMP} ${FA_VIEWER_SOURCES}
     COMMENT "viewer: files into ${FA_VIEWER_OUT}")
   install(DIRECTORY ${FA_VIEWER_OUT}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/findanything/viewer)

@@ -4,6 +4,13 @@
 // Talks to the server it was loaded from (same origin; the token cookie rides along).
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { computeBoundsTree, disposeBoundsTree, acceleratedRaycast } from 'three-mesh-bvh';
+
+// Picking through a bounding-volume hierarchy per submap (three-mesh-bvh): a brute-force ray
+// test over a million triangles takes longer than a click may.
+THREE.BufferGeometry.prototype.computeBoundsTree = computeBoundsTree;
+THREE.BufferGeometry.prototype.disposeBoundsTree = disposeBoundsTree;
+THREE.Mesh.prototype.raycast = acceleratedRaycast;
 
 const $ = (id) => document.getElementById(id);
 const state = {
@@ -80,7 +87,7 @@ async function loadMesh() {
   const buf = await res.arrayBuffer();
   const t1 = performance.now();
   const parsed = parseMeshes(buf);
-  for (const s of state.submaps) { scene.remove(s.mesh); s.mesh.geometry.dispose(); }
+  for (const s of state.submaps) { scene.remove(s.mesh); s.mesh.geometry.disposeBoundsTree(); s.mesh.geometry.dispose(); }
   state.submaps = [];
   const material = new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide });
   const bounds = new THREE.Box3();
@@ -97,6 +104,7 @@ async function loadMesh() {
     g.computeVertexNormals();
     g.computeBoundingBox();
     g.computeBoundingSphere();
+    g.computeBoundsTree();
     const mesh = new THREE.Mesh(g, material);
     mesh.matrixAutoUpdate = false;
     mesh.matrix.fromArray(p.T);  // column-major T_WK
