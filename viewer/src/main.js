@@ -44,6 +44,14 @@ scene.add(sun);
 const cameraMarker = new THREE.Mesh(new THREE.ConeGeometry(0.15, 0.35, 4), new THREE.MeshBasicMaterial({ color: 0x44d7ff }));
 cameraMarker.visible = false;
 scene.add(cameraMarker);
+// The camera's path (from the status polls) and, while exploring, the mission's goal.
+const pathPoints = [];
+const pathLine = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0x44d7ff }));
+pathLine.frustumCulled = false;
+scene.add(pathLine);
+const goalMarker = new THREE.Mesh(new THREE.SphereGeometry(0.15, 16, 8), new THREE.MeshBasicMaterial({ color: 0x7cff6b }));
+goalMarker.visible = false;
+scene.add(goalMarker);
 
 function resize() {
   const w = container.clientWidth, h = container.clientHeight;
@@ -281,11 +289,26 @@ async function poll() {
     const mb = (x) => (x / 1048576).toFixed(0) + ' MB';
     $('status').textContent = `map v${st.version}: ${st.submaps} submap(s), ${st.segments} segments, ${st.frames} frames\n` +
       `server ${mb(st.rss_bytes)} (map ${mb(st.map_bytes || 0)}), ${(state.triangles || 0).toLocaleString()} triangles shown` +
-      (st.mission ? `\nmission: ${JSON.stringify(st.mission)}` : '');
+      (st.mission ? `\nmission: ${st.mission.done ? 'done (' + st.mission.end + ')' : `t=${st.mission.t_s.toFixed(1)} s, query "${st.mission.query ?? '-'}", ` +
+        `explored ${st.mission.explored_m3.toFixed(0)} m3, coverage ${(100 * st.mission.coverage).toFixed(0)} %`}` +
+        (st.mission.found?.length ? `\nfound: ${st.mission.found.map((f) => `${f.query} at ${f.t_s.toFixed(1)} s`).join(', ')}` : '') : '');
     if (st.T_WC) {
       cameraMarker.visible = true;
       cameraMarker.position.set(...st.T_WC.p);
+      const last = pathPoints[pathPoints.length - 1];
+      const p = new THREE.Vector3(...st.T_WC.p);
+      if (!last || last.distanceTo(p) > 0.05) {
+        pathPoints.push(p);
+        pathLine.geometry.setFromPoints(pathPoints);
+      }
     }
+    if (st.mission && st.mission.goal_W && !st.mission.done) {
+      goalMarker.visible = true;
+      goalMarker.position.set(...st.mission.goal_W);
+    } else {
+      goalMarker.visible = false;
+    }
+    render();
     if (st.version !== state.version && st.version > 0) await loadMesh();
   } catch (e) {
     $('status').textContent = 'server unreachable: ' + e.message;
