@@ -31,7 +31,7 @@ check-export: build
 #               the online schedule's network thread).
 # Suppressions for uninstrumented libraries: scripts/sanitize/*.supp (each says why).
 SAN_FLAGS = -fno-omit-frame-pointer -g -O1
-TSAN_TESTS ?= Snapshots.*:OnlineMapping.*:Pipeline.OnlineMode*
+TSAN_TESTS ?= Snapshots.*:OnlineMapping.*:Pipeline.OnlineMode*:Serve.*
 check-sanitize: check-asan check-tsan
 
 check-asan: deps
@@ -43,7 +43,7 @@ check-asan: deps
 
 check-tsan: deps
 	@if [ ! -f build-tsan/build.ninja ]; then cmake -S . -B build-tsan -G Ninja -DCMAKE_BUILD_TYPE=Debug -DFA_BUILD_BENCHMARKS=OFF \
-	  -DFA_TEST_FILTER='semantic_mapper_test|map_builder_test' -DCMAKE_CXX_FLAGS="$(SAN_FLAGS) -fsanitize=thread" >/dev/null; fi
+	  -DFA_TEST_FILTER='semantic_mapper_test|map_builder_test|serve_test' -DCMAKE_CXX_FLAGS="$(SAN_FLAGS) -fsanitize=thread" >/dev/null; fi
 	cmake --build build-tsan -j$(JOBS) --target fa_tests
 	FA_TBB_SERIAL=1 TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/scripts/sanitize/tsan.supp \
 	  ./build-tsan/fa_tests --gtest_filter='$(TSAN_TESTS)'
