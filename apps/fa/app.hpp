@@ -127,12 +127,18 @@ class LiveService {
   void setStatus(nlohmann::json j);
   /// After the job: keeps serving its final map until Ctrl-C or TERM.
   void serveUntilSignal();
+  /// The mission's commands behind POST /api/mission/* (call before the mission starts).
+  void setMission(serve::MissionCommands m);
+  /// A mission event (found, query, stop, ...): pushed to every Foxglove client subscribed to
+  /// /mission/events at once, and kept (the last 32) in GET /api/status "events".
+  void onEvent(const nlohmann::json& e);
 
  private:
   Settings& settings_;
   std::mutex mutex_;
   std::shared_ptr<const pipeline::MapSnapshot> latest_;
   nlohmann::json status_;
+  nlohmann::json events_ = nlohmann::json::array();
   std::shared_ptr<serve::MeshCache> cache_;
   std::unique_ptr<serve::MapService> service_;
   std::unique_ptr<serve::FoxgloveBridge> bridge_;

@@ -56,6 +56,10 @@ void runExplore(Settings& s, const ExploreOptions& o) {
     live = std::make_unique<LiveService>(s, "sim", s.semantic.clip);  // the mission's backends are the simulator's
     m.on_mapper = live->hook();
     m.on_status = [l = live.get()](const nlohmann::json& st) { l->setStatus(st); };
+    m.on_event = [l = live.get()](const nlohmann::json& e) { l->onEvent(e); };
+    m.control = std::make_shared<pipeline::MissionControl>();
+    live->setMission({[c = m.control](std::string text) { c->setQuery(std::move(text)); }, [c = m.control] { c->stop(); },
+                      [c = m.control] { c->returnHome(); }});
   }
   const auto j = runMission(m);
   std::string targets;

@@ -57,13 +57,14 @@ LiveService::LiveService(Settings& s, const std::string& encoder, features::Clip
   }, std::move(text), std::vector<std::string>{}, s.query, cache_);
   service_->setStatusExtra([this]() -> nlohmann::json {
     std::lock_guard lock(mutex_);
-    return status_;
+    nlohmann::json j = status_;
+    if (!events_.empty()) j["events"] = events_;
+    return j;
   });
-  auto latest = [this] {
+  bridge_ = std::make_unique<serve::FoxgloveBridge>(s.serve, *service_, [this] {
     std::lock_guard lock(mutex_);
     return latest_;
-  };
-  bridge_ = std::make_unique<serve::FoxgloveBridge>(s.serve, *service_, latest);
+  });
   service_->setQueryListener([b = bridge_.get()](const nlohmann::json& j) { b->onQuery(j); });
   server_ = std::make_unique<serve::HttpServer>(s.serve, [this](const serve::Request& r) { return service_->handle(r); },
                                                 viewerDir(s.serve.static_dir), bridge_->handler());
@@ -91,6 +92,17 @@ std::function<void(pipeline::SemanticMapper*)> LiveService::hook() {
 void LiveService::setStatus(nlohmann::json j) {
   std::lock_guard lock(mutex_);
   status_ = std::move(j);
+}
+
+void LiveService::setMission(serve::MissionCommands m) { service_->setMission(std::move(m)); }
+
+void LiveService::onEvent(const nlohmann::json& e) {
+  {
+    std::lock_guard lock(mutex_);
+    events_.push_back(e);
+    if (events_.size() > 32) events_.erase(events_.begin());
+  }
+  bridge_->onEvent(e);
 }
 
 void LiveService::serveUntilSignal() {

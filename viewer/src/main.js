@@ -289,7 +289,7 @@ async function poll() {
     const mb = (x) => (x / 1048576).toFixed(0) + ' MB';
     $('status').textContent = `map v${st.version}: ${st.submaps} submap(s), ${st.segments} segments, ${st.frames} frames\n` +
       `server ${mb(st.rss_bytes)} (map ${mb(st.map_bytes || 0)}), ${(state.triangles || 0).toLocaleString()} triangles shown` +
-      (st.mission ? `\nmission: ${st.mission.done ? 'done (' + st.mission.end + ')' : `t=${st.mission.t_s.toFixed(1)} s, query "${st.mission.query ?? '-'}", ` +
+      (st.mission ? `\nmission: ${st.mission.done ? 'done (' + st.mission.end + ')' : `t=${st.mission.t_s.toFixed(1)} s, ${st.mission.mode ?? 'exploring'}, query "${st.mission.query ?? '-'}", ` +
         `explored ${st.mission.explored_m3.toFixed(0)} m3, coverage ${(100 * st.mission.coverage).toFixed(0)} %`}` +
         (st.mission.found?.length ? `\nfound: ${st.mission.found.map((f) => `${f.query} at ${f.t_s.toFixed(1)} s`).join(', ')}` : '') : '');
     if (st.T_WC) {
@@ -302,6 +302,7 @@ async function poll() {
         pathLine.geometry.setFromPoints(pathPoints);
       }
     }
+    if (st.mission && !st.mission.done) $('mission').hidden = false;
     if (st.mission && st.mission.goal_W && !st.mission.done) {
       goalMarker.visible = true;
       goalMarker.position.set(...st.mission.goal_W);
@@ -318,13 +319,80 @@ async function poll() {
 
 $('query-form').addEventListener('submit', (e) => { e.preventDefault(); const t = $('query').value.trim(); if (t) runQuery(t); });
 
+// ---- the mission: commands (POST /api/mission/*) and its events, pushed on the Foxglove
+// protocol's /mission/events channel (the same WebSocket an operator's Lichtblick uses) ----
+const events = [];
+async function missionCommand(action, body) {
+  const res = await fetch('api/mission/' + action, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: body ? JSON.stringify(body) : '' });
+  const j = await res.json();
+  if (!res.ok) showEvent({ event: 'refused', message: j.error || String(res.status) });
+  return res.status;
+}
+$('mission-form').addEventListener('submit', (e) => { e.preventDefault(); const t = $('mission-query').value.trim(); if (t) missionCommand('query', { text: t }); });
+$('mission-stop').addEventListener('click', () => missionCommand('stop'));
+$('mission-return').addEventListener('click', () => missionCommand('return'));
+
+function describe(ev) {
+  const t = ev.t_s !== undefined ? `t=${ev.t_s.toFixed(1)} s ` : '';
+  switch (ev.event) {
+    case 'found': return `${t}FOUND "${ev.query}" (score ${ev.score.toFixed(2)}${ev.on_target === false ? ', not the true object' : ''})`;
+    case 'query': return `${t}exploring under "${ev.query}"${ev.source === 'operator' ? ' (operator)' : ''}`;
+    case 'stop': return `${t}hovering (operator)`;
+    case 'return': return `${t}returning to the launch point (operator)`;
+    case 'home': return `${t}back at the launch point`;
+    case 'return_blocked': return `${t}no known free way back yet`;
+    case 'lost': return `${t}SLAM lost track: holding position`;
+    case 'relaunch': return `${t}relaunching after a tracking loss`;
+    case 'refused': return `refused: ${ev.message}`;
+    default: return `${t}${ev.event}`;
+  }
+}
+function showEvent(ev) {
+  if (ev.event === 'brake' || ev.event === 'tracking' || ev.event === 'return_path') return;  // routine
+  events.push(ev);
+  const li = document.createElement('li');
+  li.textContent = describe(ev);
+  if (ev.event === 'found') li.className = 'found';
+  else if (ev.event === 'refused' || ev.event === 'lost' || ev.event === 'return_blocked') li.className = 'notice';
+  $('events').prepend(li);
+  $('mission').hidden = false;
+  if (ev.event === 'found' && ev.centroid_W) {
+    // Fly the view to what was found.
+    controls.target.set(...ev.centroid_W);
+    controls.update();
+    render();
+  }
+}
+function connectEvents() {
+  const url = (location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + '/';
+  const ws = new WebSocket(url, 'foxglove.websocket.v1');
+  ws.binaryType = 'arraybuffer';
+  ws.onmessage = (m) => {
+    if (typeof m.data === 'string') {
+      const j = JSON.parse(m.data);
+      if (j.op === 'advertise') {
+        const ch = j.channels.find((c) => c.topic === '/mission/events');
+        if (ch) ws.send(JSON.stringify({ op: 'subscribe', subscriptions: [{ id: 1, channelId: ch.id }] }));
+      }
+      return;
+    }
+    // Message data (opcode 1): subscription id (4), timestamp (8), payload.
+    const v = new DataView(m.data);
+    if (v.getUint8(0) !== 1 || v.getUint32(1, true) !== 1) return;
+    showEvent(JSON.parse(new TextDecoder().decode(new Uint8Array(m.data, 13))));
+  };
+  ws.onclose = () => setTimeout(connectEvents, 2000);
+  state.events_ws = ws;
+}
+
 // For tests and scripts: window.faViewer.
-window.faViewer = { state, runQuery, pickAt, select, render, camera, scene, ready: null };
+window.faViewer = { state, runQuery, pickAt, select, render, camera, scene, events, missionCommand, ready: null };
 resize();
 window.faViewer.ready = (async () => {
   const t0 = performance.now();
   await loadMesh();
   state.timings.load_ms = performance.now() - t0;
   poll();
+  connectEvents();
   return state.timings;
 })();

@@ -7,16 +7,22 @@ export const chromiumPath = process.env.FA_CHROMIUM || '/usr/bin/chromium';
 
 /// Starts `fa serve MAP --listen 127.0.0.1:0` and resolves with {url, proc} once it prints its URL.
 export function startServer(fa, map, extra = []) {
+  return startServing(fa, ['serve', map, '-q', '--listen', '127.0.0.1:0', ...extra]);
+}
+
+/// Starts `fa ARGS...` (a command that serves: fa serve, fa explore --serve) and resolves with
+/// {url, proc, stderr()} once it prints its URL.
+export function startServing(fa, args) {
   return new Promise((resolve, reject) => {
-    const proc = spawn(fa, ['serve', map, '-q', '--listen', '127.0.0.1:0', ...extra], { stdio: ['ignore', 'ignore', 'pipe'] });
+    const proc = spawn(fa, args, { stdio: ['ignore', 'ignore', 'pipe'] });
     let err = '';
-    const timer = setTimeout(() => { proc.kill(); reject(new Error('fa serve did not start:\n' + err)); }, 60000);
+    const timer = setTimeout(() => { proc.kill(); reject(new Error(`fa ${args[0]} did not start:\n` + err)); }, 60000);
     proc.stderr.on('data', (d) => {
       err += d;
       const m = /at (http:\/\/\S+)/.exec(err);
       if (m) { clearTimeout(timer); resolve({ url: m[1], proc, stderr: () => err }); }
     });
-    proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`fa serve exited ${code}:\n${err}`)); });
+    proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`fa ${args[0]} exited ${code}:\n${err}`)); });
   });
 }
 

@@ -273,6 +273,109 @@ TEST(MapView, CullingAgreesWithEverySubmap) {
   EXPECT_GT(known, 2000u);  // the points probe known space, not only empty space
 }
 
+// After an unrecovered tracking loss, free space counts only in submaps anchored at or after
+// the keyframe the planner is told (LiveSlamPoses::connectedSince); occupied space still
+// counts everywhere.
+TEST_F(PathsInAMap, FreeSpaceFromBeforeALossIsNotTrusted) {
+  // Two submaps of the same views: keyframe 0 (before the loss) and keyframe 7 (after it),
+  // the second holding only the views of the box's -x side.
+  submap::SubmapManager mgr(submap::SubmapConfig{}, m_.config(), 0);
+  const auto cam = map::test::testCamera();
+  map::OccupancyMap before(m_.config()), after(m_.config());
+  cv::Mat depth, colour, ids;
+  const auto poses = aroundPoses(scene_);
+  for (const auto& T : poses) {
+    scene_.render(cam, T, m_.config().far_plane, depth, colour, ids);
+    before.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T));
+  }
+  scene_.render(cam, poses.front(), m_.config().far_plane, depth, colour, ids);
+  after.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, poses.front()));
+  const submap::Submap* s_after = nullptr;
+  mgr.addSubmap(0, Transform::Identity(), std::move(before), features::SegmentTable(0, features::FusionConfig{}));
+  mgr.addSubmap(7, Transform::Identity(), std::move(after), features::SegmentTable(0, features::FusionConfig{}));
+  s_after = &mgr.submap(1);
+  MapView view(mgr);
+  std::mt19937 rng(3);
+  const Vec3 c = scene_.box.center();
+  std::uniform_real_distribution<double> U(-2, 2);
+  std::size_t free_before = 0, free_after = 0, occupied = 0;
+  for (int i = 0; i < 4000; ++i) {
+    const Vec3 p = c + Vec3(U(rng), U(rng), U(rng) / 4);
+    view.trustFreeFrom(0);
+    const auto all = view.state(p, 1);
+    view.trustFreeFrom(7);
+    const auto trusted = view.state(p, 1);
+    const auto in_after = cellState(s_after->map, p, 1);
+    if (all == map::Occupancy::Occupied) {
+      ASSERT_EQ(trusted, map::Occupancy::Occupied) << "occupied space counts in every submap";
+      ++occupied;
+    } else if (all == map::Occupancy::Free) {
+      ++free_before;
+      ASSERT_EQ(trusted == map::Occupancy::Free, in_after == map::Occupancy::Free) << p.transpose();
+      free_after += trusted == map::Occupancy::Free;
+      bool occ = false;
+      if (in_after != map::Occupancy::Free) ASSERT_FALSE(view.logOdds(p, 1, occ).has_value()) << "the gain sees it as unknown";
+    }
+  }
+  EXPECT_GT(occupied, 20u);
+  EXPECT_GT(free_before, free_after + 100) << "the views after the loss saw less";
+  EXPECT_GT(free_after, 50u);
+}
+
+// The memo of the planner's lookups (CellCache) changes no answer: the collision checks and
+// the gain's cells against the same view without it, on rotated submaps, asked twice (the
+// second time from the memo), and with a table too small to keep everything.
+TEST(MapView, TheCacheChangesNoAnswer) {
+  const AnalyticScene scene;
+  const auto cam = map::test::testCamera();
+  const auto cfg = map::test::testMapConfig();
+  const auto views = aroundPoses(scene);
+  submap::SubmapManager mgr(submap::SubmapConfig{}, cfg, 0);
+  for (int k = 0; k < 2; ++k) {
+    const Transform T_WK = makeTransform(Eigen::AngleAxisd(0.5 * k, Vec3(0.1, 0.2, 1).normalized()).toRotationMatrix(), Vec3(0.2 * k, 0.1, 0));
+    map::OccupancyMap m(cfg);
+    cv::Mat depth, colour, ids;
+    for (int v = k; v < int(views.size()); v += 2) {
+      scene.render(cam, views[std::size_t(v)], cfg.far_plane, depth, colour, ids);
+      m.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T_WK.inverse() * views[std::size_t(v)]));
+    }
+    mgr.addSubmap(std::uint64_t(k), T_WK, std::move(m), features::SegmentTable(0, features::FusionConfig{}));
+  }
+  const Vec3 c = scene.box.center();
+  for (int log2_slots : {16, 6}) {
+    MapView plain(mgr), memo(mgr);
+    CellCache cache(log2_slots);
+    memo.setCache(&cache);
+    for (MapView* v : {&plain, &memo}) v->assumeFree(c + Vec3(-1.5, 0, 0), 0.4);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> U(-2, 2);
+    std::size_t free_capsules = 0;
+    for (int pass = 0; pass < 2; ++pass) {
+      std::mt19937 r = rng;
+      for (int i = 0; i < 400; ++i) {
+        const Vec3 a = c + Vec3(U(r), U(r), U(r) / 4), b = a + Vec3(U(r), U(r), U(r) / 8) / 4;
+        const bool want = plain.freeCapsule(a, b, 0.1);
+        ASSERT_EQ(memo.freeCapsule(a, b, 0.1), want) << a.transpose() << " -> " << b.transpose();
+        free_capsules += want;
+        const int scale = i % 3;
+        bool occ_plain = false, occ_memo = false;
+        const double edge = cfg.voxel_size * double(1 << scale);
+        const Vec3 centre = ((a / edge).array().floor().matrix() + Vec3::Constant(0.5)) * edge;
+        const auto want_l = plain.logOdds(centre, scale, occ_plain);  // the reference: the cell's centre
+        const auto got_l = memo.cellLogOdds(a, scale, occ_memo);
+        ASSERT_EQ(occ_memo, occ_plain);
+        ASSERT_EQ(got_l.has_value(), want_l.has_value());
+        if (got_l) ASSERT_EQ(*got_l, *want_l);
+      }
+    }
+    EXPECT_GT(free_capsules, 50u);
+    if (log2_slots == 16) EXPECT_GT(cache.hits(), cache.misses()) << "the second pass reads the memo";
+    EXPECT_LE(4 * cache.size(), 3u * (std::size_t(1) << log2_slots)) << "never more than 3/4 full";
+    cache.clear();
+    EXPECT_EQ(cache.size(), 0u);
+  }
+}
+
 TEST_F(PathsInAMap, TheStartSphereIsFreeAtLaunchOnly) {
   MapView view(*mgr_);
   const Vec3 far(-3, 0, 0.35);  // never observed
@@ -391,6 +494,43 @@ pipeline::MissionOptions kitMission(const std::filesystem::path& dir, int w, int
   o.planner.rrt_time = 10;  // paths bounded by their iteration count only: the same flight however loaded the machine
   o.out = dir / "a";
   return o;
+}
+
+// An operator's commands while the mission flies (what POST /api/mission/* queue): a new
+// query at 2 s, return at 8 s. The MAV flies back to the launch point along known free space
+// and hovers there; every command and its outcome is an event, told at once.
+TEST(Mission, AnOperatorChangesTheQueryThenCallsTheMavBack) {
+  const auto dir = std::filesystem::temp_directory_path() / "fa_mission_control_test";
+  auto o = kitMission(dir, 160, 120);
+  o.minutes = 30.0 / 60;
+  o.control = std::make_shared<pipeline::MissionControl>();
+  bool asked = false, called_back = false;
+  o.on_status = [&](const nlohmann::json& st) {
+    const double t = st["t_s"].get<double>();
+    if (!asked && t >= 2) o.control->setQuery("kitchen"), asked = true;
+    if (!called_back && t >= 8) o.control->returnHome(), called_back = true;
+  };
+  std::vector<std::string> told;
+  o.on_event = [&](const nlohmann::json& e) { told.push_back(e["event"].get<std::string>()); };
+  const auto r = pipeline::runMission(o);
+  ASSERT_TRUE(called_back);
+  std::vector<std::string> events;
+  for (const auto& e : r["events"]) events.push_back(e["event"].get<std::string>());
+  EXPECT_EQ(told, events) << "every event told the moment it happened";
+  const auto at = [&](const std::string& name) { return std::find(events.begin(), events.end(), name) - events.begin(); };
+  ASSERT_LT(at("query"), std::ptrdiff_t(events.size()));
+  ASSERT_LT(at("return"), std::ptrdiff_t(events.size()));
+  ASSERT_LT(at("home"), std::ptrdiff_t(events.size())) << r["events"].dump(1);
+  EXPECT_LT(at("query"), at("return"));
+  EXPECT_LT(at("return"), at("home"));
+  EXPECT_EQ(r["mode"], "home");
+  ASSERT_EQ(r["targets"].size(), 2u) << "the operator's query is scored too";
+  EXPECT_EQ(r["targets"][1]["query"], "kitchen");
+  EXPECT_EQ(r["collisions"].get<int>(), 0);
+  // Home: the true trajectory ends within the goal region of the launch point.
+  const Vec3 first(r["start_W"][0], r["start_W"][1], r["start_W"][2]), last(r["end_W"][0], r["end_W"][1], r["end_W"][2]);
+  EXPECT_LT((last - first).norm(), 0.6) << first.transpose() << " -> " << last.transpose();
+  EXPECT_GT(r["path_m"].get<double>(), 1.0) << "it went somewhere first";
 }
 
 TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {

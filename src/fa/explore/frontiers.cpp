@@ -140,7 +140,7 @@ std::vector<Eigen::Vector3i> FrontierMap::local(std::size_t submap) const {
   return out;
 }
 
-std::vector<FrontierCell> FrontierMap::global(const submap::SubmapManager& submaps) const {
+std::vector<FrontierCell> FrontierMap::global(const submap::SubmapManager& submaps, std::uint64_t trusted_from) const {
   std::vector<FrontierCell> out;
   // Deterministic order: by submap, then by packed key.
   std::map<std::size_t, std::vector<std::uint64_t>> sorted;
@@ -150,15 +150,15 @@ std::vector<FrontierCell> FrontierMap::global(const submap::SubmapManager& subma
     std::sort(v.begin(), v.end());
   }
   for (const auto& [id, keys] : sorted) {
-    if (id >= submaps.size()) continue;
+    if (id >= submaps.size() || submaps.submap(id).keyframe_id < trusted_from) continue;
     const auto& s = submaps.submap(id);
     for (auto k : keys) {
       const Eigen::Vector3i c = unpack(k);
       const Vec3 p_W = s.T_WK * centreOf(c, cell_);
       bool known_elsewhere = false;
       for (std::size_t j = 0; j < submaps.size() && !known_elsewhere; ++j) {
-        if (j == id) continue;
         const auto& o = submaps.submap(j);
+        if (j == id || o.keyframe_id < trusted_from) continue;
         known_elsewhere = cellState(o.map, o.T_KW * p_W, scale_) != Occupancy::Unknown;
       }
       if (!known_elsewhere) out.push_back({p_W, id, c});

@@ -52,8 +52,10 @@ class FrontierMap {
   /// Marks everything of every submap as needing examination (a map loaded, or a rebuild).
   void clear();
 
-  /// Local frontiers not known in any other submap, in W.
-  std::vector<FrontierCell> global(const submap::SubmapManager& submaps) const;
+  /// Local frontiers not known in any other submap, in W. With `trusted_from` > 0 (after a
+  /// tracking loss the SLAM did not relocalise from: MapView::trustFreeFrom) only the submaps
+  /// anchored at that keyframe or later count, for the frontiers and for what is known.
+  std::vector<FrontierCell> global(const submap::SubmapManager& submaps, std::uint64_t trusted_from = 0) const;
   std::size_t localCount() const;
   /// Local frontier cells of one submap (cell indices), sorted.
   std::vector<Eigen::Vector3i> local(std::size_t submap) const;

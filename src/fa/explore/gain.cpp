@@ -12,7 +12,7 @@ double entropyBits(double l) {
 }
 
 Gain informationGain(const MapView& view, const Vec3& p, const GainConfig& cfg) {
-  return informationGain([&view](const Vec3& q, int scale, bool& occupied) { return view.logOdds(q, scale, occupied); },
+  return informationGain([&view](const Vec3& q, int scale, bool& occupied) { return view.cellLogOdds(q, scale, occupied); },
                          view.voxelSize(), p, cfg);
 }
 

@@ -37,7 +37,7 @@ double entropyBits(double log_odds);
 /// set where a ray stops.
 using OccupancyField = std::function<std::optional<float>(const Vec3& p_W, int scale, bool& occupied)>;
 
-/// The gain of a view from p_W.
+/// The gain of a view from p_W, reading the view's cells (MapView::cellLogOdds).
 Gain informationGain(const MapView& view, const Vec3& p_W, const GainConfig& cfg);
 /// The same over any field (the tests' analytic ones); `voxel` is the field's finest cell.
 Gain informationGain(const OccupancyField& field, double voxel, const Vec3& p_W, const GainConfig& cfg);

@@ -2,11 +2,64 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <vector>
 
 namespace fa::explore {
 
 using map::Occupancy;
+
+CellCache::CellCache(int log2_slots) : slots_(std::size_t(1) << log2_slots), shift_(64 - log2_slots) {}
+
+void CellCache::clear() {
+  used_ = 0;
+  hits_ = misses_ = 0;
+  if (++generation_ == 0) {  // wrapped: every stamp could match again
+    for (auto& s : slots_) s.generation = 0;
+    generation_ = 1;
+  }
+}
+
+const std::uint64_t* CellCache::find(std::uint64_t key) const {
+  const std::size_t mask = slots_.size() - 1;
+  for (std::size_t i = slot(key);; i = (i + 1) & mask) {
+    const Slot& s = slots_[i];
+    if (s.generation != generation_) break;
+    if (s.key == key) {
+      ++hits_;
+      return &s.value;
+    }
+  }
+  ++misses_;
+  return nullptr;
+}
+
+void CellCache::insert(std::uint64_t key, std::uint64_t value) {
+  if (4 * (used_ + 1) > 3 * slots_.size()) return;
+  const std::size_t mask = slots_.size() - 1;
+  for (std::size_t i = slot(key);; i = (i + 1) & mask) {
+    Slot& s = slots_[i];
+    if (s.generation != generation_) {
+      s = {key, value, generation_};
+      ++used_;
+      return;
+    }
+    if (s.key == key) {
+      s.value = value;
+      return;
+    }
+  }
+}
+
+namespace {
+
+// A cell of the W grid at `scale`, with what is kept for it (kind: 0 the state, 1 the log-odds).
+std::uint64_t cellKey(const Eigen::Vector3i& c, int scale, int kind) {
+  const auto u = [](int v) { return std::uint64_t(std::uint32_t(v + (1 << 19)) & 0xFFFFFu); };
+  return (std::uint64_t(kind) << 63) | (std::uint64_t(scale & 7) << 60) | (u(c.x()) << 40) | (u(c.y()) << 20) | u(c.z());
+}
+
+}  // namespace
 
 map::Occupancy cellState(const map::OccupancyMap& m, const Vec3& p_K, int scale) {
   const auto d = m.data(p_K, scale);
@@ -47,17 +100,30 @@ map::Occupancy MapView::state(const Vec3& p_W, int scale) const {
   forSubmapsAt(p_W, scale, [&](const submap::Submap& s) {
     const Occupancy o = cellState(s.map, s.T_KW * p_W, scale);
     occupied = o == Occupancy::Occupied;
-    free |= o == Occupancy::Free;
+    free |= o == Occupancy::Free && s.keyframe_id >= trust_from_;
     return !occupied;
   });
   if (occupied) return Occupancy::Occupied;
   return free ? Occupancy::Free : Occupancy::Unknown;
 }
 
-bool MapView::freePoint(const Vec3& p_W) const {
-  const Occupancy o = state(p_W, check_scale_);
-  if (o == Occupancy::Free) return true;
-  return o == Occupancy::Unknown && free_radius_ > 0 && (p_W - free_centre_).norm() <= free_radius_;
+bool MapView::freeOf(map::Occupancy o, const Vec3& p_W) const {
+  return o == Occupancy::Free || (o == Occupancy::Unknown && free_radius_ > 0 && (p_W - free_centre_).norm() <= free_radius_);
+}
+
+bool MapView::freePoint(const Vec3& p_W) const { return freeOf(state(p_W, check_scale_), p_W); }
+
+bool MapView::freeCell(const Eigen::Vector3i& c, const Vec3& centre_W) const {
+  // The check-scale cell c (centre centre_W): its state, memoised.
+  Occupancy o;
+  const std::uint64_t key = cellKey(c, check_scale_, 0);
+  if (const std::uint64_t* v = cache_ ? cache_->find(key) : nullptr) {
+    o = Occupancy(*v);
+  } else {
+    o = state(centre_W, check_scale_);
+    if (cache_) cache_->insert(key, std::uint64_t(o));
+  }
+  return freeOf(o, centre_W);
 }
 
 bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
@@ -80,7 +146,7 @@ bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
         const double u = L2 > 0 ? std::clamp((p - a).dot(ab) / L2, 0.0, 1.0) : 0.0;
         if ((p - (a + u * ab)).squaredNorm() > reach * reach) continue;
         if (from_body && (p - a).norm() <= body_radius_ && ab.dot(p - a) <= 0) continue;
-        if (!freePoint(p)) return false;
+        if (!freeCell({x, y, z}, p)) return false;
       }
   return true;
 }
@@ -97,11 +163,38 @@ std::optional<float> MapView::logOdds(const Vec3& p_W, int scale, bool& occupied
       return false;
     }
     if (!d->observed) return true;  // partly observed and not occupied: counted as unknown
+    if (s.keyframe_id < trust_from_) return true;  // free space from before a loss: counted as unknown
     const float l = d->mean_occupancy;
     if (!best || l > *best) best = l;
     return true;
   });
   return best;
+}
+
+}  // namespace fa::explore
+
+namespace fa::explore {
+
+std::optional<float> MapView::cellLogOdds(const Vec3& p_W, int scale, bool& occupied) const {
+  const double edge = voxel_ * double(1 << scale);
+  const Eigen::Vector3i c = (p_W / edge).array().floor().cast<int>();
+  const std::uint64_t key = cellKey(c, scale, 1);
+  // Kept as: bit 33 occupied, bit 32 known, bits 0-31 the float.
+  if (const std::uint64_t* v = cache_ ? cache_->find(key) : nullptr) {
+    occupied = (*v >> 33) & 1;
+    if (!((*v >> 32) & 1)) return std::nullopt;
+    const std::uint32_t bits = std::uint32_t(*v);
+    float l;
+    std::memcpy(&l, &bits, sizeof l);
+    return l;
+  }
+  const auto l = logOdds((c.cast<double>() + Vec3::Constant(0.5)) * edge, scale, occupied);
+  if (cache_) {
+    std::uint32_t bits = 0;
+    if (l) std::memcpy(&bits, &*l, sizeof bits);
+    cache_->insert(key, (std::uint64_t(occupied) << 33) | (std::uint64_t(l.has_value()) << 32) | bits);
+  }
+  return l;
 }
 
 }  // namespace fa::explore

@@ -4,6 +4,7 @@
 // (reference-notes.md, "Across submaps"); unknown space is never free. The start sphere is
 // taken as free at launch (the robot sits there; its own body hides it from the camera).
 #include <cmath>
+#include <cstdint>
 #include <optional>
 #include <vector>
 
@@ -18,6 +19,42 @@ namespace fa::explore {
 /// Occupied when any voxel in it is occupied, Free when every voxel is observed and free,
 /// Unknown otherwise (never observed, or partly).
 map::Occupancy cellState(const map::OccupancyMap& m, const Vec3& point_K, int scale);
+
+/// A memo of the planner's map lookups for one snapshot, kept by its owner across
+/// replannings so its table is allocated once (MapView::setCache; clear() before each new
+/// view: a bumped generation, no memset). With the SLAM in the loop a lookup reads every
+/// overlapping submap; a replanning's collision checks and gain rays read the same cells
+/// over and over (the capsules of an RRT overlap, the rays of 20 candidates cross near them).
+/// Open addressing with linear probing over a fixed power-of-two table: once it is 3/4 full
+/// nothing more is kept (lookups are computed as without it), so memory stays bounded. Not
+/// thread-safe (one planner thread). Hand-written: a std::unordered_map allocates a node per
+/// entry, which the page-fault cost here forbids per replanning.
+class CellCache {
+ public:
+  explicit CellCache(int log2_slots = 20);
+  /// Forgets every entry (O(1)).
+  void clear();
+  /// The value kept for `key`, or nullptr.
+  const std::uint64_t* find(std::uint64_t key) const;
+  /// Keeps `value` for `key` (ignored when the table is 3/4 full).
+  void insert(std::uint64_t key, std::uint64_t value);
+  std::size_t size() const { return used_; }
+  /// Lookups since the last clear() that found their key, and that did not.
+  std::size_t hits() const { return hits_; }
+  std::size_t misses() const { return misses_; }
+
+ private:
+  std::size_t slot(std::uint64_t key) const { return std::size_t((key * 0x9E3779B97F4A7C15ULL) >> shift_); }
+  struct Slot {
+    std::uint64_t key = 0, value = 0;
+    std::uint32_t generation = 0;
+  };
+  std::vector<Slot> slots_;
+  int shift_;
+  std::uint32_t generation_ = 1;
+  std::size_t used_ = 0;
+  mutable std::size_t hits_ = 0, misses_ = 0;
+};
 
 class MapView {
  public:
@@ -36,8 +73,15 @@ class MapView {
     body_radius_ = radius + voxel_ * double(1 << check_scale_) * std::sqrt(3.0) / 2;  // every cell a sphere check of `radius` reads
   }
 
+  /// With the SLAM in the loop, after a tracking loss it did not relocalise from: free space
+  /// counts only in submaps anchored at keyframe_id or later (LiveSlamPoses::connectedSince);
+  /// what older submaps hold free may be off by the loss's drift. Their occupied space still
+  /// counts (it can only make the check stricter). 0: every submap (the default).
+  void trustFreeFrom(std::uint64_t keyframe_id) { trust_from_ = keyframe_id; }
+  std::uint64_t trustedFrom() const { return trust_from_; }
+
   /// Combined state of the cell of edge 2^scale voxels containing p_W: occupied in any submap
-  /// -> Occupied; free in at least one -> Free; else Unknown.
+  /// -> Occupied; free in at least one (trusted: trustFreeFrom) -> Free; else Unknown.
   map::Occupancy state(const Vec3& p_W, int scale = 0) const;
   /// Free at the collision-check scale (or inside the assumed-free sphere and occupied nowhere).
   bool freePoint(const Vec3& p_W) const;
@@ -57,6 +101,13 @@ class MapView {
   /// most occupied submap where several observed it); nullopt = unknown. `occupied` tells
   /// whether the cell holds an occupied voxel (a ray stops there).
   std::optional<float> logOdds(const Vec3& p_W, int scale, bool& occupied) const;
+  /// logOdds at the centre of the W cell of edge 2^scale voxels that holds p_W (what the gain
+  /// reads: the same cell as logOdds(p_W) for a map in W, a sample of it at 10 cm
+  /// otherwise), memoised in the cache.
+  std::optional<float> cellLogOdds(const Vec3& p_W, int scale, bool& occupied) const;
+  /// Memoise the checks' and the gain's lookups in `cache` (cleared by the caller for each
+  /// new view; nullptr: none). The results are the same with or without it.
+  void setCache(CellCache* cache) { cache_ = cache; }
   /// Bounds (W) of the observed space, as the caller tracks it (the frontier map's box of
   /// every integration so far): the planner's sampling space.
   void setBounds(const Eigen::AlignedBox3d& b) { bounds_ = b; }
@@ -69,6 +120,10 @@ class MapView {
   /// scales coarser than a block).
   template <class F>
   void forSubmapsAt(const Vec3& p_W, int scale, F&& f) const;
+  /// Free at the check scale given the cell's state (or in the assumed-free sphere).
+  bool freeOf(map::Occupancy o, const Vec3& p_W) const;
+  /// freePoint of the centre of the check-scale cell c, its state memoised.
+  bool freeCell(const Eigen::Vector3i& c, const Vec3& centre_W) const;
 
   const submap::SubmapManager& submaps_;
   std::vector<Eigen::AlignedBox3d> boxes_W_;  // per submap: its known box in W (culling)
@@ -79,6 +134,8 @@ class MapView {
   Vec3 body_centre_ = Vec3::Zero();
   double body_radius_ = 0;
   int check_scale_ = 1;
+  std::uint64_t trust_from_ = 0;
+  CellCache* cache_ = nullptr;
 };
 
 }  // namespace fa::explore

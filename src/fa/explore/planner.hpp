@@ -77,6 +77,11 @@ class ExplorationPlanner {
   Plan plan(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
             const std::vector<float>* query);
   const PathPlanner& paths() const { return paths_; }
+  /// A path from start to goal in the view's known free space (the robot's radius and margin),
+  /// or nullopt (the operator's "return": back to the launch point).
+  std::optional<std::vector<Vec3>> pathTo(const MapView& view, const Vec3& start, const Vec3& goal) const {
+    return paths_.plan(view, start, goal, view.bounds());
+  }
 
  private:
   Plan planUtility(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,

@@ -218,6 +218,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
     for (std::size_t i = 0; i < o.queries.size(); ++i) {
       targets_.push_back(makeTarget(scene, o.queries[i], 400, 1000 + 17 * i));
       targets_.back().queued_index = int(i);
+      query_target_.push_back(i);
       query_features_.push_back(query::embedQuery(*text_, o.queries[i], eval::imagenetTemplates()));
     }
     for (std::size_t i = 0; i < o.scored.size(); ++i) {
@@ -287,9 +288,19 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   /// False when the rest of the segment being flown is no longer free in the latest snapshot
   /// seen through the latest estimate (T_NT).
   bool segmentStillFree();
-  MapView planningView(const submap::SubmapManager& m) const;
+  /// The planner's view of the snapshot in N from where the MAV is (body_N): the start or
+  /// relaunch sphere, the trusted submaps, the memo; and the robot's own body, when the map
+  /// does not hold it free (a SLAM correction moved a submap's surface into it, or noise),
+  /// passable moving away (MapView::assumeBodyFree). Returns whether the body was freed.
+  MapView planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed = nullptr);
+  /// Explore (replan), return (planReturn) or nothing, as the mode says.
+  void act();
+  void publishStatus();
   void render(SensorFrame& f);
   void levelNavigationFrame();
+  /// Follows the SLAM's stretches: a new one starts a relaunch, a loop closure back to older
+  /// keyframes ends it. Returns true while the relaunch turns.
+  bool followStretches();
   void followEstimate();
   /// What a frame taken from p_W can change: the sensor's range around it (and half a metre).
   void extendReach(const Vec3& p_W) {
@@ -301,8 +312,23 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   void updateFirstSeen(const Transform& T_WC, const cv::Mat& true_depth);
   void checkFound(const submap::SubmapManager& m);
   void checkpoint();
+  /// Records an event (explore.json) and tells MissionOptions::on_event at once.
+  void pushEvent(json e) {
+    if (o_.on_event) o_.on_event(e);
+    events_.push_back(std::move(e));
+  }
+  /// The operator's commands (MissionOptions::control), taken at each frame.
+  void applyCommands();
+  /// Mode::Returning: a path back to the launch point, when the MAV is idle.
+  void planReturn();
   const std::vector<float>* currentQuery() const {
-    return current_ < query_features_.size() ? &query_features_[current_] : nullptr;
+    return current_ < query_features_.size() && mode_ == Mode::Exploring ? &query_features_[current_] : nullptr;
+  }
+  Target& currentTarget() { return targets_[query_target_[current_]]; }
+  const Target& currentTarget() const { return targets_[query_target_[current_]]; }
+  static const char* toString(int m) {
+    static const char* names[] = {"exploring", "hovering", "returning", "home"};
+    return names[m];
   }
 
   const MissionOptions& o_;
@@ -337,7 +363,14 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   // Targets and the query schedule.
   std::vector<Target> targets_;
   std::vector<std::vector<float>> query_features_;
+  std::vector<std::size_t> query_target_;  // per query: its entry of targets_
   std::size_t current_ = 0;
+  // What the MAV does: explore (the planner), hover (an operator's stop), return to the
+  // launch point (an operator's return), or rest there after the return.
+  enum Mode { Exploring, Hovering, Returning, Home };
+  Mode mode_ = Exploring;
+  std::optional<double> next_return_t_;  // Returning: when to (re)try a path home
+  bool return_blocked_ = false;
   json events_ = json::array();
   // Render buffers, kept across frames.
   sim::RenderBuffers buf_;
@@ -352,7 +385,22 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
   Vec3 min_clearance_at_ = Vec3::Zero();
   std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0, body_freed_ = 0, brakes_ = 0;
+  // Tracking losses (the SLAM in the loop): hovering from lost_since_ on, turning in place
+  // after mission.lost_search_s.
+  std::optional<double> lost_since_;
+  std::size_t lost_holds_ = 0, lost_turns_ = 0;
+  double lost_s_ = 0;
+  // A relaunch after a loss that opened a stretch (LiveSlamPoses::connectedSince): the MAV
+  // turns a full circle where it tracked again, then plans as at launch, the sphere of
+  // mav.start_free_radius around that point (N) taken as free where unknown.
+  std::uint64_t trusted_since_ = 0;
+  std::optional<Vec3> relaunch_N_;
+  int relaunch_turns_ = 0;
+  bool relaunching_ = false;
+  std::size_t relaunches_ = 0;
   std::vector<double> revalidate_ms_;
+  explore::CellCache cell_cache_{19};  // the planner's lookups, memoised per view (kept: allocated once)
+  std::vector<double> cache_hit_rate_;
   // The last re-check that passed: the same snapshot, estimate and segment need no other.
   const submap::SubmapManager* checked_map_ = nullptr;
   Transform checked_T_NT_ = Transform::Identity();
@@ -442,7 +490,7 @@ void MissionSource::updateFirstSeen(const Transform& T_WC, const cv::Mat& true_d
 void MissionSource::checkFound(const submap::SubmapManager& m) {
   const auto* q = currentQuery();
   if (!q) return;
-  Target& tg = targets_[current_];  // the queried targets come first
+  Target& tg = currentTarget();
   if (tg.found_s) return;
   // The best-scoring segment above beta with enough voxels, over every submap.
   float best = -1;
@@ -462,15 +510,15 @@ void MissionSource::checkFound(const submap::SubmapManager& m) {
   for (const auto& b : tg.boxes) on |= Eigen::AlignedBox3d(b.min() - Vec3::Constant(0.2), b.max() + Vec3::Constant(0.2)).contains(c_W);
   tg.found_s = mav_.state().t;
   tg.found_on_target = on;
-  events_.push_back({{"event", "found"}, {"t_s", *tg.found_s}, {"query", tg.query}, {"score", best}, {"segment", info.id},
+  pushEvent({{"event", "found"}, {"t_s", *tg.found_s}, {"query", tg.query}, {"score", best}, {"segment", info.id},
                      {"submap", best_i}, {"centroid_W", {c_W.x(), c_W.y(), c_W.z()}}, {"voxels", info.voxels}, {"on_target", on}});
   if (o_.progress)
     fmt::print(stderr, "explore: t={:.1f}s found '{}' (score {:.3f}, {} voxels, {} the true object)\n", *tg.found_s, tg.query, best,
                info.voxels, on ? "on" : "NOT on");
   if (o_.until_found && current_ + 1 < query_features_.size()) {
     ++current_;
-    events_.push_back({{"event", "query"}, {"t_s", mav_.state().t}, {"query", targets_[current_].query}});
-    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s now exploring under '{}'\n", mav_.state().t, targets_[current_].query);
+    pushEvent({{"event", "query"}, {"t_s", mav_.state().t}, {"query", currentTarget().query}, {"source", "schedule"}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s now exploring under '{}'\n", mav_.state().t, currentTarget().query);
   }
 }
 
@@ -485,22 +533,18 @@ void MissionSource::replan() {
   frontier_cells_examined_.push_back(double(fs.cells_examined));
   frames_since_update_ = 0;
   checkFound(*snap->submaps);
-  MapView view = planningView(*snap->submaps);
-  const auto global = frontiers_.global(*snap->submaps);
   // The planner works in the map's frame N: where the MAV will rest and its yaw as the
   // estimate has them; the chosen path goes back to the controller through the same T_TN.
   const double yaw_TN = std::atan2(T_TN_.linear()(1, 0), T_TN_.linear()(0, 0));
   const Vec3 from_T = mav_.nextStop();
   const Vec3 from = T_NT_ * from_T;
-  // The robot is where it is: when the map says its body is not free (a SLAM correction moved
-  // a submap's surface into it, or noise), that sphere is taken as free for this replanning.
-  const double body_r = o_.mav.radius + o_.mav.safety_margin;
-  if (!view.freeSphere(from, body_r)) {
-    view.assumeBodyFree(from, body_r);
-    ++body_freed_;
-  }
+  bool freed = false;
+  MapView view = planningView(*snap->submaps, from, &freed);
+  body_freed_ += freed;
+  const auto global = frontiers_.global(*snap->submaps, view.trustedFrom());
   const auto plan = planner_.plan(view, global, from, mav_.state().yaw - yaw_TN, currentQuery());
   ++replans_;
+  if (const auto n = cell_cache_.hits() + cell_cache_.misses()) cache_hit_rate_.push_back(double(cell_cache_.hits()) / double(n));
   planning_ms_.push_back(plan.stats.total_ms);
   sample_ms_.push_back(plan.stats.sample_ms);
   gain_ms_.push_back(plan.stats.gain_ms);
@@ -522,10 +566,15 @@ void MissionSource::replan() {
     }
   }
   next_replan_t_ = mav_.state().t + o_.planner.replan_period;
+  publishStatus();
+}
+
+void MissionSource::publishStatus() {
   if (o_.on_status) {
     const auto& p = mav_.state().p_W;
     const Vec3 g = mav_.remainingPath().back();
-    json st = {{"t_s", mav_.state().t}, {"query", current_ < query_features_.size() ? json(targets_[current_].query) : json(nullptr)},
+    json st = {{"t_s", mav_.state().t}, {"query", current_ < query_features_.size() ? json(currentTarget().query) : json(nullptr)},
+               {"mode", toString(mode_)},
                {"position_W", {p.x(), p.y(), p.z()}}, {"goal_W", {g.x(), g.y(), g.z()}}, {"explored_m3", explored_m3_},
                {"coverage", coverage_}, {"replans", replans_}, {"collisions", collisions_}, {"done", done_}};
     json found = json::array();
@@ -536,12 +585,21 @@ void MissionSource::replan() {
   }
 }
 
-MapView MissionSource::planningView(const submap::SubmapManager& m) const {
+MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed) {
   MapView view(m);
-  view.assumeFree(start_, o_.mav.start_free_radius);
+  cell_cache_.clear();  // a new snapshot, estimate or trust: nothing memoised holds
+  view.setCache(&cell_cache_);
+  // The sphere taken as free where unknown: at the launch point, or after a loss that opened
+  // a stretch, at the point of the relaunch (the free space from before it is not trusted).
+  view.assumeFree(relaunch_N_ ? *relaunch_N_ : start_, o_.mav.start_free_radius);
+  if (nav_) view.trustFreeFrom(trusted_since_);
   Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
   bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
   view.setBounds(bounds);
+  const double body_r = o_.mav.radius + o_.mav.safety_margin;
+  const bool freed = !view.freeSphere(body_N, body_r);
+  if (freed) view.assumeBodyFree(body_N, body_r);
+  if (body_freed) *body_freed = freed;
   return view;
 }
 
@@ -556,14 +614,116 @@ bool MissionSource::segmentStillFree() {
   const Vec3 end_T = mav_.nextStop();
   if (snap->submaps.get() == checked_map_ && T_NT_.isApprox(checked_T_NT_, 0) && end_T == checked_end_) return true;
   const auto t0 = SteadyClock::now();
-  MapView view = planningView(*snap->submaps);
   const double body_r = o_.mav.radius + o_.mav.safety_margin;
   const Vec3 from = T_NT_ * mav_.state().p_W, to = T_NT_ * end_T;
-  if (!view.freeSphere(from, body_r)) view.assumeBodyFree(from, body_r);  // as a replanning does
+  MapView view = planningView(*snap->submaps, from);  // the body freed as a replanning does
   const bool ok = view.freeSegment(from, to, body_r);
   revalidate_ms_.push_back(msSince(t0));
   if (ok) checked_map_ = snap->submaps.get(), checked_T_NT_ = T_NT_, checked_end_ = end_T;
   return ok;
+}
+
+void MissionSource::act() {
+  if (mode_ == Exploring) replan();
+  else if (mode_ == Returning) planReturn();
+}
+
+void MissionSource::applyCommands() {
+  if (!o_.control) return;
+  const auto c = o_.control->take();
+  const double t = mav_.state().t;
+  if (c.query) {
+    // Explore under the operator's query from now on: a target scored like the scheduled
+    // ones (its ground truth found by name in the scene, when it is there).
+    targets_.push_back(makeTarget(scene_, *c.query, 400, 1000 + 17 * targets_.size()));
+    targets_.back().queued_index = int(query_features_.size());
+    query_target_.push_back(targets_.size() - 1);
+    query_features_.push_back(query::embedQuery(*text_, *c.query, eval::imagenetTemplates()));
+    current_ = query_features_.size() - 1;
+    mode_ = Exploring;
+    no_candidate_ = 0;
+    next_replan_t_ = t;  // at once
+    pushEvent({{"event", "query"}, {"t_s", t}, {"query", *c.query}, {"source", "operator"}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s the operator asks for '{}'\n", t, *c.query);
+  }
+  if (c.motion != MissionControl::Motion::None) {
+    const bool stop = c.motion == MissionControl::Motion::Stop;
+    mode_ = stop ? Hovering : Returning;
+    if (mav_.flying() && !mav_.braking()) mav_.brake();
+    next_return_t_ = t;
+    pushEvent({{"event", stop ? "stop" : "return"}, {"t_s", t}, {"source", "operator"}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s the operator asks to {}\n", t, stop ? "stop: hovering" : "return to the launch point");
+  }
+  if (c.query || c.motion != MissionControl::Motion::None) publishStatus();
+}
+
+void MissionSource::planReturn() {
+  // Back to the launch point (N's origin datum: start_) along known free space, the same
+  // checks as any path; when there is none yet (the way back not trusted after a loss, or
+  // blocked), tried again every replanning period while hovering.
+  const double t = mav_.state().t;
+  const Vec3 from_T = mav_.nextStop(), from = T_NT_ * from_T;
+  if ((from - start_).norm() <= planner_.paths().config().goal_radius + o_.planner.goal_tolerance) {  // where a path there ends
+    mode_ = Home;
+    next_return_t_.reset();
+    pushEvent({{"event", "home"}, {"t_s", t}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s back at the launch point: hovering\n", t);
+    publishStatus();
+    return;
+  }
+  mapper_->publish();
+  const auto snap = mapper_->latest();
+  MapView view = planningView(*snap->submaps, from);
+  const auto path = planner_.pathTo(view, from, start_);
+  if (path) {
+    std::vector<Vec3> path_T{from_T};
+    for (std::size_t k = 1; k < path->size(); ++k) path_T.push_back(T_TN_ * (*path)[k]);
+    mav_.setPath(path_T, mav_.state().yaw);
+    next_return_t_ = t;  // at the end of this path: home, or the rest of the way
+    pushEvent({{"event", "return_path"}, {"t_s", t}, {"length_m", explore::pathLength(*path)}});
+  } else {
+    next_return_t_ = t + o_.planner.replan_period;
+    if (!return_blocked_) pushEvent({{"event", "return_blocked"}, {"t_s", t}});
+  }
+  return_blocked_ = !path;
+  publishStatus();
+}
+
+bool MissionSource::followStretches() {
+  if (!nav_) return false;
+  const double t = mav_.state().t;
+  if (nav_->connectedSince() != trusted_since_) {
+    trusted_since_ = nav_->connectedSince();
+    if (trusted_since_ > 0) {
+      // What was mapped before the loss may be off by its drift. Where the MAV is now is the
+      // new stretch's launch point: turn a full circle there (mav.yaw_rate_max), so the map
+      // holds what is around it, and plan as at launch.
+      relaunch_N_ = T_NT_ * mav_.state().p_W;
+      relaunch_turns_ = 4;
+      relaunching_ = true;
+      ++relaunches_;
+      if (mav_.flying() && !mav_.braking()) mav_.brake();
+      pushEvent({{"event", "relaunch"}, {"t_s", t}, {"trusted_from_keyframe", trusted_since_}});
+      if (o_.progress)
+        fmt::print(stderr, "explore: t={:.1f}s the SLAM did not relocalise after the loss: relaunching here (free space from keyframe {} on)\n", t,
+                   trusted_since_);
+    } else {
+      relaunch_N_.reset();
+      relaunch_turns_ = 0;
+      pushEvent({{"event", "rejoined"}, {"t_s", t}});
+      if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s a loop closure tied the map from before the loss again\n", t);
+    }
+  }
+  if (!relaunching_) return false;
+  if (mav_.idle()) {
+    if (relaunch_turns_ == 0) {
+      relaunching_ = false;
+      return false;
+    }
+    mav_.setPath({mav_.state().p_W}, mav_.state().yaw + M_PI / 2);  // a quarter turn in place
+    --relaunch_turns_;
+  }
+  return true;
 }
 
 void MissionSource::levelNavigationFrame() {
@@ -636,16 +796,46 @@ bool MissionSource::next(SensorFrame& f) {
     sampleCoverage();
     next_stats_t_ = t + o_.mission.stats_every_s;
   }
-  // The segment being flown no longer free: stop on it at once and replan from the rest point.
-  if (o_.mission.revalidate && !segmentStillFree()) {
+  applyCommands();
+  // The SLAM lost track: where the MAV is and what its map says around it are dead
+  // reckoning now. No replanning; the MAV flies on along its segment (checked free before the
+  // loss) for lost_brake_s, then brakes and hovers, and after lost_search_s turns in place to
+  // show the camera something to track; it replans once the SLAM tracks again.
+  const bool lost = o_.mission.hold_when_lost && nav_ && nav_->lastEstimate() && !nav_->lastTracked();
+  if (lost) {
+    if (!lost_since_) {
+      lost_since_ = t;
+      pushEvent({{"event", "lost"}, {"t_s", t}});
+      if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s the SLAM lost track: no replanning\n", t);
+    }
+    if (t - *lost_since_ >= o_.mission.lost_brake_s && mav_.flying() && !mav_.braking()) {
+      mav_.brake();
+      ++lost_holds_;
+      if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s lost for {:.1f} s: braking, holding position\n", t, t - *lost_since_);
+    } else if (mav_.idle() && t - *lost_since_ >= o_.mission.lost_search_s) {
+      mav_.setPath({mav_.state().p_W}, mav_.state().yaw + o_.mission.lost_search_deg * M_PI / 180);  // a turn in place moves no part of the body
+      ++lost_turns_;
+    }
+  } else if (lost_since_) {
+    lost_s_ += t - *lost_since_;
+    pushEvent({{"event", "tracking"}, {"t_s", t}, {"lost_s", t - *lost_since_}});
+    if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s tracking again after {:.1f} s\n", t, t - *lost_since_);
+    lost_since_.reset();
+    if (!followStretches()) act();
+  } else if (followStretches()) {
+    // Relaunching: turning in place.
+  } else if (o_.mission.revalidate && !segmentStillFree()) {
+    // The segment being flown no longer free: stop on it at once and replan from the rest point.
     mav_.brake();
     ++brakes_;
-    events_.push_back({{"event", "brake"}, {"t_s", t}});
+    pushEvent({{"event", "brake"}, {"t_s", t}});
     if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s the segment ahead is no longer free: braking\n", t);
-    replan();
-  } else if ((mav_.idle() && no_candidate_ == 0) || t >= next_replan_t_) {
+    act();
+  } else if (mode_ == Exploring && ((mav_.idle() && no_candidate_ == 0) || t >= next_replan_t_)) {
     // Replan when the goal is reached (after a replanning that found nothing: when its period is up).
     replan();
+  } else if (mode_ == Returning && mav_.idle() && next_return_t_ && t >= *next_return_t_) {
+    planReturn();
   }
   if (done_) return false;
   if (o_.mission.checkpoint_s > 0 && o_.write_map && t >= next_checkpoint_t_) {
@@ -657,7 +847,7 @@ bool MissionSource::next(SensorFrame& f) {
     const Vec3 g = mav_.remainingPath().back();
     fmt::print(stderr, "explore: t={:6.1f}s explored {:6.1f} m3 coverage {:5.1f}% at ({:.1f} {:.1f} {:.1f}) goal ({:.1f} {:.1f} {:.1f}) query '{}' frames {}\n", t,
                explored_m3_, 100 * coverage_, p.x(), p.y(), p.z(), g.x(), g.y(), g.z(),
-               current_ < query_features_.size() ? targets_[current_].query : std::string("-"), index_);
+               current_ < query_features_.size() ? currentTarget().query : std::string("-"), index_);
     next_progress_t_ = t + o_.mission.progress_every_s;
   }
   // Fly one camera period at the IMU rate.
@@ -699,7 +889,7 @@ void MissionSource::checkpoint() {
   snap->submaps->save(tmp);
   std::filesystem::remove_all(dir, ec);
   std::filesystem::rename(tmp, dir);
-  events_.push_back({{"event", "checkpoint"}, {"t_s", mav_.state().t}, {"frames", snap->frames}});
+  pushEvent({{"event", "checkpoint"}, {"t_s", mav_.state().t}, {"frames", snap->frames}});
 }
 
 json MissionSource::report(const MapBuildResult& r, double wall_s) const {
@@ -720,10 +910,23 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["time_to_90_coverage_s"] = t90_ ? json(*t90_) : json(nullptr);
   j["path_m"] = path_m_;
   j["replans"] = replans_;
-  j["replans_body_freed"] = body_freed_;
+  j["replans_body_freed"] = body_freed_;  // replannings whose start the map did not hold free (MapView::assumeBodyFree)
+  const Vec3& p_end = mav_.state().p_W;
+  j["start_W"] = {start_.x(), start_.y(), start_.z()};  // the launch point and where the MAV ended (the true world)
+  j["end_W"] = {p_end.x(), p_end.y(), p_end.z()};
+  j["mode"] = toString(mode_);  // at the end: exploring, hovering (an operator's stop), returning, home
   j["brakes"] = brakes_;  // segments found no longer free while flown (mission.revalidate)
-  j["revalidate_ms"] = stats(revalidate_ms_);  // replannings whose start the map did not hold free (MapView::assumeBodyFree)
+  j["revalidate_ms"] = stats(revalidate_ms_);
+  if (slam_in_loop_) {
+    // Tracking losses: brakes to a hover (mission.hold_when_lost), turns in place, sim time spent lost,
+    // and the keyframe from which free space was still trusted at the end (0: all of it).
+    j["lost"] = {{"brakes", lost_holds_}, {"turns", lost_turns_},
+                 {"lost_s", lost_s_ + (lost_since_ ? mav_.state().t - *lost_since_ : 0.0)},
+                 {"trusted_from_keyframe", trusted_since_}, {"losses_tracked_out_of", nav_ ? nav_->stretches().losses() : 0},
+                 {"relaunches", relaunches_}};
+  }
   j["planning_ms"] = stats(planning_ms_);
+  j["planning_cache_hit_rate"] = stats(cache_hit_rate_);  // the memo of the planner's lookups (explore::CellCache), per replanning
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
   j["frontier_ms"] = stats(frontier_ms_per_frame_);
   j["frontier_update_ms"] = stats(frontier_ms_);
@@ -819,6 +1022,8 @@ nlohmann::json runMission(const MissionOptions& o_in) {
   if (o.queries.empty() && o.planner.planner == "semantic")
     throw std::invalid_argument("the semantic planner needs a --query (or use --planner geometric)");
   if (!(o.minutes > 0)) throw std::invalid_argument("--minutes must be positive");
+  if (!(o.mission.lost_search_s >= 0) || !(o.mission.lost_brake_s >= 0) || !(o.mission.distrust_loss_s >= 0) || !std::isfinite(o.mission.lost_search_deg))
+    throw std::invalid_argument("mission.lost_search_s, lost_brake_s and distrust_loss_s must be >= 0, mission.lost_search_deg finite");
   if (o.poses != "gt" && o.poses != "slam") throw std::invalid_argument(fmt::format("--poses '{}': gt or slam", o.poses));
   const bool slam_in_loop = o.poses == "slam";
   if (slam_in_loop && o.slam.odometry.input != "rgbd")
@@ -844,6 +1049,7 @@ nlohmann::json runMission(const MissionOptions& o_in) {
       if (o.progress) fmt::print(stderr, "explore: {}\n", n);
     });
     live->anchorWorld(source.launchPose());
+    live->setMinLoss(o.mission.distrust_loss_s);
     source.attachNavigation(live.get());
     poses = std::move(live);
   } else {

@@ -27,8 +27,11 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -52,6 +55,11 @@ struct MissionConfig {
   double clearance_every_s = 0.02;///< s of sim time between clearance samples of the flown trajectory
   double rest_s = 1;              ///< s the MAV rests before launch with the SLAM in the loop (its accelerometer levels N)
   bool revalidate = true;         ///< re-check the segment being flown at every frame against the latest map and pose estimate; brake and replan when it is no longer free
+  bool hold_when_lost = true;     ///< SLAM in the loop: no replanning while tracking is lost (brake and hover after lost_brake_s), replan once it tracks again
+  double lost_brake_s = 1.0;      ///< s lost before the MAV brakes; until then it flies on along the segment it was on (checked free before the loss), which often brings the view back
+  double lost_search_s = 2;       ///< s lost before the MAV, at rest, turns in place (by lost_search_deg) to look for texture
+  double lost_search_deg = 60;    ///< deg of each turn in place while lost
+  double distrust_loss_s = 1.0;   ///< s: a loss at least this long, not relocalised, ends the trust in free space mapped before it (the IMU's dead reckoning over a shorter one drifts less than mav.safety_margin)
 
   template <class V>
   void visit(V&& v) {
@@ -63,7 +71,45 @@ struct MissionConfig {
     v("clearance_every_s", clearance_every_s, "s", "sim time between clearance samples");
     v("rest_s", rest_s, "s", "rest before launch with the SLAM in the loop: the mean accelerometer reading levels the navigation frame");
     v("revalidate", revalidate, "", "re-check the segment being flown at every frame (latest map, latest estimate); brake and replan when it is no longer free");
+    v("hold_when_lost", hold_when_lost, "", "SLAM in the loop: no replanning while tracking is lost (brake and hover after lost_brake_s), replan once it tracks again");
+    v("lost_brake_s", lost_brake_s, "s", "time lost before the MAV brakes (until then it flies on along its segment, checked free before the loss)");
+    v("lost_search_s", lost_search_s, "s", "time lost in a hover before turning in place to look for texture");
+    v("lost_search_deg", lost_search_deg, "deg", "turn in place per search step while lost");
+    v("distrust_loss_s", distrust_loss_s, "s", "a tracking loss at least this long, not relocalised, ends the planner's trust in the free space mapped before it");
   }
+};
+
+/// An operator's commands to a running mission (the service's POST /api/mission/*): any
+/// thread sets them, the mission takes them at its next frame (sim time), in the order
+/// query, then stop or return (the latest of those two wins).
+class MissionControl {
+ public:
+  enum class Motion { None, Stop, Return };
+  struct Pending {
+    std::optional<std::string> query;  ///< explore under this query from now on
+    Motion motion = Motion::None;      ///< Stop: hover where it is; Return: fly back to the launch point along known free space, then hover
+  };
+  /// Explore under `text` from the next frame on (the paper's demo: "then under the query
+  /// kitchen"); ends a stop or a return.
+  void setQuery(std::string text) {
+    std::lock_guard lock(mutex_);
+    pending_.query = std::move(text);
+  }
+  void stop() { setMotion(Motion::Stop); }
+  void returnHome() { setMotion(Motion::Return); }
+  /// The commands since the last take() (mission thread).
+  Pending take() {
+    std::lock_guard lock(mutex_);
+    return std::exchange(pending_, Pending{});
+  }
+
+ private:
+  void setMotion(Motion m) {
+    std::lock_guard lock(mutex_);
+    pending_.motion = m;
+  }
+  std::mutex mutex_;
+  Pending pending_;
 };
 
 struct MissionOptions {
@@ -85,6 +131,11 @@ struct MissionOptions {
   /// Called after every replanning (mission thread) with the mission's state: sim time, query,
   /// position and goal (W), explored volume, coverage, events so far.
   std::function<void(const nlohmann::json&)> on_status;
+  /// Called (mission thread) with every event the moment it happens: found, query, stop,
+  /// return, home, lost, tracking, relaunch, brake... (the same objects as explore.json's events).
+  std::function<void(const nlohmann::json&)> on_event;
+  /// An operator's commands while the mission flies (nullptr: none).
+  std::shared_ptr<MissionControl> control;
   explore::MavConfig mav;
   explore::PlannerConfig planner;
   MissionConfig mission;

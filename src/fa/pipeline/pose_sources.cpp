@@ -50,6 +50,31 @@ std::vector<std::optional<Transform>> associatePoses(const dataset::Dataset& ds,
   return poses;
 }
 
+bool TrackingStretches::update(double t, bool tracked, std::uint64_t keyframe_id, const std::vector<slam::LoopClosure>& loops) {
+  for (const auto& lc : loops) {
+    if (lost_ || !tracked) relinked_to_ = std::min(relinked_to_.value_or(lc.from), lc.from);  // during the loss
+    std::erase_if(starts_, [&](std::uint64_t b) { return b > lc.from && b <= lc.to; });
+  }
+  if (!tracked) {
+    lost_ = true;
+    return false;
+  }
+  bool after_loss = false;
+  if (lost_ && keyframe_id > last_tracked_keyframe_) {
+    // Tracked again, from a keyframe the loss started: a new stretch (and submap), unless a
+    // relocalisation during the loss already tied it to what came before.
+    after_loss = true;
+    ++losses_;
+    const bool relinked = relinked_to_ && *relinked_to_ < keyframe_id;
+    if (!relinked && t - last_tracked_t_ >= min_loss_s_) starts_.push_back(keyframe_id);
+  }
+  lost_ = false;
+  relinked_to_.reset();
+  last_tracked_keyframe_ = keyframe_id;
+  last_tracked_t_ = t;
+  return after_loss;
+}
+
 FramePlacement LiveSlamPoses::place(const SensorFrame& frame) {
   const slam::SlamResult r = slam_.track(frame);
   if (first_) {
@@ -59,7 +84,9 @@ FramePlacement LiveSlamPoses::place(const SensorFrame& frame) {
   FramePlacement p;
   const Transform T_NC = T_NW_ * r.T_WC;
   last_ = T_NC;
+  last_tracked_ = r.odometry.tracked;
   if (r.odometry.tracked) p.T_WC = T_NC;  // the lost-frame rule: a lost frame is not absorbed into the map
+  p.after_loss = stretches_.update(frame.timestamp, r.odometry.tracked, r.keyframe_id, r.loops);
   p.keyframe_id = r.keyframe_id;
   p.T_WK = T_NW_ * r.T_WK;
   for (const auto& [id, T_WK] : r.updated) p.updated[id] = T_NW_ * T_WK;

@@ -34,6 +34,9 @@ struct FramePlacement {
   /// Keyframe poses moved by an optimisation since the previous frame: applied to their
   /// submaps before the frame is integrated.
   std::map<std::uint64_t, Transform> updated;
+  /// The first frame tracked after a tracking loss, on a keyframe started after it: it starts
+  /// a submap (SubmapInput::after_loss).
+  bool after_loss = false;
 };
 
 class PoseSource {
@@ -84,6 +87,35 @@ std::vector<std::optional<Transform>> associatePoses(const dataset::Dataset& ds,
 /// another frame N instead (e.g. a robot's gravity-aligned navigation frame): given the first
 /// frame's pose T_NC0, every pose handed out is T_NW T_WC with T_NW = T_NC0 T_WC0^-1, fixed at
 /// the first frame.
+/// The stretches of keyframes tied together by tracking or by loop closures. A loss that the
+/// SLAM tracks out of on a keyframe started after it opens a stretch there; its relative pose
+/// to what came before is dead reckoning only, until a loop closure (a relocalisation
+/// included) from one of its keyframes to an older one joins every stretch in between.
+/// A loss shorter than min_loss_s (from the last tracked frame to the next one) opens none:
+/// over a short loss the IMU's dead reckoning drifts less than the planner's safety margin.
+class TrackingStretches {
+ public:
+  explicit TrackingStretches(double min_loss_s = 0) : min_loss_s_(min_loss_s) {}
+  /// One frame, in order: its time (s), whether it was tracked, its keyframe, and the loop
+  /// closures accepted with it (from an older keyframe to a newer one). Returns true for the
+  /// first frame tracked after a loss on a keyframe started since (it starts a submap).
+  bool update(double t, bool tracked, std::uint64_t keyframe_id, const std::vector<slam::LoopClosure>& loops);
+  /// The first keyframe of the current stretch (0: every keyframe is tied to the current one).
+  std::uint64_t connectedSince() const { return starts_.empty() ? 0 : starts_.back(); }
+  /// Losses tracked out of on a new keyframe so far (a stretch opened by each that lasted
+  /// min_loss_s or more and was not relocalised during the loss).
+  std::size_t losses() const { return losses_; }
+
+ private:
+  bool lost_ = false;                         // a frame since the last tracked one was lost
+  std::uint64_t last_tracked_keyframe_ = 0;   // the keyframe of the last tracked frame
+  std::optional<std::uint64_t> relinked_to_;  // the oldest keyframe a loop closure tied to during the loss
+  std::vector<std::uint64_t> starts_;         // first keyframes of the open stretches, ascending
+  std::size_t losses_ = 0;
+  double min_loss_s_ = 0;
+  double last_tracked_t_ = 0;
+};
+
 class LiveSlamPoses : public PoseSource {
  public:
   explicit LiveSlamPoses(SlamRunner& slam, std::function<void(const std::string&)> note = {}) : slam_(slam), note_(std::move(note)) {}
@@ -91,6 +123,8 @@ class LiveSlamPoses : public PoseSource {
   bool keyframeAnchored() const override { return true; }
   std::string name() const override { return "slam"; }
 
+  /// Losses shorter than this (s) open no stretch (TrackingStretches); call before the first frame.
+  void setMinLoss(double s) { stretches_ = TrackingStretches(s); }
   /// The first frame's pose in the output frame N (call before the first frame).
   void anchorWorld(const Transform& T_NC0) { T_NC0_ = T_NC0; }
   /// T_NW (identity without anchorWorld, or before the first frame).
@@ -98,6 +132,14 @@ class LiveSlamPoses : public PoseSource {
   /// The SLAM's belief of the last frame's pose in N, tracked or not (a lost frame's is the
   /// SLAM's prediction: IMU dead reckoning or constant velocity); nullopt before any frame.
   const std::optional<Transform>& lastEstimate() const { return last_; }
+  /// Whether the SLAM tracked the last frame (false while it is lost, and before any frame).
+  bool lastTracked() const { return last_tracked_; }
+  /// The first keyframe of the stretch tied to the current keyframe (TrackingStretches; 0: all
+  /// of them). The first frame tracked after a loss on a new keyframe starts a submap
+  /// (FramePlacement::after_loss). What was mapped from keyframes before connectedSince() may
+  /// be off by the loss's drift: the planner trusts its free space no more (MapView::trustFreeFrom).
+  std::uint64_t connectedSince() const { return stretches_.connectedSince(); }
+  const TrackingStretches& stretches() const { return stretches_; }
 
  private:
   SlamRunner& slam_;
@@ -106,6 +148,8 @@ class LiveSlamPoses : public PoseSource {
   Transform T_NW_ = Transform::Identity();
   bool first_ = true;
   std::optional<Transform> last_;
+  bool last_tracked_ = false;
+  TrackingStretches stretches_;
 };
 
 /// Placements recorded from another pose source (Recorder), played back in order: the same

@@ -84,8 +84,9 @@ std::optional<FramePlacement> SemanticMapper::place(const SensorFrame& frame) {
 SemanticMapper::Selected SemanticMapper::select(const SensorFrame& frame, const FramePlacement& placed) {
   Selected s;
   s.T_WC = *placed.T_WC;
-  s.fr = result_->submaps.select(
-      submap::SubmapInput::registered(frame.depth, nullptr, nullptr, cam_, s.T_WC, placed.keyframe_id, placed.T_WK));
+  auto in = submap::SubmapInput::registered(frame.depth, nullptr, nullptr, cam_, s.T_WC, placed.keyframe_id, placed.T_WK);
+  in.after_loss = placed.after_loss;
+  s.fr = result_->submaps.select(in);
   return s;
 }
 

@@ -17,7 +17,7 @@ using json = nlohmann::json;
 
 namespace {
 
-constexpr std::uint32_t kMeshChannel = 1, kTfChannel = 2, kObjectsChannel = 3, kQueryService = 1;
+constexpr std::uint32_t kMeshChannel = 1, kTfChannel = 2, kObjectsChannel = 3, kEventsChannel = 4, kQueryService = 1;
 
 /// Base64 (RFC 4648) of the channels' schemas: the protocol wants the FileDescriptorSet as
 /// base64 text; a few lines, no library in our set offers it outside Beast's detail namespace.
@@ -154,6 +154,11 @@ void FoxgloveBridge::onOpen(std::shared_ptr<WsConnection> c) {
   channel(kMeshChannel, "/map/mesh", "foxglove.SceneUpdate", scene);
   channel(kTfChannel, "/tf", "foxglove.FrameTransforms", tf);
   channel(kObjectsChannel, "/query/objects", "foxglove.SceneUpdate", scene);
+  const json event_schema = {{"type", "object"},
+                             {"properties", {{"event", {{"type", "string"}}}, {"t_s", {{"type", "number"}}}, {"query", {{"type", "string"}}}}},
+                             {"required", {"event", "t_s"}}};
+  channels.push_back({{"id", kEventsChannel}, {"topic", "/mission/events"}, {"encoding", "json"}, {"schemaName", "findanything/MissionEvent"},
+                      {"schema", event_schema.dump()}, {"schemaEncoding", "jsonschema"}});
   c->send(json{{"op", "advertise"}, {"channels", channels}}.dump(), false);
   const json req = {{"type", "object"}, {"properties", {{"text", {{"type", "string"}}}, {"top", {{"type", "integer"}}}}}, {"required", {"text"}}};
   c->send(json{{"op", "advertiseServices"},
@@ -217,7 +222,7 @@ void FoxgloveBridge::onMessage(const std::shared_ptr<WsConnection>& c, const std
     for (const auto& s : j["subscriptions"]) {
       if (!s.contains("id") || !s.contains("channelId") || !s["id"].is_number_unsigned() || !s["channelId"].is_number_unsigned()) continue;
       const auto ch = s["channelId"].get<std::uint32_t>();
-      if (ch < kMeshChannel || ch > kObjectsChannel) {
+      if (ch < kMeshChannel || ch > kEventsChannel) {
         status(1, fmt::format("no channel {}", ch));
         continue;
       }
@@ -225,6 +230,8 @@ void FoxgloveBridge::onMessage(const std::shared_ptr<WsConnection>& c, const std
       if (ch == kMeshChannel) cl.mesh_fresh = true, cl.mesh_revision = 0;
       if (ch == kTfChannel) cl.tf_version = 0;
       if (ch == kObjectsChannel) cl.query_version = 0;
+      if (ch == kEventsChannel)  // what happened before this subscriber came
+        for (const auto& e : events_) cl.conn->send(messageData(s["id"].get<std::uint32_t>(), nowNs(), e.dump()), true);
     }
   } else if (op == "unsubscribe" && j.contains("subscriptionIds") && j["subscriptionIds"].is_array()) {
     for (const auto& id : j["subscriptionIds"])
@@ -238,6 +245,22 @@ void FoxgloveBridge::onQuery(const json& reply) {
   std::lock_guard lock(mutex_);
   last_query_ = reply;
   ++query_version_;
+}
+
+void FoxgloveBridge::onEvent(const json& event) {
+  // Events are few and small: sent at once, past the pump and its queue bound (a stalled
+  // client's queue grows by a few hundred bytes per event, not by mesh updates).
+  const std::string payload = event.dump();
+  const std::uint64_t t = nowNs();
+  std::lock_guard lock(mutex_);
+  events_.push_back(event);
+  if (events_.size() > 32) events_.erase(events_.begin());
+  for (auto& [id, c] : clients_)
+    if (const auto sub = c->sub(kEventsChannel)) {
+      auto m = messageData(*sub, t, payload);
+      bytes_sent_ += m.size();
+      c->conn->send(std::move(m), true);
+    }
 }
 
 void FoxgloveBridge::sendTo(Client& c) {

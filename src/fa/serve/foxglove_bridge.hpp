@@ -8,6 +8,9 @@
 //   /tf             foxglove.FrameTransforms: world -> submap_<i> (the anchors T_WK) and
 //                   world -> camera (the newest T_WC).
 //   /query/objects  foxglove.SceneUpdate: a box and a label per hit of the latest query.
+//   /mission/events JSON (findanything/MissionEvent): every event of a running mission
+//                   (found, query, stop, return, home, lost, relaunch...) sent to each
+//                   subscriber the moment it happens; a new subscriber first gets the last 32.
 //   service /query  findanything/Query, JSON {"text", "top"} -> the POST /api/query reply.
 //
 // Backpressure: a client's send queue is bounded (serve.ws_queue_limit bytes). Every period
@@ -20,6 +23,7 @@
 #include <memory>
 #include <mutex>
 #include <thread>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -42,6 +46,8 @@ class FoxgloveBridge {
   nlohmann::json stats() const;
   /// A query was answered (POST /api/query or the service): its hits go to /query/objects.
   void onQuery(const nlohmann::json& reply);
+  /// A mission event: to every subscriber of /mission/events now (any thread).
+  void onEvent(const nlohmann::json& event);
 
  private:
   struct Client;
@@ -57,6 +63,7 @@ class FoxgloveBridge {
   mutable std::mutex mutex_;
   std::map<std::uint64_t, std::shared_ptr<Client>> clients_;
   nlohmann::json last_query_;
+  std::vector<nlohmann::json> events_;  // the last 32, for new subscribers
   std::uint64_t query_version_ = 0;
   std::atomic<bool> running_{false};
   std::thread thread_;

@@ -96,6 +96,13 @@ Reply MapService::handle(const Request& r) const {
       if (r.method != "GET") return Reply::error(405, "use GET");
       return getMesh();
     }
+    static const std::string mission = "/api/mission/";
+    if (r.path.rfind(mission, 0) == 0) {
+      const std::string action = r.path.substr(mission.size());
+      if (action != "query" && action != "stop" && action != "return") return Reply::error(404, "no such endpoint: " + r.path);
+      if (r.method != "POST") return Reply::error(405, "use POST");
+      return postMission(action, r.body);
+    }
     static const std::string seg = "/api/segments/";
     if (r.path.rfind(seg, 0) == 0) {
       if (r.method != "GET") return Reply::error(405, "use GET");
@@ -109,12 +116,16 @@ Reply MapService::handle(const Request& r) const {
   }
 }
 
-json MapService::query(const std::string& text, int top) const {
+void MapService::checkText(const std::string& text) const {
   if (text.empty()) throw std::invalid_argument("\"text\" is empty");
   if (text.size() > cfg_.text_max_bytes) throw std::invalid_argument(fmt::format("\"text\" is {} bytes, at most {}", text.size(), cfg_.text_max_bytes));
   if (!validUtf8(text)) throw std::invalid_argument("\"text\" is not valid UTF-8");
   if (std::all_of(text.begin(), text.end(), [](char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; }))
     throw std::invalid_argument("\"text\" is blank");
+}
+
+json MapService::query(const std::string& text, int top) const {
+  checkText(text);
   if (top < 1 || top > cfg_.top_max) throw std::invalid_argument(fmt::format("\"top\" must be 1-{}, got {}", cfg_.top_max, top));
   const auto snap = latest_();
   if (!snap || !snap->submaps) throw std::runtime_error("no map yet");
@@ -186,6 +197,31 @@ Reply MapService::postQuery(const std::string& body) const {
   } catch (const std::runtime_error& e) {
     return Reply::error(503, e.what());
   }
+}
+
+Reply MapService::postMission(const std::string& action, const std::string& body) const {
+  if (!mission_.query) return Reply::error(404, "no mission is running (the mission's commands need fa explore --serve)");
+  if (action == "stop" || action == "return") {
+    (action == "stop" ? mission_.stop : mission_.return_home)();
+    return Reply::json(202, {{"accepted", action}});
+  }
+  if (body.empty()) return Reply::error(400, "empty body: expected {\"text\": ...}");
+  if (!validUtf8(body)) return Reply::error(400, "the request body is not valid UTF-8");
+  json req;
+  try {
+    req = json::parse(body);
+  } catch (const json::parse_error& e) {
+    return Reply::error(400, std::string("malformed JSON: ") + e.what());
+  }
+  if (!req.is_object() || !req.contains("text") || !req["text"].is_string()) return Reply::error(400, "expected {\"text\": \"...\"}");
+  const std::string text = req["text"].get<std::string>();
+  try {
+    checkText(text);
+  } catch (const std::invalid_argument& e) {
+    return Reply::error(400, e.what());
+  }
+  mission_.query(text);
+  return Reply::json(202, {{"accepted", "query"}, {"text", text}});
 }
 
 Reply MapService::getSegment(const std::string& id_text) const {

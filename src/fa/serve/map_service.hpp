@@ -15,6 +15,12 @@
 //   GET  /api/segments/{id}   the segment in every submap that holds it (W).
 //   GET  /api/status          frames, submaps, segments, memory, snapshot version, pose.
 //   GET  /api/mesh            binary, per submap (its pose and its mesh in K): mesh_codec.hpp.
+//   POST /api/mission/query {"text": "..."}  explore under this query from now on (202);
+//   POST /api/mission/stop    hover where it is (202);
+//   POST /api/mission/return  fly back to the launch point along known free space (202).
+//        The mission's commands answer 404 when no mission is running (fa explore --serve),
+//        the query text is checked as for /api/query; the mission's events (found, ...) go
+//        to the Foxglove channel /mission/events and GET /api/status.
 #include <chrono>
 #include <functional>
 #include <map>
@@ -47,6 +53,13 @@ struct Reply {
   static Reply error(int status, const std::string& message) { return json(status, {{"error", message}}); }
 };
 
+/// A running mission's commands (pipeline::MissionControl behind them), called from request
+/// threads; each only queues the command.
+struct MissionCommands {
+  std::function<void(std::string text)> query;
+  std::function<void()> stop, return_home;
+};
+
 /// Where the map comes from: the newest snapshot (nullptr while there is none).
 using SnapshotFn = std::function<std::shared_ptr<const pipeline::MapSnapshot>()>;
 
@@ -71,6 +84,8 @@ class MapService {
 
   /// What GET /api/status adds (the mission's query and goal when exploring); any thread.
   void setStatusExtra(std::function<nlohmann::json()> f) { status_extra_ = std::move(f); }
+  /// The running mission's commands (fa explore --serve); set before serving.
+  void setMission(MissionCommands m) { mission_ = std::move(m); }
   /// Told every answered query (the Foxglove bridge draws its objects); set before serving.
   void setQueryListener(std::function<void(const nlohmann::json&)> f) { query_listener_ = std::move(f); }
 
@@ -85,6 +100,9 @@ class MapService {
   Reply getSegment(const std::string& id) const;
   Reply getStatus() const;
   Reply getMesh() const;
+  Reply postMission(const std::string& action, const std::string& body) const;
+  /// The text of a query: throws std::invalid_argument with the message of a 400.
+  void checkText(const std::string& text) const;
 
   ServeConfig cfg_;
   SnapshotFn latest_;
@@ -95,6 +113,7 @@ class MapService {
   std::shared_ptr<MeshCache> mesh_;
   std::function<nlohmann::json()> status_extra_;
   std::function<void(const nlohmann::json&)> query_listener_;
+  MissionCommands mission_;
   std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();
 };
 

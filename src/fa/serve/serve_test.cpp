@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fa/serve/http_server.hpp"
+#include "fa/pipeline/mission.hpp"
 #include "fa/serve/map_service.hpp"
 #include "fa/serve/mesh_codec.hpp"
 #include "fa/submap/submap_test_util.hpp"
@@ -110,6 +111,39 @@ TEST(Serve, BadInputGetsItsStatusAndAJsonErrorAndNeverChangesTheMap) {
   EXPECT_EQ(f.service.handle({"POST", "/api/status", ""}).status, 405);
   EXPECT_EQ(f.snap->submaps->segmentCount(), segments_before);
   EXPECT_EQ(f.post(R"({"text": "box"})").status, 200) << "still answering";
+}
+
+// The mission's commands: 404 without a mission, then each queued on a real MissionControl
+// (what fa explore --serve wires), bad bodies refused with their 4xx and nothing queued.
+TEST(Serve, MissionCommandsReachTheMissionAndBadOnesAreRefused) {
+  Fixture f;
+  EXPECT_EQ(f.service.handle({"POST", "/api/mission/stop", ""}).status, 404) << "no mission running";
+  auto control = std::make_shared<pipeline::MissionControl>();
+  f.service.setMission({[control](std::string t) { control->setQuery(std::move(t)); }, [control] { control->stop(); },
+                        [control] { control->returnHome(); }});
+  const std::string long_text(300, 'a');
+  for (const std::string& b : {std::string(), std::string("{not json"), std::string(R"({"top": 3})"), std::string(R"({"text": 7})"),
+                               std::string(R"({"text": ""})"), std::string(R"({"text": "  "})"), R"({"text": ")" + long_text + R"("})",
+                               std::string("{\"text\": \"\xff\"}")}) {
+    const Reply r = f.service.handle({"POST", "/api/mission/query", b});
+    EXPECT_EQ(r.status, 400) << b;
+    EXPECT_TRUE(json::parse(r.body).contains("error")) << b;
+  }
+  EXPECT_EQ(f.service.handle({"GET", "/api/mission/stop", ""}).status, 405);
+  EXPECT_EQ(f.service.handle({"POST", "/api/mission/land", ""}).status, 404);
+  auto none = control->take();
+  EXPECT_FALSE(none.query.has_value()) << "nothing refused was queued";
+  EXPECT_EQ(none.motion, pipeline::MissionControl::Motion::None);
+
+  const Reply q = f.service.handle({"POST", "/api/mission/query", R"({"text": "kitchen"})"});
+  EXPECT_EQ(q.status, 202);
+  EXPECT_EQ(json::parse(q.body)["text"], "kitchen");
+  EXPECT_EQ(f.service.handle({"POST", "/api/mission/stop", ""}).status, 202);
+  EXPECT_EQ(f.service.handle({"POST", "/api/mission/return", ""}).status, 202);
+  auto p = control->take();
+  EXPECT_EQ(p.query.value_or(""), "kitchen");
+  EXPECT_EQ(p.motion, pipeline::MissionControl::Motion::Return) << "the latest of stop and return wins";
+  EXPECT_FALSE(control->take().query.has_value()) << "taken once";
 }
 
 TEST(Serve, SegmentsStatusAndMeshDescribeTheMap) {

@@ -187,7 +187,9 @@ SubmapManager SubmapManager::load(const std::filesystem::path& dir) {
     s.frames = field<std::size_t>(e, "frames", 0, index, fmt::format("submap {}: ", i));
     s.keyframes = field<std::size_t>(e, "keyframes", 0, index, fmt::format("submap {}: ", i));
     const std::string reason = field<std::string>(e, "reason", "first", index, fmt::format("submap {}: ", i));
-    s.reason = reason == "overlap" ? StartReason::Overlap : reason == "keyframes" ? StartReason::Keyframes : StartReason::First;
+    s.reason = reason == "overlap" ? StartReason::Overlap : reason == "keyframes" ? StartReason::Keyframes
+                                                                               : reason == "loss"      ? StartReason::Loss
+                                                                                                       : StartReason::First;
     s.start_overlap = field<double>(e, "start_overlap", std::numeric_limits<double>::quiet_NaN(), index, fmt::format("submap {}: ", i));
     ++i;
   }

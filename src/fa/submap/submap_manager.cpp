@@ -29,6 +29,7 @@ const char* toString(StartReason r) {
     case StartReason::First: return "first";
     case StartReason::Overlap: return "overlap";
     case StartReason::Keyframes: return "keyframes";
+    case StartReason::Loss: return "loss";
   }
   return "?";
 }
@@ -177,7 +178,8 @@ double SubmapManager::overlapWith(const Submap& s, const cv::Mat& depth, const P
 // older submap (ids out of order) cannot anchor another one: such a frame goes into the active
 // submap. Differences from the reference, on purpose: the overlap is taken with the active
 // submap (the reference uses the submap before it, and none while there is only one), and
-// only at the measured points (see overlapWith).
+// only at the measured points (see overlapWith). One addition: the first frame tracked after a
+// loss starts a submap at its own keyframe (SubmapInput::after_loss, StartReason::Loss).
 FrameResult SubmapManager::select(const SubmapInput& in) {
   in.frame.validate("SubmapManager::integrate");  // before any submap is started: a rejected frame changes nothing
   FrameResult r;
@@ -193,7 +195,11 @@ FrameResult SubmapManager::select(const SubmapInput& in) {
     }
     r.keyframes = act.keyframes;
     r.frames = act.frames;
-    if (cfg_.enabled && in.keyframe_id != act.keyframe_id && !by_keyframe_.contains(in.keyframe_id)) {
+    if (in.after_loss && in.keyframe_id != act.keyframe_id && !by_keyframe_.contains(in.keyframe_id)) {
+      r.started = true;
+      r.reason = StartReason::Loss;
+      startSubmap(in.keyframe_id, in.T_WK, r.reason, std::numeric_limits<double>::quiet_NaN());
+    } else if (cfg_.enabled && in.keyframe_id != act.keyframe_id && !by_keyframe_.contains(in.keyframe_id)) {
       r.overlap = overlapWith(act, *in.frame.depth, in.frame.depth_camera, in.T_WC);
       const bool low_overlap = r.overlap < cfg_.overlap_ratio;
       const bool many_keyframes = act.keyframes > std::size_t(cfg_.max_keyframes);

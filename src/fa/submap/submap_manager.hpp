@@ -74,6 +74,7 @@ enum class StartReason : std::uint8_t {
   First,      ///< the first frame the manager saw
   Overlap,    ///< the frame overlapped the active submap less than overlap_ratio
   Keyframes,  ///< more than max_keyframes keyframes were seen while the active submap was active
+  Loss,       ///< the first frame tracked after a tracking loss (SubmapInput::after_loss)
 };
 const char* toString(StartReason r);
 
@@ -86,6 +87,11 @@ struct SubmapInput {
   /// The current pose estimate of keyframe keyframe_id. Anchors the submap this frame starts
   /// (if any); ignored otherwise.
   Transform T_WK = Transform::Identity();
+  /// The first frame tracked after a tracking loss: it starts a submap at its keyframe whenever
+  /// that keyframe anchors none (whatever the overlap and the frame count), so what was mapped
+  /// after the loss never shares a submap with what was mapped before it. Until a
+  /// relocalisation ties the two, their relative pose is dead reckoning only.
+  bool after_loss = false;
 
   /// Depth with colour and segment ids registered to it (one camera for all three); nullptr
   /// for what a frame does not have.

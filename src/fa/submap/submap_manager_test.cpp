@@ -272,6 +272,34 @@ TEST(SubmapRule, NoNewSubmapBeforeMinFrames) {
   for (std::size_t i = 0; i + 1 < m.size(); ++i) EXPECT_EQ(m.submap(i).frames, 6u);
 }
 
+// The first frame tracked after a loss starts a submap at its keyframe, whatever the overlap
+// and the frame count (what was mapped after a loss never shares a submap with what came
+// before); a keyframe that anchors a submap already is not taken again.
+TEST(SubmapRule, TheFirstFrameTrackedAfterALossStartsASubmap) {
+  const AnalyticScene scene;
+  SubmapConfig cfg;
+  cfg.min_frames = 100;
+  cfg.max_keyframes = 1000;
+  SubmapManager m(cfg, smallMap());
+  const Transform T_WC = dyadicPoses()[0];
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(feed(m, scene, T_WC, 0, T_WC).started, i == 0);
+  const PinholeCamera cam = testCamera();
+  cv::Mat depth, colour, ids;
+  scene.render(cam, T_WC, m.mapConfig().far_plane, depth, colour, ids);
+  auto in = SubmapInput::registered(depth, &colour, &ids, cam, T_WC, 5, T_WC);
+  in.after_loss = true;
+  const FrameResult r = m.integrate(in);
+  EXPECT_TRUE(r.started);
+  EXPECT_EQ(r.reason, StartReason::Loss);
+  EXPECT_EQ(r.anchor_id, 5u);
+  EXPECT_STREQ(toString(m.submap(1).reason), "loss");
+  in.keyframe_id = 0;  // anchors submap 0 already: into the active one
+  const FrameResult again = m.integrate(in);
+  EXPECT_FALSE(again.started);
+  EXPECT_EQ(again.submap_id, 1u);
+  EXPECT_EQ(m.size(), 2u);
+}
+
 // enabled = false: one submap, whatever the overlap and the keyframes.
 TEST(SubmapRule, MonolithicKeepsOneSubmap) {
   const AnalyticScene scene;
