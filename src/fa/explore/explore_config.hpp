@@ -55,6 +55,7 @@ struct PlannerConfig {
   double replan_period = 1.0;  ///< s of sim time between replannings while flying to a goal
   int rrt_iterations = 1000;   ///< OMPL iterations per path (the search is bounded by count: deterministic)
   double rrt_time = 0.2;       ///< s (wall), safety bound per path
+  bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster
   int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
   int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")
@@ -83,6 +84,7 @@ struct PlannerConfig {
     v("replan_period", replan_period, "s", "sim time between replannings while flying");
     v("rrt_iterations", rrt_iterations, "", "OMPL iterations per path");
     v("rrt_time", rrt_time, "s", "OMPL's wall-time safety bound per path");
+    v("memo", memo, "", "memoise a replanning's map lookups per 10 cm cell (the same answers; off: the reference)");
     v("max_failed_paths", max_failed_paths, "", "unreachable candidates per replanning before the best so far wins");
     v("path_step", path_step, "m", "spacing of the collision samples along a path");
     v("explored_after", explored_after, "", "replannings without a candidate before the mission ends");

@@ -588,7 +588,7 @@ void MissionSource::publishStatus() {
 MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed) {
   MapView view(m);
   cell_cache_.clear();  // a new snapshot, estimate or trust: nothing memoised holds
-  view.setCache(&cell_cache_);
+  if (o_.planner.memo) view.setCache(&cell_cache_);
   // The sphere taken as free where unknown: at the launch point, or after a loss that opened
   // a stretch, at the point of the relaunch (the free space from before it is not trusted).
   view.assumeFree(relaunch_N_ ? *relaunch_N_ : start_, o_.mav.start_free_radius);
