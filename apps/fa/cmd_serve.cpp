@@ -28,10 +28,7 @@ std::string viewerDir(const std::string& configured) {
 
 int waitForSignal() {
   // The server's threads run; this one waits for Ctrl-C or a TERM, then the caller stops it.
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
+  const sigset_t set = serve::stopSignals();
   int sig = 0;
   sigwait(&set, &sig);
   return sig;
@@ -39,10 +36,7 @@ int waitForSignal() {
 
 void blockStopSignals() {
   // Before any thread starts, so every thread inherits the mask and sigwait() receives them.
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
+  const sigset_t set = serve::stopSignals();
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
 }
 

@@ -216,25 +216,33 @@ TEST_F(PathsInAMap, NoPathEntersOccupiedOrUnknownSpace) {
   EXPECT_FALSE(view.freeSegment(start, Vec3(6, 0, 0.35), cfg_.radius));
 }
 
-TEST(MapView, CullingAgreesWithEverySubmap) {
-  // Three submaps of the analytic scene, each from a few of the views, anchored at different
-  // (rotated) poses: MapView's culled state and log-odds against the plain combination over
-  // every submap, at random points and every scale from a voxel to four blocks.
-  const AnalyticScene scene;
+/// n submaps of the analytic scene, submap k from every n-th view starting at k, anchored at
+/// a pose rotated by k * angle about `axis` and moved by k * step + offset.
+submap::SubmapManager rotatedSubmaps(const AnalyticScene& scene, int n, double angle, const Vec3& axis, const Vec3& step, const Vec3& offset) {
   const auto cam = map::test::testCamera();
   const auto cfg = map::test::testMapConfig();
   const auto views = aroundPoses(scene);
   submap::SubmapManager mgr(submap::SubmapConfig{}, cfg, 0);
-  for (int k = 0; k < 3; ++k) {
-    const Transform T_WK = makeTransform(Eigen::AngleAxisd(0.4 * k, Vec3(0.2, 0.3, 1).normalized()).toRotationMatrix(), Vec3(0.3 * k, -0.2 * k, 0.1));
+  for (int k = 0; k < n; ++k) {
+    const Transform T_WK = makeTransform(Eigen::AngleAxisd(angle * k, axis.normalized()).toRotationMatrix(), step * k + offset);
     map::OccupancyMap m(cfg);
     cv::Mat depth, colour, ids;
-    for (int v = k; v < int(views.size()); v += 3) {
+    for (int v = k; v < int(views.size()); v += n) {
       scene.render(cam, views[std::size_t(v)], cfg.far_plane, depth, colour, ids);
       m.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T_WK.inverse() * views[std::size_t(v)]));
     }
     mgr.addSubmap(std::uint64_t(k), T_WK, std::move(m), features::SegmentTable(0, features::FusionConfig{}));
   }
+  return mgr;
+}
+
+TEST(MapView, CullingAgreesWithEverySubmap) {
+  // Three submaps of the analytic scene, each from a few of the views, anchored at different
+  // (rotated) poses: MapView's culled state and log-odds against the plain combination over
+  // every submap, at random points and every scale from a voxel to four blocks.
+  const AnalyticScene scene;
+  const auto cfg = map::test::testMapConfig();
+  const submap::SubmapManager mgr = rotatedSubmaps(scene, 3, 0.4, Vec3(0.2, 0.3, 1), Vec3(0.3, -0.2, 0), Vec3(0, 0, 0.1));
   const MapView view(mgr);
   std::mt19937 rng(5);
   const Vec3 c = scene.box.center();
@@ -327,20 +335,8 @@ TEST_F(PathsInAMap, FreeSpaceFromBeforeALossIsNotTrusted) {
 // second time from the memo), and with a table too small to keep everything.
 TEST(MapView, TheCacheChangesNoAnswer) {
   const AnalyticScene scene;
-  const auto cam = map::test::testCamera();
   const auto cfg = map::test::testMapConfig();
-  const auto views = aroundPoses(scene);
-  submap::SubmapManager mgr(submap::SubmapConfig{}, cfg, 0);
-  for (int k = 0; k < 2; ++k) {
-    const Transform T_WK = makeTransform(Eigen::AngleAxisd(0.5 * k, Vec3(0.1, 0.2, 1).normalized()).toRotationMatrix(), Vec3(0.2 * k, 0.1, 0));
-    map::OccupancyMap m(cfg);
-    cv::Mat depth, colour, ids;
-    for (int v = k; v < int(views.size()); v += 2) {
-      scene.render(cam, views[std::size_t(v)], cfg.far_plane, depth, colour, ids);
-      m.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T_WK.inverse() * views[std::size_t(v)]));
-    }
-    mgr.addSubmap(std::uint64_t(k), T_WK, std::move(m), features::SegmentTable(0, features::FusionConfig{}));
-  }
+  const submap::SubmapManager mgr = rotatedSubmaps(scene, 2, 0.5, Vec3(0.1, 0.2, 1), Vec3(0.2, 0, 0), Vec3(0, 0.1, 0));
   const Vec3 c = scene.box.center();
   for (int log2_slots : {16, 6}) {
     MapView plain(mgr), memo(mgr);

@@ -88,6 +88,18 @@ void setPose(foxglove::Pose* p, const Transform& T) {
       p->mutable_orientation()->set_w(q.w());
 }
 
+/// world -> child at time t_ns into a FrameTransforms message.
+void addTransform(foxglove::FrameTransforms& ft, const std::string& child, const Transform& T, std::uint64_t t_ns) {
+  auto* tr = ft.add_transforms();
+  setTime(tr->mutable_timestamp(), t_ns);
+  tr->set_parent_frame_id("world");
+  tr->set_child_frame_id(child);
+  const Eigen::Quaterniond q(T.linear());
+  tr->mutable_translation()->set_x(T.translation().x()), tr->mutable_translation()->set_y(T.translation().y()),
+      tr->mutable_translation()->set_z(T.translation().z());
+  tr->mutable_rotation()->set_x(q.x()), tr->mutable_rotation()->set_y(q.y()), tr->mutable_rotation()->set_z(q.z()), tr->mutable_rotation()->set_w(q.w());
+}
+
 std::string entityId(const BlockKey& k) { return fmt::format("s{}/{}_{}_{}", k.submap, k.block.x(), k.block.y(), k.block.z()); }
 
 void blockEntity(foxglove::SceneEntity* e, const BlockKey& k, const map::Mesh& m, std::uint64_t t_ns) {
@@ -318,28 +330,8 @@ void FoxgloveBridge::sendTo(Client& c) {
   }
   if (const auto sub = c.sub(kTfChannel); sub && snap && snap->version != c.tf_version) {
     foxglove::FrameTransforms ft;
-    for (std::size_t i = 0; i < snap->submaps->size(); ++i) {
-      auto* tr = ft.add_transforms();
-      setTime(tr->mutable_timestamp(), t);
-      tr->set_parent_frame_id("world");
-      tr->set_child_frame_id(fmt::format("submap_{}", i));
-      const Transform& T = snap->submaps->submap(i).T_WK;
-      tr->mutable_translation()->set_x(T.translation().x()), tr->mutable_translation()->set_y(T.translation().y()),
-          tr->mutable_translation()->set_z(T.translation().z());
-      const Eigen::Quaterniond q(T.linear());
-      tr->mutable_rotation()->set_x(q.x()), tr->mutable_rotation()->set_y(q.y()), tr->mutable_rotation()->set_z(q.z()), tr->mutable_rotation()->set_w(q.w());
-    }
-    if (snap->T_WC) {
-      auto* tr = ft.add_transforms();
-      setTime(tr->mutable_timestamp(), t);
-      tr->set_parent_frame_id("world");
-      tr->set_child_frame_id("camera");
-      const Transform& T = *snap->T_WC;
-      const Eigen::Quaterniond q(T.linear());
-      tr->mutable_translation()->set_x(T.translation().x()), tr->mutable_translation()->set_y(T.translation().y()),
-          tr->mutable_translation()->set_z(T.translation().z());
-      tr->mutable_rotation()->set_x(q.x()), tr->mutable_rotation()->set_y(q.y()), tr->mutable_rotation()->set_z(q.z()), tr->mutable_rotation()->set_w(q.w());
-    }
+    for (std::size_t i = 0; i < snap->submaps->size(); ++i) addTransform(ft, fmt::format("submap_{}", i), snap->submaps->submap(i).T_WK, t);
+    if (snap->T_WC) addTransform(ft, "camera", *snap->T_WC, t);
     auto m = messageData(*sub, t, ft.SerializeAsString());
     bytes_sent_ += m.size();
     c.conn->send(std::move(m), true);

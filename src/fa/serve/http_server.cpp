@@ -126,6 +126,14 @@ bool isLoopback(const std::string& host) {
   return !ec && a.is_loopback();
 }
 
+sigset_t stopSignals() {
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  return set;
+}
+
 std::string randomToken() {
   std::random_device rd;
   std::string t;
@@ -472,10 +480,7 @@ int HttpServer::start() {
   I.accept();
   I.running = true;
   // The I/O threads never take Ctrl-C or TERM: the thread that waits for them does (fa serve).
-  sigset_t stop, old;
-  sigemptyset(&stop);
-  sigaddset(&stop, SIGINT);
-  sigaddset(&stop, SIGTERM);
+  sigset_t stop = stopSignals(), old;
   pthread_sigmask(SIG_BLOCK, &stop, &old);
   for (int i = 0; i < I.cfg.threads; ++i) I.threads.emplace_back([&I] { I.ioc.run(); });
   pthread_sigmask(SIG_SETMASK, &old, nullptr);

@@ -12,6 +12,7 @@
 // an idle timeout. Static files are served only from below the viewer's folder.
 #include <atomic>
 #include <functional>
+#include <csignal>
 #include <memory>
 #include <string>
 
@@ -75,5 +76,8 @@ class HttpServer {
 bool isLoopback(const std::string& host);
 /// 32 random hex digits from the system's random device.
 std::string randomToken();
+/// The signals that stop a server (SIGINT, SIGTERM): its I/O threads block them, the thread
+/// that waits for them (sigwait) takes them.
+sigset_t stopSignals();
 
 }  // namespace fa::serve

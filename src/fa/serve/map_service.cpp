@@ -4,6 +4,7 @@
 #include <charconv>
 #include <chrono>
 #include <map>
+#include <optional>
 #include <stdexcept>
 
 #include <fmt/format.h>
@@ -170,15 +171,25 @@ json MapService::query(const std::string& text, int top) const {
   return j;
 }
 
-Reply MapService::postQuery(const std::string& body) const {
-  if (body.empty()) return Reply::error(400, "empty body: expected {\"text\": ..., \"top\": ...}");
+namespace {
+
+/// A request body as JSON, or the 400 that refuses it (`expected` names what should be there).
+std::optional<Reply> parseBody(const std::string& body, const char* expected, json& out) {
+  if (body.empty()) return Reply::error(400, std::string("empty body: expected ") + expected);
   if (!validUtf8(body)) return Reply::error(400, "the request body is not valid UTF-8");
-  json req;
   try {
-    req = json::parse(body);
+    out = json::parse(body);
   } catch (const json::parse_error& e) {
     return Reply::error(400, std::string("malformed JSON: ") + e.what());
   }
+  return std::nullopt;
+}
+
+}  // namespace
+
+Reply MapService::postQuery(const std::string& body) const {
+  json req;
+  if (auto bad = parseBody(body, "{\"text\": ..., \"top\": ...}", req)) return *bad;
   if (!req.is_object()) return Reply::error(400, "expected a JSON object {\"text\": ..., \"top\": ...}");
   if (!req.contains("text") || !req["text"].is_string()) return Reply::error(400, "\"text\" (a string) is required");
   int top = 5;
@@ -205,14 +216,8 @@ Reply MapService::postMission(const std::string& action, const std::string& body
     (action == "stop" ? mission_.stop : mission_.return_home)();
     return Reply::json(202, {{"accepted", action}});
   }
-  if (body.empty()) return Reply::error(400, "empty body: expected {\"text\": ...}");
-  if (!validUtf8(body)) return Reply::error(400, "the request body is not valid UTF-8");
   json req;
-  try {
-    req = json::parse(body);
-  } catch (const json::parse_error& e) {
-    return Reply::error(400, std::string("malformed JSON: ") + e.what());
-  }
+  if (auto bad = parseBody(body, "{\"text\": ...}", req)) return *bad;
   if (!req.is_object() || !req.contains("text") || !req["text"].is_string()) return Reply::error(400, "expected {\"text\": \"...\"}");
   const std::string text = req["text"].get<std::string>();
   try {
