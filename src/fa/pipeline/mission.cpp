@@ -215,12 +215,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
     t_end_ = o.minutes * 60;
     start_ = mav_.state().p_W;
     text_ = features::makeTextEncoder("sim", o.sem.sim_encoder, &tables_);
-    for (std::size_t i = 0; i < o.queries.size(); ++i) {
-      targets_.push_back(makeTarget(scene, o.queries[i], 400, 1000 + 17 * i));
-      targets_.back().queued_index = int(i);
-      query_target_.push_back(i);
-      query_features_.push_back(query::embedQuery(*text_, o.queries[i], eval::imagenetTemplates()));
-    }
+    for (const auto& q : o.queries) addQuery(q);
     for (std::size_t i = 0; i < o.scored.size(); ++i) {
       targets_.push_back(makeTarget(scene, o.scored[i], 400, 1000 + 17 * (i + o.queries.size())));
       targets_.back().queued_index = -1;
@@ -317,6 +312,15 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
     if (o_.on_event) o_.on_event(e);
     events_.push_back(std::move(e));
   }
+  /// A query of the schedule or the operator: its target (ground truth found by name in the
+  /// scene, seeded by its place among the targets) and its text feature. Returns its index.
+  std::size_t addQuery(const std::string& text) {
+    targets_.push_back(makeTarget(scene_, text, 400, 1000 + 17 * targets_.size()));
+    targets_.back().queued_index = int(query_features_.size());
+    query_target_.push_back(targets_.size() - 1);
+    query_features_.push_back(query::embedQuery(*text_, text, eval::imagenetTemplates()));
+    return query_features_.size() - 1;
+  }
   /// The operator's commands (MissionOptions::control), taken at each frame.
   void applyCommands();
   /// Mode::Returning: a path back to the launch point, when the MAV is idle.
@@ -385,10 +389,10 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
   Vec3 min_clearance_at_ = Vec3::Zero();
   std::size_t collisions_ = 0, replans_ = 0, frames_since_update_ = 0, body_freed_ = 0, brakes_ = 0;
-  // Tracking losses (the SLAM in the loop): hovering from lost_since_ on, turning in place
-  // after mission.lost_search_s.
+  // Tracking losses (the SLAM in the loop): lost since lost_since_, braked after
+  // mission.lost_brake_s, turning in place after mission.lost_search_s.
   std::optional<double> lost_since_;
-  std::size_t lost_holds_ = 0, lost_turns_ = 0;
+  std::size_t lost_brakes_ = 0, lost_turns_ = 0;
   double lost_s_ = 0;
   // A relaunch after a loss that opened a stretch (LiveSlamPoses::connectedSince): the MAV
   // turns a full circle where it tracked again, then plans as at launch, the sphere of
@@ -635,11 +639,7 @@ void MissionSource::applyCommands() {
   if (c.query) {
     // Explore under the operator's query from now on: a target scored like the scheduled
     // ones (its ground truth found by name in the scene, when it is there).
-    targets_.push_back(makeTarget(scene_, *c.query, 400, 1000 + 17 * targets_.size()));
-    targets_.back().queued_index = int(query_features_.size());
-    query_target_.push_back(targets_.size() - 1);
-    query_features_.push_back(query::embedQuery(*text_, *c.query, eval::imagenetTemplates()));
-    current_ = query_features_.size() - 1;
+    current_ = addQuery(*c.query);
     mode_ = Exploring;
     no_candidate_ = 0;
     next_replan_t_ = t;  // at once
@@ -810,7 +810,7 @@ bool MissionSource::next(SensorFrame& f) {
     }
     if (t - *lost_since_ >= o_.mission.lost_brake_s && mav_.flying() && !mav_.braking()) {
       mav_.brake();
-      ++lost_holds_;
+      ++lost_brakes_;
       if (o_.progress) fmt::print(stderr, "explore: t={:.1f}s lost for {:.1f} s: braking, holding position\n", t, t - *lost_since_);
     } else if (mav_.idle() && t - *lost_since_ >= o_.mission.lost_search_s) {
       mav_.setPath({mav_.state().p_W}, mav_.state().yaw + o_.mission.lost_search_deg * M_PI / 180);  // a turn in place moves no part of the body
@@ -920,7 +920,7 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   if (slam_in_loop_) {
     // Tracking losses: brakes to a hover (mission.hold_when_lost), turns in place, sim time spent lost,
     // and the keyframe from which free space was still trusted at the end (0: all of it).
-    j["lost"] = {{"brakes", lost_holds_}, {"turns", lost_turns_},
+    j["lost"] = {{"brakes", lost_brakes_}, {"turns", lost_turns_},
                  {"lost_s", lost_s_ + (lost_since_ ? mav_.state().t - *lost_since_ : 0.0)},
                  {"trusted_from_keyframe", trusted_since_}, {"losses_tracked_out_of", nav_ ? nav_->stretches().losses() : 0},
                  {"relaunches", relaunches_}};
