@@ -133,11 +133,11 @@ void runMap(Settings& s, const MapOptions& o) {
                   extra["S_gt_W_scale"].get<double>(), r.pose_updates);
   }
   if (s.semantic.pipeline.mode == "online")
-    std::printf("%s", fmt::format("  online ({} clock): {} frames with segments (median latency {:.0f} ms), {} depth only, {} not integrated\n",
+    std::printf("%s", fmt::format("  online ({} clock): {} frames with segments (median latency {:.0f} ms), {} depth only, {} not integrated ({} late)\n",
                                   s.semantic.pipeline.clock, r.frames_semantic,
                                   pipeline::median(r.timing_ms.count("inference_latency") ? r.timing_ms.at("inference_latency")
                                                                                           : std::vector<double>{}),
-                                  r.frames_depth_only, r.frames_not_integrated)
+                                  r.frames_depth_only, r.frames_not_integrated, r.frames_late)
                           .c_str());
   if (r.snapshots)
     std::printf("%s", fmt::format("  {} snapshots published, median {:.2f} ms each\n", r.snapshots,

@@ -60,6 +60,7 @@ LiveService::LiveService(Settings& s, const std::string& encoder, features::Clip
     return latest_;
   });
   service_->setQueryListener([b = bridge_.get()](const nlohmann::json& j) { b->onQuery(j); });
+  service_->setStreamStats([b = bridge_.get()] { return b->stats(); });
   server_ = std::make_unique<serve::HttpServer>(s.serve, [this](const serve::Request& r) { return service_->handle(r); },
                                                 viewerDir(s.serve.static_dir), bridge_->handler());
   server_->start();
@@ -131,6 +132,7 @@ void runServe(Settings& s, const ServeOptions& o) {
   blockStopSignals();
   serve::FoxgloveBridge bridge(s.serve, service, [snap] { return snap; });
   service.setQueryListener([&bridge](const nlohmann::json& j) { bridge.onQuery(j); });
+  service.setStreamStats([&bridge] { return bridge.stats(); });
   serve::HttpServer server(s.serve, [&service](const serve::Request& r) { return service.handle(r); }, dir, bridge.handler());
   server.start();
   bridge.start();

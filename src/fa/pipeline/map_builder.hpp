@@ -121,6 +121,10 @@ struct MapBuildResult {
   /// online, frames that came while the networks ran and the depth rate was used up, or that
   /// were stale when read (the next frame had arrived); their poses are kept.
   std::size_t frames_semantic = 0, frames_depth_only = 0, frames_not_integrated = 0;
+  /// Of frames_not_integrated: online on a wall clock, the frames that were stale when read
+  /// (the mapper was more than a frame behind the clock; a live driver would have dropped
+  /// them): frames lost for lack of time, 0 when the mapping keeps real time.
+  std::size_t frames_late = 0;
   std::vector<map::IntegrationStats> stats;  ///< per integrated frame
   /// Per-frame milliseconds of each stage: render_ids, segment, track, encode, fuse,
   /// integrate, geometry (segment statistics refresh), dense_fuse; online also

@@ -81,6 +81,7 @@ MapOutputs writeMapOutputs(const MapBuildResult& r, const MapOrigin& ds, const s
   j["frames_semantic"] = r.frames_semantic;
   j["frames_depth_only"] = r.frames_depth_only;
   j["frames_not_integrated"] = r.frames_not_integrated;
+  j["frames_late"] = r.frames_late;
   j["width"] = ds.camera.width;
   j["height"] = ds.camera.height;
   j["voxel_size_m"] = cfg.voxel_size;

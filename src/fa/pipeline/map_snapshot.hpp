@@ -18,6 +18,7 @@ namespace fa::pipeline {
 struct MapSnapshot {
   std::uint64_t version = 0;      ///< 1, 2, ... in publication order
   std::size_t frames = 0;         ///< frames the mapper had placed when it published
+  std::size_t frames_late = 0;    ///< of them, dropped for lack of time (MapBuildResult::frames_late)
   double timestamp = 0;           ///< of the newest frame placed
   std::optional<Transform> T_WC;  ///< the newest camera pose (nullopt: none yet, or tracking lost)
   /// The map: every submap at its current pose, with its segment table. Query it with

@@ -54,6 +54,7 @@ void runOnline(FrameSource& source, SemanticMapper& mapper, const PipelineConfig
     if (placed) {
       if (stale) {
         mapper.skip();
+        ++r.frames_late;
       } else if (!in_flight) {
         // The newest frame to the networks, with the map's ids as they are now.
         PendingFrame& p = worker.slot();

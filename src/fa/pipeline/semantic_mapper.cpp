@@ -180,6 +180,7 @@ void SemanticMapper::publish() {
   snap->submaps = result_->submaps.snapshot(prev ? prev->submaps.get() : nullptr, snap->changes);
   snap->version = ++version_;
   snap->frames = placed_;
+  snap->frames_late = result_->frames_late;
   snap->timestamp = last_timestamp_;
   snap->T_WC = last_T_WC_;
   {

@@ -97,6 +97,11 @@ Reply MapService::handle(const Request& r) const {
       if (r.method != "GET") return Reply::error(405, "use GET");
       return getMesh();
     }
+    static const std::string blocks = "/api/mesh/blocks/";
+    if (r.path.rfind(blocks, 0) == 0) {
+      if (r.method != "GET") return Reply::error(405, "use GET");
+      return getMeshBlocks(r.path.substr(blocks.size()));
+    }
     static const std::string mission = "/api/mission/";
     if (r.path.rfind(mission, 0) == 0) {
       const std::string action = r.path.substr(mission.size());
@@ -268,6 +273,7 @@ Reply MapService::getStatus() const {
     const auto& sm = *snap->submaps;
     j["version"] = snap->version;
     j["frames"] = snap->frames;
+    j["frames_late"] = snap->frames_late;
     j["timestamp"] = snap->timestamp;
     j["submaps"] = sm.size();
     j["segments"] = sm.segmentCount();
@@ -281,6 +287,7 @@ Reply MapService::getStatus() const {
     j["version"] = 0;
   }
   if (status_extra_) j["mission"] = status_extra_();
+  if (stream_stats_) j["ws"] = stream_stats_();
   return Reply::json(200, j);
 }
 
@@ -289,6 +296,17 @@ Reply MapService::getMesh() const {
   if (!snap || !snap->submaps) return Reply::error(503, "no map yet");
   mesh_->onSnapshot(snap);  // a no-op for a snapshot the mapper already handed over
   return {200, "application/octet-stream", mesh_->encoded()};
+}
+
+Reply MapService::getMeshBlocks(const std::string& revision) const {
+  std::uint64_t rev = 0;
+  const auto [end, ec] = std::from_chars(revision.data(), revision.data() + revision.size(), rev);
+  if (revision.empty() || ec != std::errc() || end != revision.data() + revision.size())
+    return Reply::error(400, "the revision must be a number, got '" + revision + "'");
+  const auto snap = latest_();
+  if (!snap || !snap->submaps) return Reply::error(503, "no map yet");
+  mesh_->onSnapshot(snap);
+  return {200, "application/octet-stream", mesh_->encodedSince(rev)};
 }
 
 }  // namespace fa::serve

@@ -84,6 +84,8 @@ class MapService {
 
   /// What GET /api/status adds (the mission's query and goal when exploring); any thread.
   void setStatusExtra(std::function<nlohmann::json()> f) { status_extra_ = std::move(f); }
+  /// What GET /api/status shows as "ws": the WebSocket side's counters (FoxgloveBridge::stats).
+  void setStreamStats(std::function<nlohmann::json()> f) { stream_stats_ = std::move(f); }
   /// The running mission's commands (fa explore --serve); set before serving.
   void setMission(MissionCommands m) { mission_ = std::move(m); }
   /// Told every answered query (the Foxglove bridge draws its objects); set before serving.
@@ -100,6 +102,7 @@ class MapService {
   Reply getSegment(const std::string& id) const;
   Reply getStatus() const;
   Reply getMesh() const;
+  Reply getMeshBlocks(const std::string& revision) const;
   Reply postMission(const std::string& action, const std::string& body) const;
   /// The text of a query: throws std::invalid_argument with the message of a 400.
   void checkText(const std::string& text) const;
@@ -111,7 +114,7 @@ class MapService {
   query::QueryConfig qcfg_;
   mutable std::mutex text_mutex_;
   std::shared_ptr<MeshCache> mesh_;
-  std::function<nlohmann::json()> status_extra_;
+  std::function<nlohmann::json()> status_extra_, stream_stats_;
   std::function<void(const nlohmann::json&)> query_listener_;
   MissionCommands mission_;
   std::chrono::steady_clock::time_point started_ = std::chrono::steady_clock::now();

@@ -21,14 +21,22 @@ void MeshCache::onSnapshot(const std::shared_ptr<const pipeline::MapSnapshot>& s
   pending_snap_ = s;
 }
 
+namespace {
+bool sameMesh(const map::Mesh& a, const map::Mesh& b) {
+  return a.vertices_K == b.vertices_K && a.triangles == b.triangles && a.colours == b.colours && a.segments == b.segments;
+}
+}  // namespace
+
 void MeshCache::remesh(const submap::Submap& s, const std::vector<Eigen::Vector3i>& blocks) {
   auto meshes = map::extractBlockMeshes(s.map, blocks);
   for (std::size_t i = 0; i < blocks.size(); ++i) {
     const BlockKey key{s.id, blocks[i]};
     if (meshes[i].triangles.empty()) {
       if (parts_.erase(key)) removed_.emplace_back(revision_, key);
-    } else {
-      parts_[key] = BlockMesh{revision_, std::move(meshes[i])};
+    } else if (const auto it = parts_.find(key); it == parts_.end()) {
+      parts_.emplace(key, BlockMesh{revision_, std::move(meshes[i])});
+    } else if (!sameMesh(it->second.mesh, meshes[i])) {
+      it->second = BlockMesh{revision_, std::move(meshes[i])};
     }
   }
   last_remeshed_ += blocks.size();
@@ -128,6 +136,25 @@ std::string MeshCache::encoded() {
   encoded_version_ = snap->version;
   encoded_ = bytes;
   return bytes;
+}
+
+std::string MeshCache::encodedSince(std::uint64_t revision) {
+  const auto snap = refresh();
+  if (!snap) return {};
+  std::lock_guard lock(mutex_);
+  std::vector<std::pair<BlockKey, const BlockMesh*>> changed;
+  std::vector<BlockKey> removed;
+  const bool full = revision == 0 || revision > revision_ || !changedSince(revision, changed, removed);
+  if (full) changedSince(0, changed, removed), removed.clear();
+  std::vector<std::pair<std::size_t, Transform>> poses;
+  const auto& sm = *snap_->submaps;
+  for (std::size_t i = 0; i < sm.size(); ++i) poses.emplace_back(i, sm.submap(i).T_WK);
+  std::vector<std::pair<std::size_t, Eigen::Vector3i>> gone;
+  for (const auto& k : removed) gone.emplace_back(k.submap, k.block);
+  std::vector<std::tuple<std::size_t, Eigen::Vector3i, const map::Mesh*>> parts;
+  parts.reserve(changed.size());
+  for (const auto& [k, part] : changed) parts.emplace_back(k.submap, k.block, &part->mesh);
+  return encodeBlockUpdate(snap_->version, revision_, full, poses, gone, parts);
 }
 
 bool MeshCache::changedSince(std::uint64_t revision, std::vector<std::pair<BlockKey, const BlockMesh*>>& changed,

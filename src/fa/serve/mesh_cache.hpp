@@ -47,6 +47,10 @@ class MeshCache {
   std::vector<SubmapMesh> submapMeshes() const;
   /// The encoded GET /api/mesh reply of the newest refresh (cached per revision).
   std::string encoded();
+  /// The encoded GET /api/mesh/blocks/{revision} reply (mesh_codec.hpp, FABLKS01) after a
+  /// refresh: every submap's pose, the blocks removed and the parts changed after `revision`;
+  /// everything (flagged full) for revision 0, one this cache never had, or one too old.
+  std::string encodedSince(std::uint64_t revision);
   /// Parts changed after `revision` and keys removed after it (client catch-up); hold
   /// mutex() while using the parts. False when removals that old are no longer kept: then
   /// `changed` holds every part and the client must drop what it has first.

@@ -8,8 +8,10 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -183,6 +185,18 @@ TEST(Serve, SegmentsStatusAndMeshDescribeTheMap) {
   // A truncated or foreign buffer is refused.
   EXPECT_THROW(decodeMeshes(mesh.body.substr(0, mesh.body.size() - 5)), std::invalid_argument);
   EXPECT_THROW(decodeMeshes("GLTF" + mesh.body), std::invalid_argument);
+  // The same mesh as block updates: everything from revision 0, then nothing new.
+  const auto blocks = f.get("/api/mesh/blocks/0");
+  ASSERT_EQ(blocks.status, 200);
+  const auto u = decodeBlockUpdate(blocks.body);
+  EXPECT_TRUE(u.full);
+  EXPECT_EQ(u.poses.size(), 2u);
+  std::size_t triangles = 0;
+  for (const auto& b : u.changed) triangles += b.mesh.triangles.size();
+  EXPECT_EQ(triangles, parts[0].mesh.triangles.size() + parts[1].mesh.triangles.size());
+  EXPECT_TRUE(decodeBlockUpdate(f.get(fmt::format("/api/mesh/blocks/{}", u.revision)).body).changed.empty());
+  EXPECT_EQ(f.get("/api/mesh/blocks/x1").status, 400);
+  EXPECT_EQ(f.get("/api/mesh/blocks/").status, 400);
 }
 
 /// The triangles of a mesh as sorted corner triples (positions rounded to 0.1 mm): two meshes
@@ -242,6 +256,64 @@ TEST(Serve, TheMeshCacheFollowsTheSnapshotsBlockByBlock) {
   EXPECT_TRUE(changed.empty());
   EXPECT_TRUE(cache.changedSince(0, changed, removed));
   EXPECT_EQ(changed.size(), cache.parts());
+}
+
+TEST(Serve, BlockUpdatesRebuildTheMeshAndSendOnlyWhatChanged) {
+  // A viewer that keeps blocks and applies GET /api/mesh/blocks/{revision} after every
+  // snapshot (one skipped: it asks for two snapshots' changes at once) holds the mesh that
+  // the cache holds; once up to date it is sent no block; a re-mesh that changes nothing
+  // sends nothing.
+  const AnalyticScene scene;
+  submap::SubmapConfig cfg;
+  cfg.enabled = false;
+  map::MapConfig mc = map::test::testMapConfig();
+  mc.map_size = 512;
+  submap::SubmapManager m(cfg, mc, 2);
+  m.trackChanges(true);
+  const auto poses = map::test::testPoses(scene);
+  MeshCache cache;
+  std::shared_ptr<const submap::SubmapManager> prev;
+  std::map<BlockKey, map::Mesh> held;
+  std::uint64_t version = 0, revision = 0;
+  std::size_t total_sent = 0;
+  for (std::size_t f = 0; f < poses.size(); ++f) {
+    submap::test::feedWithFeatures(m, scene, poses[f], 1, Transform::Identity(), int(f));
+    auto snap = std::make_shared<pipeline::MapSnapshot>();
+    snap->submaps = m.snapshot(prev.get(), snap->changes);
+    snap->version = ++version;
+    prev = snap->submaps;
+    cache.onSnapshot(snap);
+    if (f == 1) continue;  // this client asks only every other time here
+    const auto u = decodeBlockUpdate(cache.encodedSince(revision));
+    EXPECT_EQ(u.full, revision == 0) << "frame " << f;
+    if (u.full) held.clear();
+    for (const auto& [id, b] : u.removed) EXPECT_EQ(held.erase(BlockKey{id, b}), 1u) << "only held blocks are removed";
+    for (const auto& b : u.changed) held[BlockKey{b.submap, b.block}] = b.mesh;
+    total_sent += u.changed.size();
+    revision = u.revision;
+    ASSERT_EQ(u.poses.size(), 1u);
+    EXPECT_TRUE(u.poses[0].second.isApprox(snap->submaps->submap(0).T_WK));
+    std::vector<const map::Mesh*> ptrs;
+    for (const auto& [k, mesh] : held) ptrs.push_back(&mesh);
+    const auto ref = map::extractMesh(snap->submaps->submap(0).map);
+    EXPECT_EQ(triangleSet(ptrs), triangleSet({&ref})) << "after frame " << f;
+  }
+  EXPECT_GT(total_sent, 0u);
+  // Up to date: nothing to send.
+  EXPECT_TRUE(decodeBlockUpdate(cache.encodedSince(revision)).changed.empty());
+  // The last frame integrated again: its blocks are re-meshed, and those whose surface did
+  // not move are not sent.
+  submap::test::feedWithFeatures(m, scene, poses.back(), 1, Transform::Identity(), int(poses.size()));
+  auto snap = std::make_shared<pipeline::MapSnapshot>();
+  snap->submaps = m.snapshot(prev.get(), snap->changes);
+  snap->version = ++version;
+  cache.onSnapshot(snap);
+  const auto again = decodeBlockUpdate(cache.encodedSince(revision));
+  EXPECT_LT(again.changed.size(), cache.lastRemeshed()) << "re-meshed blocks that did not change are not sent";
+  // A revision this cache never had, a foreign buffer.
+  EXPECT_TRUE(decodeBlockUpdate(cache.encodedSince(revision + 1000)).full);
+  EXPECT_THROW(decodeBlockUpdate("FAMESH01 and more bytes than that......"), std::invalid_argument);
+  EXPECT_THROW(decodeBlockUpdate(cache.encodedSince(0).substr(0, 100)), std::invalid_argument);
 }
 
 TEST(Serve, Utf8Validation) {
