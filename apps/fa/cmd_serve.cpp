@@ -125,7 +125,7 @@ void runServe(Settings& s, const ServeOptions& o) {
   auto m = pipeline::loadMapFolder(o.map);
   if (m.submaps.featureDim() == 0) std::fprintf(stderr, "serve: %s has no features (built with --encoder none): queries will answer 400\n", o.map.c_str());
   auto text = features::makeTextEncoder(m.encoder.empty() ? "sim" : m.encoder, s.semantic.sim_encoder, nullptr, s.semantic.clip);
-  const auto snap = serve::snapshotOf(std::move(m.submaps));
+  const auto snap = serve::snapshotOf(std::move(m.submaps), m.up_W);
   serve::MapService service(s.serve, [snap] { return snap; }, std::move(text), {}, s.query);
   const auto dir = viewerDir(s.serve.static_dir);
   (void)service.handle({"GET", "/api/mesh", ""});  // meshed once before the first viewer asks

@@ -1,5 +1,5 @@
-// The FindAnything operator viewer: the map's mesh (per-vertex colour, one geometry per
-// submap placed by its pose), a text query whose activation is painted on the mesh as a heat
+// The FindAnything operator viewer: the map's mesh (per-vertex colour, block updates drawn in
+// tiles placed by their submap's pose), a text query whose activation is painted on the mesh as a heat
 // map, the best objects with their 3-D boxes, and picking through per-vertex segment ids.
 // Talks to the server it was loaded from (same origin; the token cookie rides along).
 import * as THREE from 'three';
@@ -14,7 +14,8 @@ THREE.Mesh.prototype.raycast = acceleratedRaycast;
 
 const $ = (id) => document.getElementById(id);
 const state = {
-  submaps: [],          // {id, mesh, segments: Uint32Array, base: Uint8Array (RGB), colour: BufferAttribute}
+  submaps: [],          // the drawn tiles: {id (submap), mesh, segments: Uint32Array, base: Uint8Array (RGB), colour: BufferAttribute}
+  revision: 0,          // the server's mesh-cache revision this viewer holds
   boxes: [],
   hits: [],
   version: -1,
@@ -43,15 +44,31 @@ sun.position.set(3, -5, 10);
 scene.add(sun);
 const cameraMarker = new THREE.Mesh(new THREE.ConeGeometry(0.15, 0.35, 4), new THREE.MeshBasicMaterial({ color: 0x44d7ff }));
 cameraMarker.visible = false;
-scene.add(cameraMarker);
+// Everything in the map's frame W hangs under `world`, turned so that W's up (map.json's
+// up_W, from the camera poses: a SLAM map's W is its first camera's frame) is the view's +z.
+const world = new THREE.Group();
+scene.add(world);
+world.add(cameraMarker);
 // The camera's path (from the status polls) and, while exploring, the mission's goal.
 const pathPoints = [];
 const pathLine = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0x44d7ff }));
 pathLine.frustumCulled = false;
-scene.add(pathLine);
+world.add(pathLine);
 const goalMarker = new THREE.Mesh(new THREE.SphereGeometry(0.15, 16, 8), new THREE.MeshBasicMaterial({ color: 0x7cff6b }));
 goalMarker.visible = false;
-scene.add(goalMarker);
+world.add(goalMarker);
+/// Stands the map on its up direction (GET /api/status's up_W).
+function setUp(up) {
+  if (!up) return;
+  const u = new THREE.Vector3(...up).normalize();
+  if (state.up && state.up.distanceTo(u) < 1e-3) return;
+  state.up = u;
+  world.quaternion.setFromUnitVectors(u, new THREE.Vector3(0, 0, 1));
+  world.updateMatrixWorld(true);
+  state.bounds = undefined;  // frame the map again, upright
+}
+/// A point in W, in the view's frame.
+const toView = (p) => world.localToWorld(new THREE.Vector3(...p));
 
 function resize() {
   const w = container.clientWidth, h = container.clientHeight;
@@ -66,68 +83,180 @@ function render() { renderer.render(scene, camera); }
 controls.addEventListener('change', render);
 window.addEventListener('resize', resize);
 
-// ---- the mesh (GET /api/mesh, FAMESH01: see src/fa/serve/mesh_codec.hpp) -----------------
-function parseMeshes(buf) {
+// ---- the mesh, block by block (GET /api/mesh/blocks/{revision}, FABLKS01: see
+// src/fa/serve/mesh_codec.hpp). The viewer holds every block's part and the revision of the
+// server's mesh cache it has seen; each update brings only the blocks changed since (and
+// every submap's pose, which loop closures move), as nvblox streams its mesh, so a live map
+// costs the wire what changed, not the whole mesh again. Blocks are drawn in tiles of 8^3
+// blocks per submap (one geometry each): a changed block rebuilds its tile only, and the
+// draw calls stay few.
+const TILE = 8;
+const blocks = new Map();  // "submap/x/y/z" -> {submap, tile, positions, rgba, segments, index}
+const tiles = new Map();   // "submap/tx/ty/tz" -> {id (submap), key, keys (its blocks), mesh, segments, base, colour}
+const poses = new Map();   // submap -> Float32Array(16), column-major T_WK
+const material = new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide });
+
+function parseBlocks(buf) {
   const magic = new TextDecoder().decode(new Uint8Array(buf, 0, 8));
-  if (magic !== 'FAMESH01') throw new Error('not an FAMESH01 buffer');
+  if (magic !== 'FABLKS01') throw new Error('not an FABLKS01 buffer');
   const dv = new DataView(buf);
   let at = 8;
-  const version = dv.getUint32(at, true), count = dv.getUint32(at + 4, true);
-  at += 8;
-  const out = [];
-  for (let k = 0; k < count; ++k) {
-    const id = dv.getUint32(at, true), n = dv.getUint32(at + 4, true), t = dv.getUint32(at + 8, true);
-    at += 16;
-    const T = new Float32Array(buf, at, 16); at += 64;
+  const u32 = () => { const v = dv.getUint32(at, true); at += 4; return v; };
+  const i32 = () => { const v = dv.getInt32(at, true); at += 4; return v; };
+  const version = u32(), full = (u32() & 1) === 1;
+  const revision = u32() + 4294967296 * u32();
+  const out = { version, full, revision, poses: [], removed: [], changed: [] };
+  for (let k = 0, n = u32(); k < n; ++k) { const id = u32(); out.poses.push({ id, T: new Float32Array(buf, at, 16) }); at += 64; }
+  for (let k = 0, n = u32(); k < n; ++k) out.removed.push({ submap: u32(), b: [i32(), i32(), i32()] });
+  for (let k = 0, count = u32(); k < count; ++k) {
+    const submap = u32(), b = [i32(), i32(), i32()], n = u32(), t = u32();
     const positions = new Float32Array(buf, at, 3 * n); at += 12 * n;
     const rgba = new Uint8Array(buf, at, 4 * n); at += 4 * n;
     const segments = new Uint32Array(buf, at, n); at += 4 * n;
     const index = new Uint32Array(buf, at, 3 * t); at += 12 * t;
-    out.push({ id, T, positions, rgba, segments, index });
+    out.changed.push({ submap, b, positions, rgba, segments, index });
   }
-  return { version, submaps: out };
+  return out;
+}
+
+const tileKeyOf = (submap, b) => `${submap}/${Math.floor(b[0] / TILE)}/${Math.floor(b[1] / TILE)}/${Math.floor(b[2] / TILE)}`;
+
+function dropTile(t) {
+  world.remove(t.mesh);
+  t.mesh.geometry.disposeBoundsTree();
+  t.mesh.geometry.dispose();
+}
+
+/// The tile's geometry from its blocks' parts (concatenated), placed by its submap's pose.
+function buildTile(key, id, keys) {
+  let n = 0, m = 0;
+  for (const k of keys) { const b = blocks.get(k); n += b.segments.length; m += b.index.length; }
+  const positions = new Float32Array(3 * n), base = new Uint8Array(3 * n), segments = new Uint32Array(n), index = new Uint32Array(m);
+  let v = 0, i = 0;
+  for (const k of keys) {
+    const b = blocks.get(k);
+    positions.set(b.positions, 3 * v);
+    segments.set(b.segments, v);
+    for (let j = 0; j < b.segments.length; ++j) {
+      base[3 * (v + j)] = b.rgba[4 * j]; base[3 * (v + j) + 1] = b.rgba[4 * j + 1]; base[3 * (v + j) + 2] = b.rgba[4 * j + 2];
+    }
+    for (let j = 0; j < b.index.length; ++j) index[i + j] = b.index[j] + v;
+    v += b.segments.length;
+    i += b.index.length;
+  }
+  const g = new THREE.BufferGeometry();
+  g.setAttribute('position', new THREE.BufferAttribute(positions, 3));
+  const colour = new THREE.BufferAttribute(base.slice(), 3, true);
+  g.setAttribute('color', colour);
+  g.setIndex(new THREE.BufferAttribute(index, 1));
+  g.computeVertexNormals();
+  g.computeBoundingBox();
+  g.computeBoundingSphere();
+  // Its picking hierarchy comes after the map is shown (buildTrees).
+  const mesh = new THREE.Mesh(g, material);
+  mesh.matrixAutoUpdate = false;
+  mesh.matrix.fromArray(poses.get(id) || new THREE.Matrix4().toArray());
+  mesh.userData.submap = id;
+  world.add(mesh);
+  mesh.updateMatrixWorld(true);
+  return { id, key, keys, mesh, segments, base, colour, triangles: m / 3 };
+}
+
+function applyBlocks(u) {
+  if (u.full) {
+    for (const t of tiles.values()) dropTile(t);
+    tiles.clear();
+    blocks.clear();
+  }
+  const dirty = new Set();
+  for (const p of u.poses) {
+    const T = Float32Array.from(p.T);
+    const old = poses.get(p.id);
+    poses.set(p.id, T);
+    if (old && old.every((x, k) => x === T[k])) continue;
+    for (const t of tiles.values()) if (t.id === p.id) { t.mesh.matrix.fromArray(T); t.mesh.matrixWorldNeedsUpdate = true; t.mesh.updateMatrixWorld(true); }
+  }
+  // Bytes accounting after the first load (fa bench serve): what came, and what of it was a
+  // block that really changed (a removal, a new block, or different contents).
+  const counted = state.revision > 0 && !u.full;
+  let changedBytes = 0;
+  const same = (a, b) => a.length === b.length && a.every((x, k) => x === b[k]);
+  for (const r of u.removed) {
+    const k = `${r.submap}/${r.b.join('/')}`;
+    if (blocks.delete(k)) dirty.add(tileKeyOf(r.submap, r.b));
+    changedBytes += 16;
+  }
+  for (const c of u.changed) {
+    if (counted) {
+      const old = blocks.get(`${c.submap}/${c.b.join('/')}`);
+      if (!old || !same(old.positions, c.positions) || !same(old.rgba, c.rgba) || !same(old.segments, c.segments) || !same(old.index, c.index))
+        changedBytes += 24 + 20 * c.segments.length + 4 * c.index.length;
+    }
+    // Copied out of the reply's buffer so the buffer can go.
+    blocks.set(`${c.submap}/${c.b.join('/')}`, { submap: c.submap, tile: tileKeyOf(c.submap, c.b), positions: c.positions.slice(), rgba: c.rgba.slice(), segments: c.segments.slice(), index: c.index.slice() });
+    dirty.add(tileKeyOf(c.submap, c.b));
+  }
+  if (dirty.size) {
+    const members = new Map();
+    for (const [k, b] of blocks) if (dirty.has(b.tile)) { if (!members.has(b.tile)) members.set(b.tile, []); members.get(b.tile).push(k); }
+    for (const key of dirty) {
+      const old = tiles.get(key);
+      if (old) { dropTile(old); tiles.delete(key); }
+      const keys = members.get(key);
+      if (keys && keys.length) tiles.set(key, buildTile(key, Number(key.split('/')[0]), keys));
+    }
+  }
+  state.submaps = [...tiles.values()];
+  if (counted) state.timings.changed_bytes_after_first = (state.timings.changed_bytes_after_first || 0) + changedBytes;
+  return dirty.size;
+}
+
+/// The tiles' picking hierarchies (three-mesh-bvh), built in slices of ~30 ms once the map is
+/// on screen, so the map shows first; a pick before a tile has one tests its triangles one by
+/// one (the same answer, slower).
+let treesPending = false;
+// A task after whatever is queued (input, fetch replies), without setTimeout's clamping.
+const yieldChannel = new MessageChannel();
+const yieldQueue = [];
+yieldChannel.port1.onmessage = () => yieldQueue.shift()();
+const yieldThen = (f) => { yieldQueue.push(f); yieldChannel.port2.postMessage(0); };
+function buildTrees() {
+  if (treesPending) return;
+  treesPending = true;
+  const step = () => {
+    const t0 = performance.now();
+    let left = false;
+    for (const t of tiles.values()) {
+      if (t.mesh.geometry.boundsTree) continue;
+      if (performance.now() - t0 > 30) { left = true; break; }
+      t.mesh.geometry.computeBoundsTree();
+    }
+    if (left) yieldThen(step);
+    else { treesPending = false; state.timings.trees_ready_ms = performance.now() - state.t_start; }
+  };
+  yieldThen(step);
 }
 
 async function loadMesh() {
   const t0 = performance.now();
-  const res = await fetch('api/mesh');
-  if (!res.ok) throw new Error('GET /api/mesh: ' + res.status);
+  const res = await fetch('api/mesh/blocks/' + state.revision);
+  if (!res.ok) throw new Error('GET /api/mesh/blocks: ' + res.status);
   const buf = await res.arrayBuffer();
   const t1 = performance.now();
-  const parsed = parseMeshes(buf);
-  for (const s of state.submaps) { scene.remove(s.mesh); s.mesh.geometry.disposeBoundsTree(); s.mesh.geometry.dispose(); }
-  state.submaps = [];
-  const material = new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide });
+  const u = parseBlocks(buf);
+  if (state.revision > 0 && !u.full) state.timings.update_bytes_after_first = (state.timings.update_bytes_after_first || 0) + buf.byteLength;
+  const rebuilt = applyBlocks(u);
+  state.version = u.version;
+  state.revision = u.revision;
   const bounds = new THREE.Box3();
   let triangles = 0;
-  for (const p of parsed.submaps) {
-    const n = p.segments.length;
-    const base = new Uint8Array(3 * n);
-    for (let i = 0; i < n; ++i) { base[3 * i] = p.rgba[4 * i]; base[3 * i + 1] = p.rgba[4 * i + 1]; base[3 * i + 2] = p.rgba[4 * i + 2]; }
-    const g = new THREE.BufferGeometry();
-    g.setAttribute('position', new THREE.BufferAttribute(p.positions, 3));
-    const colour = new THREE.BufferAttribute(base.slice(), 3, true);
-    g.setAttribute('color', colour);
-    g.setIndex(new THREE.BufferAttribute(p.index, 1));
-    g.computeVertexNormals();
-    g.computeBoundingBox();
-    g.computeBoundingSphere();
-    g.computeBoundsTree();
-    const mesh = new THREE.Mesh(g, material);
-    mesh.matrixAutoUpdate = false;
-    mesh.matrix.fromArray(p.T);  // column-major T_WK
-    mesh.matrixWorldNeedsUpdate = true;
-    mesh.userData.submap = p.id;
-    scene.add(mesh);
-    mesh.updateMatrixWorld(true);
-    bounds.union(g.boundingBox.clone().applyMatrix4(mesh.matrix));
-    triangles += p.index.length / 3;
-    state.submaps.push({ id: p.id, mesh, segments: p.segments, base, colour });
+  for (const t of state.submaps) {
+    bounds.union(t.mesh.geometry.boundingBox.clone().applyMatrix4(t.mesh.matrixWorld));
+    triangles += t.triangles;
   }
-  state.version = parsed.version;
   state.triangles = triangles;
-  if (state.lastQuery) paintActivation(state.lastQuery);
-  const first = state.bounds === undefined;
+  if (state.lastQuery && rebuilt) paintActivation(state.lastQuery);
+  const first = state.bounds === undefined || state.bounds.isEmpty();
   state.bounds = bounds;
   if (!bounds.isEmpty()) ceilingCut.constant = Math.min(bounds.max.z - 0.3, bounds.min.z + 2.0);
   if (first && !bounds.isEmpty()) frame(bounds, 0.9);
@@ -135,6 +264,11 @@ async function loadMesh() {
   state.timings.mesh_fetch_ms = t1 - t0;
   state.timings.mesh_build_ms = performance.now() - t1;
   state.timings.mesh_bytes = buf.byteLength;
+  state.timings.mesh_bytes_total = (state.timings.mesh_bytes_total || 0) + buf.byteLength;
+  state.timings.mesh_updates = (state.timings.mesh_updates || 0) + 1;
+  state.timings.tiles = tiles.size;
+  state.timings.blocks = blocks.size;
+  buildTrees();
 }
 
 /// Looks at a box from above and a little south (over the ceiling cut), far enough to hold it.
@@ -198,7 +332,7 @@ function paintActivation(reply) {
 }
 
 function showHits(reply) {
-  for (const b of state.boxes) scene.remove(b);
+  for (const b of state.boxes) world.remove(b);
   state.boxes = [];
   state.hits = reply.top;
   const list = $('hits');
@@ -218,7 +352,7 @@ function showHits(reply) {
       const box = new THREE.Box3(new THREE.Vector3(...h.bbox_min), new THREE.Vector3(...h.bbox_max));
       const helper = new THREE.Box3Helper(box, k === 0 ? 0xff3030 : 0xffa040);
       helper.userData.segment = h.segment;
-      scene.add(helper);
+      world.add(helper);
       state.boxes.push(helper);
     }
   });
@@ -270,7 +404,7 @@ async function select(segment, submap) {
     (score === null ? '' : `\nscore for "${state.lastQuery.text}": ${score.toFixed(3)}`);
   if (part.bbox_min) {
     const b = new THREE.Box3(new THREE.Vector3(...part.bbox_min), new THREE.Vector3(...part.bbox_max));
-    frame(b.expandByScalar(1.0), 2.5);
+    frame(b.expandByScalar(1.0).applyMatrix4(world.matrixWorld), 2.5);
     render();
   }
 }
@@ -286,6 +420,7 @@ renderer.domElement.addEventListener('pointerup', (e) => {
 async function poll() {
   try {
     const st = await (await fetch('api/status')).json();
+    setUp(st.up_W);
     const mb = (x) => (x / 1048576).toFixed(0) + ' MB';
     $('status').textContent = `map v${st.version}: ${st.submaps} submap(s), ${st.segments} segments, ${st.frames} frames\n` +
       `server ${mb(st.rss_bytes)} (map ${mb(st.map_bytes || 0)}), ${(state.triangles || 0).toLocaleString()} triangles shown` +
@@ -309,7 +444,9 @@ async function poll() {
     } else {
       goalMarker.visible = false;
     }
-    render();
+    // Drawn again only when the camera or the goal moved (a software GL draws a big map slowly).
+    const shown = JSON.stringify([st.T_WC?.p, st.mission?.goal_W, st.mission?.done]);
+    if (shown !== state.shown) { state.shown = shown; render(); }
     if (st.version !== state.version && st.version > 0) await loadMesh();
   } catch (e) {
     $('status').textContent = 'server unreachable: ' + e.message;
@@ -358,7 +495,7 @@ function showEvent(ev) {
   $('mission').hidden = false;
   if (ev.event === 'found' && ev.centroid_W) {
     // Fly the view to what was found.
-    controls.target.set(...ev.centroid_W);
+    controls.target.copy(toView(ev.centroid_W));
     controls.update();
     render();
   }
@@ -386,11 +523,14 @@ function connectEvents() {
 }
 
 // For tests and scripts: window.faViewer.
-window.faViewer = { state, runQuery, pickAt, select, render, camera, scene, events, missionCommand, ready: null };
+window.faViewer = { state, runQuery, pickAt, select, render, camera, scene, events, missionCommand, toView, ready: null };
 resize();
 window.faViewer.ready = (async () => {
   const t0 = performance.now();
-  await loadMesh();
+  state.t_start = t0;
+  try { setUp((await (await fetch('api/status')).json()).up_W); } catch (e) { /* the poll reports it */ }
+  // A live server may have no map yet (503): the polls load it once there is one.
+  try { await loadMesh(); } catch (e) { $('status').textContent = 'waiting for the map: ' + e.message; }
   state.timings.load_ms = performance.now() - t0;
   poll();
   connectEvents();

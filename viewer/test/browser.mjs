@@ -1,6 +1,9 @@
 // Helpers of the viewer's browser tests: a fa serve child process on a free port, and Debian's
 // Chromium through playwright-core (no browser download).
 import { spawn } from 'node:child_process';
+import { mkdtempSync, writeFileSync } from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
 import { chromium } from 'playwright-core';
 
 export const chromiumPath = process.env.FA_CHROMIUM || '/usr/bin/chromium';
@@ -26,6 +29,14 @@ export function startServing(fa, args) {
   });
 }
 
-export async function launch() {
-  return chromium.launch({ executablePath: chromiumPath, args: ['--use-gl=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist'] });
+/// Debian's Chromium, software GL. `nice`: run it (and its GPU and renderer processes) that
+/// much below this process's CPU priority (the benchmarks: the browsers stand for the
+/// operators' own machines).
+export async function launch({ nice = 0 } = {}) {
+  let executablePath = chromiumPath;
+  if (nice > 0) {
+    executablePath = path.join(mkdtempSync(path.join(os.tmpdir(), 'fa-chromium-')), 'chromium');
+    writeFileSync(executablePath, `#!/bin/sh\nexec nice -n ${nice} ${chromiumPath} "$@"\n`, { mode: 0o755 });
+  }
+  return chromium.launch({ executablePath, args: ['--use-gl=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist'] });
 }

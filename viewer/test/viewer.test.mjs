@@ -41,7 +41,7 @@ test('the viewer shows the map, highlights the queried object and picks it', { s
     const at = await page.evaluate(([x, y, z]) => {
       const v = window.faViewer;
       v.render();
-      const p = new v.camera.position.constructor(x, y, z).project(v.camera);
+      const p = v.toView([x, y, z]).project(v.camera);
       const r = document.querySelector('#view canvas').getBoundingClientRect();
       return { x: r.left + (p.x + 1) / 2 * r.width, y: r.top + (1 - p.y) / 2 * r.height, w: r.width, h: r.height, left: r.left, top: r.top };
     }, top.centroid);

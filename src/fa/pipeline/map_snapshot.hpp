@@ -21,6 +21,7 @@ struct MapSnapshot {
   std::size_t frames_late = 0;    ///< of them, dropped for lack of time (MapBuildResult::frames_late)
   double timestamp = 0;           ///< of the newest frame placed
   std::optional<Transform> T_WC;  ///< the newest camera pose (nullopt: none yet, or tracking lost)
+  Vec3 up_W = Vec3::UnitZ();      ///< world up in W (from the camera poses so far; a viewer stands the map on it)
   /// The map: every submap at its current pose, with its segment table. Query it with
   /// fa::query::searchSubmaps, mesh it with mesh(), render it with render() (from any
   /// number of threads at once).

@@ -181,6 +181,7 @@ void SemanticMapper::publish() {
   snap->version = ++version_;
   snap->frames = placed_;
   snap->frames_late = result_->frames_late;
+  if (down_sum_.norm() > 0) snap->up_W = -down_sum_.normalized();
   snap->timestamp = last_timestamp_;
   snap->T_WC = last_T_WC_;
   {

@@ -1,5 +1,9 @@
 #include "fa/serve/foxglove_bridge.hpp"
 
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <cstring>
 #include <functional>
@@ -306,22 +310,33 @@ void FoxgloveBridge::sendTo(Client& c) {
         d->set_type(foxglove::SceneEntityDeletion::MATCHING_ID);
         d->set_id(entityId(k));
       }
-      // Chunks of at most ~4 MB so one large message never starves the others.
-      std::size_t bytes = 0;
+      for (const auto& k : removed) entities_.erase(k);
+      // The deletions as a SceneUpdate, then the entities appended as encoded field 2
+      // (repeated fields of a protobuf message concatenate).
+      std::string payload = u.SerializeAsString();
       auto flush = [&] {
-        if (u.entities_size() == 0 && u.deletions_size() == 0) return;
-        std::string payload = u.SerializeAsString();
+        if (payload.empty()) return;
         mesh_bytes_ += payload.size();
         auto m = messageData(*sub, t, payload);
         bytes_sent_ += m.size();
         c.conn->send(std::move(m), true);
-        u.Clear();
-        bytes = 0;
+        payload.clear();
       };
       for (const auto& [k, part] : changed) {
-        blockEntity(u.add_entities(), k, part->mesh, t);
-        bytes += part->mesh.vertices_K.size() * 60 + part->mesh.triangles.size() * 15;
-        if (bytes > (4u << 20)) flush();
+        auto& e = entities_[k];
+        if (e.second.empty() || e.first != part->revision) {
+          foxglove::SceneEntity entity;
+          blockEntity(&entity, k, part->mesh, t);
+          e = {part->revision, entity.SerializeAsString()};
+        }
+        payload.push_back(char(0x12));  // field 2, length-delimited
+        for (std::size_t n = e.second.size(); ; n >>= 7) {
+          if (n < 0x80) { payload.push_back(char(n)); break; }
+          payload.push_back(char((n & 0x7F) | 0x80));
+        }
+        payload += e.second;
+        // Chunks of at most ~4 MB so one large message never starves the others.
+        if (payload.size() > (4u << 20)) flush();
       }
       flush();
       c.mesh_revision = cache.revision();
@@ -371,6 +386,8 @@ void FoxgloveBridge::sendTo(Client& c) {
 }
 
 void FoxgloveBridge::pump() {
+  // Below the mapper (Linux: a thread's niceness is its own; raising it needs no privilege).
+  if (cfg_.stream_nice > 0) setpriority(PRIO_PROCESS, pid_t(syscall(SYS_gettid)), getpriority(PRIO_PROCESS, 0) + cfg_.stream_nice);
   while (running_) {
     const auto t0 = std::chrono::steady_clock::now();
     bool any = false;

@@ -17,7 +17,9 @@
 // the pump sends each client what changed since what it was last sent: the latest state per
 // key (block, transforms, objects), never a backlog; a client whose queue is over the bound is
 // skipped (its skipped updates are counted and sent to it as a status message), so a stalled
-// client holds neither memory nor the others nor the mapper.
+// client holds neither memory nor the others nor the mapper. A block's entity is encoded once
+// per change for all clients (stamped with the time it was first sent), and the pump thread
+// runs serve.stream_nice below the mapper's priority.
 #include <atomic>
 #include <map>
 #include <memory>
@@ -64,6 +66,9 @@ class FoxgloveBridge {
   std::map<std::uint64_t, std::shared_ptr<Client>> clients_;
   nlohmann::json last_query_;
   std::vector<nlohmann::json> events_;  // the last 32, for new subscribers
+  // Each block's SceneEntity serialised once per change and shared by every client (and
+  // every late joiner's snapshot): (the part's revision, its bytes). Under mutex_.
+  std::map<BlockKey, std::pair<std::uint64_t, std::string>> entities_;
   std::uint64_t query_version_ = 0;
   std::atomic<bool> running_{false};
   std::thread thread_;

@@ -29,14 +29,16 @@ void ServeConfig::validate() const {
   if (ws_message_limit < 64) bad("ws_message_limit", "must be at least 64 bytes");
   if (!(timeout_s > 0)) bad("timeout_s", "must be positive");
   if (threads < 1 || threads > 64) bad("threads", "must be 1-64");
+  if (stream_nice < 0 || stream_nice > 19) bad("stream_nice", "must be 0-19");
   if (text_max_bytes < 1) bad("text_max_bytes", "must be positive");
   if (top_max < 1) bad("top_max", "must be positive");
   if (!token.empty() && token.size() < 8) bad("token", "must be at least 8 characters");
 }
 
-std::shared_ptr<const pipeline::MapSnapshot> snapshotOf(submap::SubmapManager submaps) {
+std::shared_ptr<const pipeline::MapSnapshot> snapshotOf(submap::SubmapManager submaps, const Vec3& up_W) {
   auto s = std::make_shared<pipeline::MapSnapshot>();
   s->version = 1;
+  s->up_W = up_W;
   s->frames = 0;
   for (std::size_t i = 0; i < submaps.size(); ++i) s->frames += submaps.submap(i).frames;
   s->submaps = std::make_shared<const submap::SubmapManager>(std::move(submaps));
@@ -278,6 +280,7 @@ Reply MapService::getStatus() const {
     j["submaps"] = sm.size();
     j["segments"] = sm.segmentCount();
     j["map_bytes"] = sm.mapBytes();
+    j["up_W"] = {snap->up_W.x(), snap->up_W.y(), snap->up_W.z()};
     if (snap->T_WC) {
       const auto& T = *snap->T_WC;
       const Eigen::Quaterniond q(T.linear());

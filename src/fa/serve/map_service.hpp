@@ -64,7 +64,7 @@ struct MissionCommands {
 using SnapshotFn = std::function<std::shared_ptr<const pipeline::MapSnapshot>()>;
 
 /// A saved map as a snapshot (version 1, no change list).
-std::shared_ptr<const pipeline::MapSnapshot> snapshotOf(submap::SubmapManager submaps);
+std::shared_ptr<const pipeline::MapSnapshot> snapshotOf(submap::SubmapManager submaps, const Vec3& up_W = Vec3::UnitZ());
 
 /// True for well-formed UTF-8 (no overlongs, no surrogates, nothing past U+10FFFF).
 bool validUtf8(const std::string& s);

@@ -145,6 +145,8 @@ std::string MeshCache::encodedSince(std::uint64_t revision) {
   std::vector<std::pair<BlockKey, const BlockMesh*>> changed;
   std::vector<BlockKey> removed;
   const bool full = revision == 0 || revision > revision_ || !changedSince(revision, changed, removed);
+  // Every late joiner asks for the same whole mesh: encoded once per revision.
+  if (full && full_revision_ == revision_ && full_version_ == snap_->version) return full_;
   if (full) changedSince(0, changed, removed), removed.clear();
   std::vector<std::pair<std::size_t, Transform>> poses;
   const auto& sm = *snap_->submaps;
@@ -154,7 +156,9 @@ std::string MeshCache::encodedSince(std::uint64_t revision) {
   std::vector<std::tuple<std::size_t, Eigen::Vector3i, const map::Mesh*>> parts;
   parts.reserve(changed.size());
   for (const auto& [k, part] : changed) parts.emplace_back(k.submap, k.block, &part->mesh);
-  return encodeBlockUpdate(snap_->version, revision_, full, poses, gone, parts);
+  std::string bytes = encodeBlockUpdate(snap_->version, revision_, full, poses, gone, parts);
+  if (full) full_ = bytes, full_revision_ = revision_, full_version_ = snap_->version;
+  return bytes;
 }
 
 bool MeshCache::changedSince(std::uint64_t revision, std::vector<std::pair<BlockKey, const BlockMesh*>>& changed,

@@ -87,6 +87,8 @@ class MeshCache {
   std::uint64_t encoded_revision_ = std::uint64_t(-1);
   std::string encoded_;
   std::uint64_t encoded_version_ = 0;
+  std::string full_;  // encodedSince's whole mesh, at full_revision_
+  std::uint64_t full_revision_ = std::uint64_t(-1), full_version_ = 0;
 };
 
 }  // namespace fa::serve

@@ -30,6 +30,9 @@ struct ServeConfig {
   std::string static_dir;                    ///< the viewer's files (empty: the build or install tree's)
   std::size_t ws_queue_limit = 16u << 20;    ///< bytes queued to one WebSocket client before it is skipped (backpressure)
   double ws_period_s = 0.1;                  ///< s between the Foxglove channels' updates
+  /// Niceness added to the thread that meshes and encodes the streamed map (the Foxglove
+  /// pump): on a robot the mapper comes first, the operators' stream takes what is left.
+  int stream_nice = 10;
 
   template <class V>
   void visit(V&& v) {
@@ -47,6 +50,7 @@ struct ServeConfig {
     v("static_dir", static_dir, "", "folder of the viewer's files (empty: next to the binary)");
     v("ws_queue_limit", ws_queue_limit, "bytes", "bytes queued to one WebSocket client before its updates are skipped (coalesced)");
     v("ws_period_s", ws_period_s, "s", "time between updates of the Foxglove channels");
+    v("stream_nice", stream_nice, "", "niceness added to the map-streaming thread (0-19; the mapper keeps its own)");
   }
   /// Throws std::invalid_argument naming the field (serve.*) for a value out of range.
   void validate() const;
