@@ -5,7 +5,7 @@ BUILD_DIR ?= build
 JOBS ?= $(shell nproc)
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test deps build clean check-export check-sanitize check-asan check-tsan
+.PHONY: demo test deps build clean check-export check-sanitize check-asan check-tsan bench-serve
 
 demo: build
 	./$(BUILD_DIR)/fa demo --out $(DEMO_OUT)
@@ -20,6 +20,13 @@ build: deps
 	@if [ ! -f $(BUILD_DIR)/build.ninja ]; then \
 	  cmake -S . -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null; fi
 	cmake --build $(BUILD_DIR) -j$(JOBS)
+
+# The operator service under load (viewer/bench/serve-bench.mjs; needs make demo's scene):
+# 8 clients on a live replay for BENCH_MINUTES, then a late joiner and the viewer on the
+# demo building's SLAM map (built into out/bench-serve-slam-map on first use).
+BENCH_MINUTES ?= 10
+bench-serve: build
+	node viewer/bench/serve-bench.mjs --minutes $(BENCH_MINUTES) --out out/bench-serve
 
 # The model export script against the C++ loaders (needs python3-torch; not part of CI).
 check-export: build

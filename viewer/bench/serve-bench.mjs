@@ -14,7 +14,8 @@
 // `rank_ms`, the text encoder's `encode_ms` apart, and the round trip), the map's segments at
 // that time, frames the mapper dropped for lack of time (frames_late), server RSS each second,
 // the protocol clients' mesh bytes after their snapshot against the bytes of the blocks that
-// really changed, the same for the viewers' HTTP block updates.
+// really changed (protocol-0 decodes and checks every entity; the others only count bytes),
+// the same for the viewers' HTTP block updates.
 // Phase 2, a big map: `fa serve MAP` on a saved map (the demo building's SLAM map by default):
 // a late-joining protocol client's whole-mesh snapshot, timed; the viewer's load, a query's
 // recolouring and a pick, timed in the page.
@@ -76,7 +77,7 @@ async function postQuery(url, text) {
 
 /// A Foxglove-protocol client on every channel: mesh bytes against changed bytes after its
 /// snapshot, and the /query service's round trip once a second.
-function protocolClient(url, name) {
+function protocolClient(url, name, verify) {
   const ws = new WebSocket(url.replace(/^http/, 'ws'), [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
   const client = new FoxgloveClient({ ws });
   const c = { name, ws, client, channels: [], subs: {}, mesh: null, held: new Map(), snapshotStamp: null, snapshotBytes: 0,
@@ -94,11 +95,12 @@ function protocolClient(url, name) {
     ++c.messages;
     if (c.subs[m.subscriptionId] !== '/map/mesh' || !c.mesh) return;
     const wire = m.data.byteLength + 13;
-    const u = c.mesh.update.decode(bytes(m.data));
     const stamp = String(m.timestamp);  // every message of one send has its send time
     const inSnapshot = c.snapshotStamp === null || c.snapshotStamp === stamp;
     if (c.snapshotStamp === null) c.snapshotStamp = stamp;
     if (inSnapshot) c.snapshotBytes += wire; else c.updateBytes += wire;
+    if (!verify) return;  // the server sends every client the same: one client checks what it got
+    const u = c.mesh.update.decode(bytes(m.data));
     for (const d of u.deletions) {
       if (!inSnapshot) c.changedBytes += c.mesh.deletion.encode(d).finish().length;
       if (d.type === 1) c.held.clear(); else c.held.delete(d.id);
@@ -172,7 +174,7 @@ async function livePhase() {
   const status = [];
   let segments = 0, mapDone = null;
   const http = [], browserQueries = [];
-  const clients = [0, 1, 2, 3].map((k) => protocolClient(srv.url, `protocol-${k}`));
+  const clients = [0, 1, 2, 3].map((k) => protocolClient(srv.url, `protocol-${k}`, k === 0));
   const staller = clients[3];
   const browser = await launch({ nice: 5 });
   const pages = [];
@@ -276,6 +278,7 @@ async function livePhase() {
     memory: { rss_start: rss[0], rss_max: Math.max(...rss), rss_end: rss.at(-1), rss_at_replay_end: afterReplay[0]?.rss ?? null, rss_max_after_replay: afterReplay.length ? Math.max(...afterReplay.map((s) => s.rss)) : null },
     protocol_clients: clients.map((c) => ({ name: c.name, messages: c.messages, snapshot_bytes: c.snapshotBytes, update_bytes: c.updateBytes, changed_bytes: c.changedBytes,
       resent_bytes: c.resentBytes, update_over_changed: c.changedBytes ? c.updateBytes / c.changedBytes : null, service_calls: c.rtts.length })),
+    // The clients that do not decode received as many bytes as the one that does (the server sends each the same).
     viewers: viewers.map((v) => ({ updates: v.mesh_updates, bytes: v.mesh_bytes_total, update_bytes: v.update_bytes_after_first, changed_bytes: v.changed_bytes_after_first,
       update_over_changed: v.changed_bytes_after_first ? v.update_bytes_after_first / v.changed_bytes_after_first : null, tiles: v.tiles, blocks: v.blocks })),
     browser_queries: { rtt_ms: stats(browserQueries.map((q) => q.rtt_ms)), paint_ms: stats(browserQueries.map((q) => q.paint_ms)) },

@@ -196,6 +196,55 @@ void SegmentTable::feature(std::size_t r, float* out) const {
   for (int i = 0; i < dim_; ++i) out[i] *= inv;
 }
 
+namespace {
+/// Every fp16 bit pattern as a float (256 KiB, built once): Eigen::half's conversion in
+/// software, without F16C, is the cost of a query over thousands of segments otherwise.
+const float* halfToFloat() {
+  static const std::vector<float> table = [] {
+    std::vector<float> t(65536);
+    for (std::uint32_t b = 0; b < 65536; ++b) {
+      const std::uint16_t bits = std::uint16_t(b);
+      Eigen::half h;
+      static_assert(sizeof h == sizeof bits);
+      std::memcpy(&h, &bits, sizeof bits);
+      t[b] = float(h);
+    }
+    return t;
+  }();
+  return table.data();
+}
+}  // namespace
+
+void SegmentTable::cosines(const float* q, float* out) const {
+  const std::size_t n = info_.size(), d = std::size_t(dim_);
+  const float* lut = fp16_ ? halfToFloat() : nullptr;
+  for (std::size_t r = 0; r < n; ++r) {
+    // Eight partial sums each, so the compiler keeps them in vector registers.
+    float dot[8] = {0, 0, 0, 0, 0, 0, 0, 0}, nn[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    std::size_t i = 0;
+    if (fp16_) {
+      const auto* row = reinterpret_cast<const std::uint16_t*>(mean16_.data() + r * d);
+      for (; i + 8 <= d; i += 8)
+        for (int k = 0; k < 8; ++k) {
+          const float f = lut[row[i + std::size_t(k)]];
+          dot[k] += f * q[i + std::size_t(k)], nn[k] += f * f;
+        }
+      for (; i < d; ++i) {
+        const float f = lut[row[i]];
+        dot[0] += f * q[i], nn[0] += f * f;
+      }
+    } else {
+      const float* row = mean32_.data() + r * d;
+      for (; i + 8 <= d; i += 8)
+        for (int k = 0; k < 8; ++k) dot[k] += row[i + std::size_t(k)] * q[i + std::size_t(k)], nn[k] += row[i + std::size_t(k)] * row[i + std::size_t(k)];
+      for (; i < d; ++i) dot[0] += row[i] * q[i], nn[0] += row[i] * row[i];
+    }
+    float sd = 0, sn = 0;
+    for (int k = 0; k < 8; ++k) sd += dot[k], sn += nn[k];
+    out[r] = sn > 0 ? sd / std::sqrt(sn) : -1.f;
+  }
+}
+
 Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> SegmentTable::featureMatrix() const {
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> M(Eigen::Index(info_.size()), dim_);
   for (std::size_t r = 0; r < info_.size(); ++r) feature(r, M.row(Eigen::Index(r)).data());

@@ -89,6 +89,11 @@ class SegmentTable {
   int row(std::uint32_t id) const;
   /// The mean feature of row r, L2-normalised (zeros for a segment without features).
   void feature(std::size_t r, float* out) const;
+  /// The cosine of every row's mean feature with `unit_query` (dim() values, unit length) into
+  /// out[0..size()), -1 for a row without features: the query's similarity (paper eq. 1) at
+  /// the speed an operator's typing needs (fp16 read through a table, float sums; the
+  /// reference, feature() row by row in double, is in the tests).
+  void cosines(const float* unit_query, float* out) const;
   /// All mean features, L2-normalised, one row per segment (size() x dim()).
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> featureMatrix() const;
 

@@ -117,6 +117,42 @@ TEST(SegmentTable, Fp16StaysCloseToFp32) {
   EXPECT_LT(a.featureBytes() * 2, b.featureBytes() + 64);
 }
 
+TEST(SegmentTable, CosinesMatchTheRowByRowReference) {
+  // The fast similarity against feature() row by row in double, fp16 and fp32 storage, a
+  // dimension that is not a multiple of 8, and a segment without features.
+  for (const char* storage : {"fp16", "fp32"}) {
+    FusionConfig c;
+    c.storage = storage;
+    SegmentTable t(37, c);
+    for (int frame = 0; frame < 4; ++frame) t.fuse(randomIds(64, 48, 9, 200 + frame), randomFeatures(6, 8, 37, 64, 48, frame), frame);
+    const cv::Mat none(48, 64, CV_32SC1, cv::Scalar(4242));
+    t.fuse(none, PatchFeatures{}, 9);  // a segment with pixels but no feature
+    std::mt19937 rng(5);
+    std::normal_distribution<float> g;
+    std::vector<float> q(37);
+    double n = 0;
+    for (auto& v : q) v = g(rng), n += double(v) * v;
+    for (auto& v : q) v = float(v / std::sqrt(n));
+    std::vector<float> fast(t.size());
+    t.cosines(q.data(), fast.data());
+    std::vector<float> f(37);
+    int without = 0;
+    for (std::size_t r = 0; r < t.size(); ++r) {
+      t.feature(r, f.data());
+      double dot = 0, nf = 0;
+      for (int i = 0; i < 37; ++i) dot += double(f[std::size_t(i)]) * q[std::size_t(i)], nf += double(f[std::size_t(i)]) * f[std::size_t(i)];
+      if (nf == 0) {
+        EXPECT_EQ(fast[r], -1.f) << storage << " row " << r;
+        ++without;
+      } else {
+        EXPECT_NEAR(fast[r], dot, 2e-6) << storage << " row " << r;
+      }
+    }
+    EXPECT_GT(t.size(), 2u) << storage;
+    EXPECT_EQ(without, 1) << storage;
+  }
+}
+
 TEST(SegmentTable, NoFusionKeepsTheFirstFeature) {
   FusionConfig cfg;
   cfg.fuse = false;

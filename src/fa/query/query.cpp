@@ -35,13 +35,8 @@ std::vector<float> embedQuery(features::TextEncoder& text, const std::string& qu
 std::vector<float> activations(const features::SegmentTable& table, const std::vector<float>& query) {
   if (int(query.size()) != table.dim())
     throw std::invalid_argument("the query's dimension differs from the map's features (was the map built with --encoder none?)");
-  std::vector<float> out(table.size(), -1.f), f(std::size_t(table.dim()));
-  for (std::size_t r = 0; r < table.size(); ++r) {
-    table.feature(r, f.data());
-    double dot = 0, n = 0;
-    for (std::size_t i = 0; i < f.size(); ++i) dot += double(f[i]) * query[i], n += double(f[i]) * f[i];
-    if (n > 0) out[r] = float(dot);
-  }
+  std::vector<float> out(table.size(), -1.f);
+  table.cosines(query.data(), out.data());
   return out;
 }
 

@@ -395,9 +395,14 @@ void FoxgloveBridge::pump() {
       std::lock_guard lock(mutex_);
       for (const auto& [id, c] : clients_) any |= !c->subscriptions.empty();
     }
-    if (any) {
+    // Meshing happens here, below the mapper's priority, for the protocol's subscribers and
+    // (MeshCache::setBackground) for the viewers' HTTP block requests.
+    const bool wanted = service_.meshCache().takeWanted();
+    if (any || wanted) {
       if (const auto snap = latest_()) service_.meshCache().onSnapshot(snap);
       service_.meshCache().refresh();
+    }
+    if (any) {
       std::lock_guard lock(mutex_);
       for (auto& [id, c] : clients_) sendTo(*c);
     }
@@ -407,12 +412,14 @@ void FoxgloveBridge::pump() {
 
 void FoxgloveBridge::start() {
   if (running_.exchange(true)) return;
+  service_.meshCache().setBackground(true);
   thread_ = std::thread([this] { pump(); });
 }
 
 void FoxgloveBridge::stop() {
   if (!running_.exchange(false)) return;
   if (thread_.joinable()) thread_.join();
+  service_.meshCache().setBackground(false);
 }
 
 json FoxgloveBridge::stats() const {

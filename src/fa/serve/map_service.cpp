@@ -309,7 +309,9 @@ Reply MapService::getMeshBlocks(const std::string& revision) const {
   const auto snap = latest_();
   if (!snap || !snap->submaps) return Reply::error(503, "no map yet");
   mesh_->onSnapshot(snap);
-  return {200, "application/octet-stream", mesh_->encodedSince(rev)};
+  std::string bytes = mesh_->encodedSince(rev);
+  if (bytes.empty()) return Reply::error(503, "the mesh is not ready yet");
+  return {200, "application/octet-stream", std::move(bytes)};
 }
 
 }  // namespace fa::serve

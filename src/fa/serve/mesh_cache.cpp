@@ -139,9 +139,10 @@ std::string MeshCache::encoded() {
 }
 
 std::string MeshCache::encodedSince(std::uint64_t revision) {
-  const auto snap = refresh();
-  if (!snap) return {};
+  if (background_) want();
+  else if (!refresh()) return {};
   std::lock_guard lock(mutex_);
+  if (!snap_) return {};
   std::vector<std::pair<BlockKey, const BlockMesh*>> changed;
   std::vector<BlockKey> removed;
   const bool full = revision == 0 || revision > revision_ || !changedSince(revision, changed, removed);

@@ -7,6 +7,7 @@
 // Every block part carries the revision at which it last changed, so a client that has seen
 // revision R needs only the parts newer than R and the removals since (changedSince).
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <string>
 #include <map>
@@ -51,6 +52,14 @@ class MeshCache {
   /// refresh: every submap's pose, the blocks removed and the parts changed after `revision`;
   /// everything (flagged full) for revision 0, one this cache never had, or one too old.
   std::string encodedSince(std::uint64_t revision);
+  /// Meshed elsewhere (a background thread calls refresh(); see want()): encodedSince
+  /// answers from the parts as they are, without meshing on the caller's thread, and
+  /// encodedSince returns "" before the first refresh.
+  void setBackground(bool on) { background_ = on; }
+  /// A reader asked for the mesh (background meshing: the meshing thread then refreshes even
+  /// with no other subscriber). Returns and clears the request.
+  void want() { wanted_ = true; }
+  bool takeWanted() { return wanted_.exchange(false); }
   /// Parts changed after `revision` and keys removed after it (client catch-up); hold
   /// mutex() while using the parts. False when removals that old are no longer kept: then
   /// `changed` holds every part and the client must drop what it has first.
@@ -87,6 +96,7 @@ class MeshCache {
   std::uint64_t encoded_revision_ = std::uint64_t(-1);
   std::string encoded_;
   std::uint64_t encoded_version_ = 0;
+  std::atomic<bool> background_{false}, wanted_{false};
   std::string full_;  // encodedSince's whole mesh, at full_revision_
   std::uint64_t full_revision_ = std::uint64_t(-1), full_version_ = 0;
 };

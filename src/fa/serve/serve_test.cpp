@@ -310,6 +310,26 @@ TEST(Serve, BlockUpdatesRebuildTheMeshAndSendOnlyWhatChanged) {
   cache.onSnapshot(snap);
   const auto again = decodeBlockUpdate(cache.encodedSince(revision));
   EXPECT_LT(again.changed.size(), cache.lastRemeshed()) << "re-meshed blocks that did not change are not sent";
+  // Meshed in the background (the Foxglove pump): a request does not mesh on its own thread,
+  // it asks for a refresh and answers from what is meshed.
+  submap::test::feedWithFeatures(m, scene, poses.front(), 1, Transform::Identity(), int(poses.size()) + 1);
+  auto later = std::make_shared<pipeline::MapSnapshot>();
+  later->submaps = m.snapshot(snap->submaps.get(), later->changes);
+  later->version = ++version;
+  cache.onSnapshot(later);
+  cache.setBackground(true);
+  const std::uint64_t before = cache.revision();
+  (void)cache.encodedSince(revision);
+  EXPECT_EQ(cache.revision(), before) << "no meshing on the reader's thread";
+  EXPECT_TRUE(cache.takeWanted());
+  EXPECT_FALSE(cache.takeWanted());
+  cache.refresh();  // the background thread
+  EXPECT_GT(cache.revision(), before);
+  EXPECT_FALSE(decodeBlockUpdate(cache.encodedSince(revision)).changed.empty());
+  MeshCache empty;
+  empty.setBackground(true);
+  EXPECT_TRUE(empty.encodedSince(0).empty()) << "nothing meshed yet";
+  cache.setBackground(false);
   // A revision this cache never had, a foreign buffer.
   EXPECT_TRUE(decodeBlockUpdate(cache.encodedSince(revision + 1000)).full);
   EXPECT_THROW(decodeBlockUpdate("FAMESH01 and more bytes than that......"), std::invalid_argument);
