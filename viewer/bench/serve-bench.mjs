@@ -43,6 +43,7 @@ const bigMap = arg('--map', path.join(root, 'out/bench-serve-slam-map'));
 const minutes = Number(arg('--minutes', '10'));
 const outDir = arg('--out', path.join(root, 'out/bench-serve'));
 const seed = Number(arg('--seed', '1'));
+const queueLimit = Number(arg('--queue-limit', String(4 << 20)));
 const texts = ['fire extinguisher', 'exit sign', 'kitchen', 'chair', 'bed', 'bathroom', 'sofa', 'table', 'door', 'plant', 'lamp', 'shelf'];
 
 const log = (...a) => console.error('[bench-serve]', ...a);
@@ -165,7 +166,21 @@ async function replayAlone() {
 async function livePhase() {
   const work = mkdtempSync(path.join(os.tmpdir(), 'fa-bench-serve-'));
   const mapOut = path.join(work, 'map');
-  const srv = await startServing(fa, ['map', scene, '--out', mapOut, '--serve', '127.0.0.1:0', '-q', '--set', 'pipeline.mode=online']);
+  // The browsers start before the replay (an operator's browser is open before the robot
+  // flies; four Chromiums starting cost this 2-core machine more than the mapper can spare).
+  const browser = await launch({ nice: 10 });  // this script still runs at its own priority here
+  const pages = [];
+  for (let k = 0; k < 4; ++k) {
+    const ctx = await browser.newContext({ viewport: { width: 960, height: 600 } });
+    const page = await ctx.newPage();
+    page.on('pageerror', (e) => log(`viewer ${k}: ${e.message}`));
+    await page.goto('about:blank');
+    pages.push(page);
+  }
+  // A 4 MiB send-queue bound (16 MiB by default) so the stalled client overflows within its
+  // 10 s window while the map streams about 2 MB/s: its updates are then skipped and coalesced.
+  const srv = await startServing(fa, ['map', scene, '--out', mapOut, '--serve', '127.0.0.1:0', '-q', '--set', 'pipeline.mode=online',
+    '--set', `serve.ws_queue_limit=${queueLimit}`]);
   lowerPriority();
   const t0 = Date.now();
   const T = () => (Date.now() - t0) / 1000;
@@ -176,15 +191,7 @@ async function livePhase() {
   const http = [], browserQueries = [];
   const clients = [0, 1, 2, 3].map((k) => protocolClient(srv.url, `protocol-${k}`, k === 0));
   const staller = clients[3];
-  const browser = await launch({ nice: 5 });
-  const pages = [];
-  for (let k = 0; k < 4; ++k) {
-    const ctx = await browser.newContext({ viewport: { width: 960, height: 600 } });
-    const page = await ctx.newPage();
-    page.on('pageerror', (e) => log(`viewer ${k}: ${e.message}`));
-    await page.goto(srv.url, { timeout: 180000, waitUntil: 'domcontentloaded' });
-    pages.push(page);
-  }
+  for (const page of pages) await page.goto(srv.url, { timeout: 180000, waitUntil: 'domcontentloaded' });
   let running = true;
   const loops = [];
   loops.push((async () => {  // status, once a second
@@ -273,7 +280,8 @@ async function livePhase() {
     },
     stalled_client: {
       http_rtt_ms: windowed(http, (q) => q.rtt_ms), service_rtt_ms: windowed(svc, (q) => q.ms), viewer_rtt_ms: windowed(browserQueries, (q) => q.rtt_ms),
-      staller_statuses: staller.statuses.filter((s) => /slow/.test(s)).slice(-1), server_skipped: status.at(-1)?.ws_skipped,
+      staller_statuses: staller.statuses.filter((s) => /slow/.test(s)).slice(-1), server_skipped: status.at(-1)?.ws_skipped, queue_limit: queueLimit,
+      max_queued_bytes: Math.max(0, ...status.flatMap((s) => s.staller_queued)),
     },
     memory: { rss_start: rss[0], rss_max: Math.max(...rss), rss_end: rss.at(-1), rss_at_replay_end: afterReplay[0]?.rss ?? null, rss_max_after_replay: afterReplay.length ? Math.max(...afterReplay.map((s) => s.rss)) : null },
     protocol_clients: clients.map((c) => ({ name: c.name, messages: c.messages, snapshot_bytes: c.snapshotBytes, update_bytes: c.updateBytes, changed_bytes: c.changedBytes,
@@ -382,9 +390,11 @@ async function plot(series, live, file) {
     <text x="${L}" y="24" font-size="15">fa map --serve (${path.basename(live.scene)}, online, wall clock) with 4 viewers, 4 Foxglove clients and an HTTP client; red bands: one client stalled</text>
     <path d="${line(series.status.map((s) => [x(s.t), y1(s.rss)]))}" stroke="#1f5fbf" fill="none" stroke-width="2"/>
     <path d="${line(series.status.map((s) => [x(s.t), y1(s.map_bytes)]))}" stroke="#7a9" fill="none" stroke-width="1.5"/>
-    <text x="8" y="${(top + mid) / 2}" font-size="12">server RSS (blue), map bytes (green), max ${(rssMax / 1.1 / 1048576).toFixed(0)} MiB</text>
+    <text x="${L + 8}" y="${(top + mid) / 2 + 30}" font-size="12">server RSS (blue), the map's bytes (green), MiB</text>
+    ${[0, 0.25, 0.5, 0.75, 1].map((f) => `<text x="${L - 6}" y="${y1(f * rssMax / 1.1) + 4}" font-size="11" text-anchor="end">${(f * rssMax / 1.1 / 1048576).toFixed(0)}</text>`).join('')}
+    ${[0, 0.5, 1].map((f) => `<text x="${L - 6}" y="${y2(f * qmax) + 4}" font-size="11" text-anchor="end">${(f * qmax).toFixed(0)}</text>`).join('')}
     ${dots((q) => q.rtt_ms, '#d33')}${dots((q) => q.rank_ms, '#222')}
-    <text x="8" y="${mid + 14}" font-size="12">POST /api/query: round trip (red) and similarity + ranking (black), ms (axis top ${qmax.toFixed(0)} ms)</text>
+    <text x="${L + 8}" y="${mid + 14}" font-size="12">POST /api/query: round trip (red) and similarity + ranking (black), ms (clipped at ${qmax.toFixed(0)} ms)</text>
     <line x1="${L}" x2="${W - R}" y1="${bot}" y2="${bot}" stroke="#000"/><text x="${W - R - 60}" y="${bot + 16}" font-size="12">${tmax.toFixed(0)} s</text>
   </svg>`;
   const browser = await launch();
@@ -395,6 +405,10 @@ async function plot(series, live, file) {
 }
 
 mkdirSync(outDir, { recursive: true });
+if (process.argv.includes('--plot-only')) {  // the picture again from a finished run's files
+  await plot(JSON.parse(readFileSync(path.join(outDir, 'serve-series.json'))), JSON.parse(readFileSync(path.join(outDir, 'serve.json'))).live, path.join(outDir, 'serve.png'));
+  process.exit(0);
+}
 for (const [what, p] of [['the fa binary (make)', fa], ['the demo scene (make demo, or --scene DIR)', scene], ['Chromium (make test installs it)', '/usr/bin/chromium']])
   if (!existsSync(p)) { console.error(`bench-serve: ${p} is missing: ${what}`); process.exit(2); }
 if (!existsSync(bigMap)) {

@@ -214,27 +214,46 @@ std::multiset<std::array<std::int64_t, 9>> triangleSet(const std::vector<const m
   return out;
 }
 
-// The fast path (re-mesh only the changed blocks and their neighbours, snapshot by snapshot)
-// against the slow reference (the whole submap meshed from scratch), after every snapshot,
-// also after a missed one.
-TEST(Serve, TheMeshCacheFollowsTheSnapshotsBlockByBlock) {
-  const AnalyticScene scene;
-  submap::SubmapConfig cfg;
-  cfg.enabled = false;
-  map::MapConfig mc = map::test::testMapConfig();
-  mc.map_size = 512;
-  submap::SubmapManager m(cfg, mc, 2);
-  m.trackChanges(true);
-  const auto poses = map::test::testPoses(scene);
-  MeshCache cache;
+/// A one-submap map of the analytic scene fed frame by frame, each integration published as a
+/// snapshot with its change list (what the live mapper hands the mesh cache).
+struct LiveBoxMap {
+  AnalyticScene scene;
+  submap::SubmapManager m;
+  std::vector<Transform> poses;
   std::shared_ptr<const submap::SubmapManager> prev;
-  std::uint64_t version = 0, last_revision = 0;
-  for (std::size_t f = 0; f < poses.size(); ++f) {
-    submap::test::feedWithFeatures(m, scene, poses[f], 1, Transform::Identity(), int(f));
+  std::uint64_t version = 0;
+  static submap::SubmapConfig oneSubmap() {
+    submap::SubmapConfig c;
+    c.enabled = false;
+    return c;
+  }
+  static map::MapConfig mapConfig() {
+    map::MapConfig mc = map::test::testMapConfig();
+    mc.map_size = 512;
+    return mc;
+  }
+  LiveBoxMap() : m(oneSubmap(), mapConfig(), 2), poses(map::test::testPoses(scene)) { m.trackChanges(true); }
+  /// Integrates the pose `pose` (frame number `frame`) and publishes.
+  std::shared_ptr<pipeline::MapSnapshot> integrate(const Transform& pose, int frame) {
+    submap::test::feedWithFeatures(m, scene, pose, 1, Transform::Identity(), frame);
     auto snap = std::make_shared<pipeline::MapSnapshot>();
     snap->submaps = m.snapshot(prev.get(), snap->changes);
     snap->version = ++version;
     prev = snap->submaps;
+    return snap;
+  }
+};
+
+// The fast path (re-mesh only the changed blocks and their neighbours, snapshot by snapshot)
+// against the slow reference (the whole submap meshed from scratch), after every snapshot,
+// also after a missed one.
+TEST(Serve, TheMeshCacheFollowsTheSnapshotsBlockByBlock) {
+  LiveBoxMap live;
+  const auto& m = live.m;
+  MeshCache cache;
+  std::uint64_t last_revision = 0;
+  for (std::size_t f = 0; f < live.poses.size(); ++f) {
+    const auto snap = live.integrate(live.poses[f], int(f));
     if (f == 2) continue;  // a snapshot the cache never sees: the next one re-meshes it all
     cache.onSnapshot(snap);
     ASSERT_EQ(cache.refresh(), snap);
@@ -263,25 +282,14 @@ TEST(Serve, BlockUpdatesRebuildTheMeshAndSendOnlyWhatChanged) {
   // snapshot (one skipped: it asks for two snapshots' changes at once) holds the mesh that
   // the cache holds; once up to date it is sent no block; a re-mesh that changes nothing
   // sends nothing.
-  const AnalyticScene scene;
-  submap::SubmapConfig cfg;
-  cfg.enabled = false;
-  map::MapConfig mc = map::test::testMapConfig();
-  mc.map_size = 512;
-  submap::SubmapManager m(cfg, mc, 2);
-  m.trackChanges(true);
-  const auto poses = map::test::testPoses(scene);
+  LiveBoxMap live;
+  const auto& poses = live.poses;
   MeshCache cache;
-  std::shared_ptr<const submap::SubmapManager> prev;
   std::map<BlockKey, map::Mesh> held;
-  std::uint64_t version = 0, revision = 0;
+  std::uint64_t revision = 0;
   std::size_t total_sent = 0;
   for (std::size_t f = 0; f < poses.size(); ++f) {
-    submap::test::feedWithFeatures(m, scene, poses[f], 1, Transform::Identity(), int(f));
-    auto snap = std::make_shared<pipeline::MapSnapshot>();
-    snap->submaps = m.snapshot(prev.get(), snap->changes);
-    snap->version = ++version;
-    prev = snap->submaps;
+    const auto snap = live.integrate(poses[f], int(f));
     cache.onSnapshot(snap);
     if (f == 1) continue;  // this client asks only every other time here
     const auto u = decodeBlockUpdate(cache.encodedSince(revision));
@@ -303,20 +311,12 @@ TEST(Serve, BlockUpdatesRebuildTheMeshAndSendOnlyWhatChanged) {
   EXPECT_TRUE(decodeBlockUpdate(cache.encodedSince(revision)).changed.empty());
   // The last frame integrated again: its blocks are re-meshed, and those whose surface did
   // not move are not sent.
-  submap::test::feedWithFeatures(m, scene, poses.back(), 1, Transform::Identity(), int(poses.size()));
-  auto snap = std::make_shared<pipeline::MapSnapshot>();
-  snap->submaps = m.snapshot(prev.get(), snap->changes);
-  snap->version = ++version;
-  cache.onSnapshot(snap);
+  cache.onSnapshot(live.integrate(poses.back(), int(poses.size())));
   const auto again = decodeBlockUpdate(cache.encodedSince(revision));
   EXPECT_LT(again.changed.size(), cache.lastRemeshed()) << "re-meshed blocks that did not change are not sent";
   // Meshed in the background (the Foxglove pump): a request does not mesh on its own thread,
   // it asks for a refresh and answers from what is meshed.
-  submap::test::feedWithFeatures(m, scene, poses.front(), 1, Transform::Identity(), int(poses.size()) + 1);
-  auto later = std::make_shared<pipeline::MapSnapshot>();
-  later->submaps = m.snapshot(snap->submaps.get(), later->changes);
-  later->version = ++version;
-  cache.onSnapshot(later);
+  cache.onSnapshot(live.integrate(poses.front(), int(poses.size()) + 1));
   cache.setBackground(true);
   const std::uint64_t before = cache.revision();
   (void)cache.encodedSince(revision);
