@@ -27,7 +27,7 @@ struct ExploreOptions {
 
 void runExplore(Settings& s, const ExploreOptions& o) {
   if (!o.then.empty() && !o.until_found) throw std::invalid_argument("--then needs --until-found (the next query starts when one is found)");
-  resolveConfig(s, o.cfg, "");
+  resolveConfig(s, o.cfg, o.poses == "slam" ? "explore-slam" : "");  // config/explore-slam.yaml
   pipeline::MissionOptions m;
   m.scene_dir = o.scene;
   m.out = o.out;

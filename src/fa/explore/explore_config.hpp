@@ -13,6 +13,10 @@ struct MavConfig {
   double yaw_rate_max = 0.75;  ///< rad/s, yaw-rate limit
   double radius = 0.25;        ///< m, robot radius (the simulator's doors are 0.78 m clear)
   double safety_margin = 0.0;  ///< m, added to the radius in every collision check (which already covers every 10 cm cell within reach, map_view.hpp)
+  /// m, with the SLAM in the loop: extra clearance a path keeps where there is room (its
+  /// drift moves the map against the world by centimetres), the bare radius only where there
+  /// is not (a 0.78 m door); away from the path's start and goal (path_planner.hpp).
+  double slam_clearance = 0.15;
   double camera_rate_hz = 5;   ///< Hz, frames rendered with ground-truth poses (the mapping rate)
   double slam_camera_rate_hz = 10;  ///< Hz, frames rendered when the SLAM is in the loop
   double pitch_deg = -8;       ///< camera pitch (negative looks down)
@@ -30,6 +34,7 @@ struct MavConfig {
     v("yaw_rate_max", yaw_rate_max, "rad/s", "yaw-rate limit");
     v("radius", radius, "m", "robot radius (a run closer than this to the true geometry has collided)");
     v("safety_margin", safety_margin, "m", "added to the radius in collision checks");
+    v("slam_clearance", slam_clearance, "m", "with the SLAM in the loop, extra clearance paths keep where there is room");
     v("camera_rate_hz", camera_rate_hz, "Hz", "camera rate with ground-truth poses (mapping rate)");
     v("slam_camera_rate_hz", slam_camera_rate_hz, "Hz", "camera rate with the SLAM in the loop");
     v("pitch_deg", pitch_deg, "deg", "camera pitch (negative = down)");
@@ -55,6 +60,7 @@ struct PlannerConfig {
   double replan_period = 1.0;  ///< s of sim time between replannings while flying to a goal
   int rrt_iterations = 1000;   ///< OMPL iterations per path (the search is bounded by count: deterministic)
   double rrt_time = 0.2;       ///< s (wall), safety bound per path
+  bool lazy_gain = true;       ///< compute a candidate's gain only when its bound could still win (the same winner; off: every gain, the reference)
   bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster
   int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
@@ -84,6 +90,7 @@ struct PlannerConfig {
     v("replan_period", replan_period, "s", "sim time between replannings while flying");
     v("rrt_iterations", rrt_iterations, "", "OMPL iterations per path");
     v("rrt_time", rrt_time, "s", "OMPL's wall-time safety bound per path");
+    v("lazy_gain", lazy_gain, "", "compute a candidate's gain only when it could still win (the same winner; off: every gain)");
     v("memo", memo, "", "memoise a replanning's map lookups per 10 cm cell (the same answers; off: the reference)");
     v("max_failed_paths", max_failed_paths, "", "unreachable candidates per replanning before the best so far wins");
     v("path_step", path_step, "m", "spacing of the collision samples along a path");

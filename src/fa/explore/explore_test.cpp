@@ -400,6 +400,96 @@ TEST_F(PathsInAMap, TheRobotMayLeaveWhatTheMapPutsInItsBodyButNeverApproachIt) {
   EXPECT_FALSE(view.freeSphere(body + Vec3(-0.01, 0, 0), r)) << "only the centre is the body";
 }
 
+TEST_F(PathsInAMap, APreferredClearanceIsKeptWhereThereIsRoomAndDroppedWhereThereIsNot) {
+  seedOmpl(7);
+  const MapView view(*mgr_);
+  const Vec3 c = scene_.box.center();
+  const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
+  const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
+  PathConfig cfg = cfg_;
+  cfg.preferred_radius = 0.2;
+  cfg.preferred_free_zone = 0.3;
+  const PathPlanner planner(cfg);
+  const auto path = planner.plan(view, start, goal, bounds);
+  ASSERT_TRUE(path.has_value());
+  EXPECT_EQ(planner.preferredPaths(), 1u);
+  EXPECT_TRUE(planner.valid(view, *path));
+  // Outside the zones every point keeps the preferred clearance from the true surfaces (less
+  // the map's quantisation, as above), where the bare radius alone would let it pass closer.
+  double closest = 1e9;
+  for (std::size_t i = 1; i < path->size(); ++i) {
+    const Vec3 a = (*path)[i - 1], b = (*path)[i];
+    const int n = int(std::ceil((b - a).norm() / 0.01));
+    for (int k = 0; k <= n; ++k) {
+      const Vec3 p = a + (b - a) * (double(k) / n);
+      if ((p - start).norm() < cfg.preferred_free_zone || (p - goal).norm() < cfg.preferred_free_zone) continue;
+      closest = std::min(closest, scene_.boxDistance(p));
+      EXPECT_GE(scene_.distance(p), cfg.preferred_radius - 0.0433) << p.transpose();
+    }
+  }
+  EXPECT_GE(closest, cfg.preferred_radius - 0.0433);
+  // A clearance there is no room for anywhere in the flight band (the floor is 0.35 m below):
+  // the path falls back to the bare radius.
+  cfg.preferred_radius = 0.6;
+  const PathPlanner tight(cfg);
+  const auto fallback = tight.plan(view, start, goal, bounds);
+  ASSERT_TRUE(fallback.has_value());
+  EXPECT_EQ(tight.preferredPaths(), 0u);
+  EXPECT_EQ(tight.fallbackPaths(), 1u);
+  EXPECT_TRUE(tight.valid(view, *fallback));
+}
+
+TEST_F(PathsInAMap, LazyGainsPickTheSameWinnerAsEveryGain) {
+  // planner.lazy_gain against the reference that computes every candidate's gain first: the
+  // same candidates visited in the same order, so the same winner, path and utility, from
+  // fewer gains.
+  const Vec3 c = scene_.box.center();
+  MapView view(*mgr_);
+  view.setBounds(Eigen::AlignedBox3d(c - Vec3(2, 2, 0.5), c + Vec3(2, 2, 0.5)));
+  MavConfig mav;
+  mav.radius = cfg_.radius;
+  mav.z_min = cfg_.z_min;
+  mav.z_max = cfg_.z_max;
+  GainConfig gain;
+  gain.range = 2.0;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> U(-1.8, 1.8);
+  std::vector<FrontierCell> frontiers;
+  while (frontiers.size() < 30) {
+    const Vec3 p(c.x() + U(rng), c.y() + U(rng), 0.35);
+    if (view.freeSphere(p, mav.radius)) frontiers.push_back({p, 0, Eigen::Vector3i::Zero()});
+  }
+  PlannerConfig eager_cfg;
+  eager_cfg.planner = "geometric";
+  eager_cfg.lazy_gain = false;
+  PlannerConfig lazy_cfg = eager_cfg;
+  lazy_cfg.lazy_gain = true;
+  ExplorationPlanner eager(eager_cfg, mav, gain, 11), lazy(lazy_cfg, mav, gain, 11);
+  std::size_t eager_gains = 0, lazy_gains = 0;
+  int plans = 0;
+  for (const auto& f : frontiers) {
+    const Plan a = eager.plan(view, frontiers, f.centre_W, 0.3, nullptr), b = lazy.plan(view, frontiers, f.centre_W, 0.3, nullptr);
+    ASSERT_EQ(a.best.has_value(), b.best.has_value());
+    ASSERT_EQ(a.candidates.size(), b.candidates.size());
+    EXPECT_EQ(a.stats.paths, b.stats.paths);
+    eager_gains += a.stats.gains, lazy_gains += b.stats.gains;
+    EXPECT_EQ(a.stats.gains, a.candidates.size());
+    if (!a.best) continue;
+    ++plans;
+    EXPECT_EQ(a.best->p_W, b.best->p_W);
+    EXPECT_EQ(a.best->yaw, b.best->yaw);
+    EXPECT_EQ(a.best->utility, b.best->utility);
+    EXPECT_EQ(a.best->path, b.best->path);
+    for (std::size_t i = 0; i < b.candidates.size(); ++i) {
+      if (b.candidates[i].evaluated) {
+        EXPECT_EQ(a.candidates[i].gain, b.candidates[i].gain);
+      }
+    }
+  }
+  EXPECT_GE(plans, 20);
+  EXPECT_LT(lazy_gains, eager_gains) << "lazy " << lazy_gains << " of " << eager_gains;
+}
+
 TEST(Mav, RespectsItsLimitsAndFollowsThePath) {
   MavConfig cfg;
   Mav mav(cfg, Vec3(0, 0, 1), 0);

@@ -17,6 +17,7 @@ double wrapPi(double a) { return std::remainder(a, 2 * M_PI); }
 void MavConfig::validate() const {
   if (!(v_max > 0) || !(a_max > 0) || !(yaw_rate_max > 0)) throw std::invalid_argument("mav.v_max, a_max and yaw_rate_max must be positive");
   if (!(radius > 0)) throw std::invalid_argument("mav.radius must be positive");
+  if (!(safety_margin >= 0) || !(slam_clearance >= 0)) throw std::invalid_argument("mav.safety_margin and slam_clearance must be >= 0");
   if (!(camera_rate_hz > 0) || !(slam_camera_rate_hz > 0)) throw std::invalid_argument("mav camera rates must be positive");
   if (!(z_max >= z_min)) throw std::invalid_argument("mav.z_max must be >= mav.z_min");
 }

@@ -1,5 +1,6 @@
 #include "fa/explore/path_planner.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <memory>
@@ -25,23 +26,61 @@ Vec3 toVec(const ob::State* s) {
   return {r->values[0], r->values[1], r->values[2]};
 }
 
+// The robot's clearance along a motion: every segment free at the robot's radius and, with a
+// preferred clearance, free at that radius too outside the zones around the start and the goal.
+struct Clearance {
+  const MapView& view;
+  double radius = 0, preferred = 0, zone = 0;
+  Vec3 start = Vec3::Zero(), goal = Vec3::Zero();
+
+  bool inZone(const Vec3& p) const { return (p - start).norm() < zone || (p - goal).norm() < zone; }
+  bool state(const Vec3& p) const { return view.freeSphere(p, radius) && (preferred <= 0 || inZone(p) || view.freeSphere(p, preferred)); }
+  bool motion(const Vec3& a, const Vec3& b) const {
+    if (!view.freeSegment(a, b, radius)) return false;
+    if (preferred <= 0) return true;
+    // The parameters u in [0, 1] of a + u (b - a) inside either zone, then the pieces between.
+    const Vec3 d = b - a;
+    const double dd = d.squaredNorm();
+    std::vector<std::pair<double, double>> in;
+    for (const Vec3& c : {start, goal}) {
+      const Vec3 ac = a - c;
+      if (dd <= 0) {
+        if (ac.norm() < zone) in.push_back({0, 1});
+        continue;
+      }
+      const double B = ac.dot(d) / dd, C = (ac.squaredNorm() - zone * zone) / dd, disc = B * B - C;
+      if (disc <= 0) continue;
+      const double u0 = std::max(0.0, -B - std::sqrt(disc)), u1 = std::min(1.0, -B + std::sqrt(disc));
+      if (u0 < u1) in.push_back({u0, u1});
+    }
+    std::sort(in.begin(), in.end());
+    double u = 0;
+    auto piece = [&](double u0, double u1) { return u1 - u0 < 1e-9 || view.freeSegment(a + u0 * d, a + u1 * d, preferred); };
+    for (const auto& [u0, u1] : in) {
+      if (u0 > u && !piece(u, u0)) return false;
+      u = std::max(u, u1);
+    }
+    return u >= 1 || piece(u, 1);
+  }
+};
+
 class CylinderValidator : public ob::MotionValidator {
  public:
-  CylinderValidator(const ob::SpaceInformationPtr& si, const MapView& view, const PathConfig& cfg)
-      : ob::MotionValidator(si), view_(view), cfg_(cfg) {}
+  CylinderValidator(const ob::SpaceInformationPtr& si, const Clearance& clearance, double step)
+      : ob::MotionValidator(si), clearance_(clearance), step_(step) {}
   bool checkMotion(const ob::State* a, const ob::State* b) const override {
-    const bool ok = view_.freeSegment(toVec(a), toVec(b), cfg_.radius);
+    const bool ok = clearance_.motion(toVec(a), toVec(b));
     ok ? ++valid_ : ++invalid_;
     return ok;
   }
   bool checkMotion(const ob::State* a, const ob::State* b, std::pair<ob::State*, double>& last) const override {
     // Walks the segment to report the last valid state (used by some planners).
     const Vec3 pa = toVec(a), pb = toVec(b);
-    const int n = std::max(1, int(std::ceil((pb - pa).norm() / cfg_.step)));
+    const int n = std::max(1, int(std::ceil((pb - pa).norm() / step_)));
     Vec3 prev = pa;
     for (int i = 1; i <= n; ++i) {
       const Vec3 p = pa + (pb - pa) * (double(i) / n);
-      if (!view_.freeSegment(prev, p, cfg_.radius)) {
+      if (!clearance_.motion(prev, p)) {
         if (last.first) {
           auto* r = last.first->as<ob::RealVectorStateSpace::StateType>();
           r->values[0] = prev.x(), r->values[1] = prev.y(), r->values[2] = prev.z();
@@ -57,8 +96,8 @@ class CylinderValidator : public ob::MotionValidator {
   }
 
  private:
-  const MapView& view_;
-  const PathConfig& cfg_;
+  Clearance clearance_;
+  double step_;
   mutable std::size_t valid_ = 0, invalid_ = 0;
 };
 
@@ -104,7 +143,23 @@ bool PathPlanner::valid(const MapView& view, const std::vector<Vec3>& path) cons
 std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Vec3& start, const Vec3& goal,
                                                    const Eigen::AlignedBox3d& bounds) const {
   if (!view.freeSphere(start, cfg_.radius) || !view.freeSphere(goal, cfg_.radius)) return std::nullopt;
-  if (view.freeSegment(start, goal, cfg_.radius)) return std::vector<Vec3>{start, goal};
+  if (cfg_.preferred_radius > cfg_.radius) {
+    // The preferred clearance where there is room; the bare radius where there is not.
+    if (auto path = search(view, start, goal, bounds, cfg_.preferred_radius, cfg_.preferred_iterations)) {
+      ++preferred_found_;
+      return path;
+    }
+    auto path = search(view, start, goal, bounds, 0, cfg_.max_iterations);
+    fallback_found_ += path.has_value();
+    return path;
+  }
+  return search(view, start, goal, bounds, 0, cfg_.max_iterations);
+}
+
+std::optional<std::vector<Vec3>> PathPlanner::search(const MapView& view, const Vec3& start, const Vec3& goal,
+                                                     const Eigen::AlignedBox3d& bounds, double preferred, int max_iterations) const {
+  const Clearance clearance{view, cfg_.radius, preferred, cfg_.preferred_free_zone, start, goal};
+  if (clearance.motion(start, goal)) return std::vector<Vec3>{start, goal};
   if (bounds.isEmpty()) return std::nullopt;
 
   const std::uint64_t q = queries_++;
@@ -122,10 +177,9 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
   }
   space->setBounds(b);
   og::SimpleSetup ss(space);
-  const PathConfig& cfg = cfg_;
-  ss.setStateValidityChecker([&view, &cfg](const ob::State* s) { return view.freeSphere(toVec(s), cfg.radius); });
+  ss.setStateValidityChecker([clearance](const ob::State* s) { return clearance.state(toVec(s)); });
   auto si = ss.getSpaceInformation();
-  si->setMotionValidator(std::make_shared<CylinderValidator>(si, view, cfg_));
+  si->setMotionValidator(std::make_shared<CylinderValidator>(si, clearance, cfg_.step));
   ob::ScopedState<> s(space), g(space);
   for (int i = 0; i < 3; ++i) s[i] = start[i], g[i] = goal[i];
   // Start and goal before setup() (reference-notes.md).
@@ -143,7 +197,6 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
   ss.setup();
   // OMPL 1.5 has no iteration condition: the planner evaluates the condition once per iteration.
   auto iterations = std::make_shared<int>(0);
-  const int max_iterations = cfg_.max_iterations;
   const ob::PlannerTerminationCondition by_count([iterations, max_iterations] { return ++*iterations > max_iterations; });
   const auto ptc = ob::plannerOrTerminationCondition(ob::timedPlannerTerminationCondition(cfg_.max_seconds), by_count);
   const ob::PlannerStatus status = ss.solve(ptc);

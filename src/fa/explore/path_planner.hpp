@@ -21,6 +21,13 @@ namespace fa::explore {
 
 struct PathConfig {
   double radius = 0.25;      ///< m, robot radius
+  /// m, clearance sought first where there is room (0 or <= radius: none). A path is then
+  /// planned with this radius outside balls of `preferred_free_zone` around the start and the
+  /// goal (where the robot may already be near a wall), and with `radius` everywhere; when no
+  /// such path is found in `preferred_iterations`, with `radius` alone (a door).
+  double preferred_radius = 0;
+  double preferred_free_zone = 0.5;  ///< m
+  int preferred_iterations = 300;
   double step = 0.05;        ///< m, step of the walk that finds a refused motion's last valid state
   double goal_radius = 0.375;///< m, goal region (1.5 x robot radius)
   int max_iterations = 3000; ///< RRT* iterations per query
@@ -43,9 +50,16 @@ class PathPlanner {
   /// Every segment of `path` valid in `view`.
   bool valid(const MapView& view, const std::vector<Vec3>& path) const;
   const PathConfig& config() const { return cfg_; }
+  /// Paths found with the preferred clearance, and with the bare radius after it failed.
+  std::size_t preferredPaths() const { return preferred_found_; }
+  std::size_t fallbackPaths() const { return fallback_found_; }
 
  private:
+  /// One RRT* query; `clearance`: the preferred radius outside the zones, 0 for none.
+  std::optional<std::vector<Vec3>> search(const MapView& view, const Vec3& start, const Vec3& goal,
+                                          const Eigen::AlignedBox3d& bounds, double clearance, int iterations) const;
   PathConfig cfg_;
+  mutable std::size_t preferred_found_ = 0, fallback_found_ = 0;
   mutable std::uint64_t queries_ = 0;
 };
 

@@ -77,10 +77,12 @@ double semanticWeight(const Vec3& p, const std::vector<SemanticCube>& cubes, dou
   return best >= beta ? best : beta / 2;
 }
 
-ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed)
+ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed,
+                                       bool estimated_poses)
     : cfg_(cfg), mav_(mav), gain_(gain), paths_([&] {
         PathConfig p;
         p.radius = mav.radius + mav.safety_margin;
+        if (estimated_poses) p.preferred_radius = p.radius + mav.slam_clearance;
         p.step = cfg.path_step;
         p.goal_radius = 1.5 * mav.radius;
         p.z_min = mav.z_min;
@@ -170,34 +172,75 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   plan.stats.accepted = cands.size() - 1;
   plan.stats.sample_ms = msSince(t);
 
-  // Gain, weight and the utility's upper bound of every candidate.
-  t = Clock::now();
-  std::vector<double> bound(cands.size());
-  for (std::size_t i = 0; i < cands.size(); ++i) {
+  // Gain, weight and the utility's upper bound of every candidate. The gain (a 36 x 10 ray fan
+  // reading every overlapping submap) is the replanning's main cost, so it is computed lazily
+  // (planner.lazy_gain): a candidate's bound is at most w / max(d / v, min_time) before its
+  // gain is known (the gain is a mean entropy in bits, <= 1; the yaw change only lengthens the
+  // time), and a candidate whose optimistic bound cannot beat a known bound or the best utility
+  // found is never evaluated. Candidates are visited in the same order (decreasing bound, ties
+  // by index) as when every gain is computed first, so the winner is the same.
+  double gain_ms = 0;
+  const std::size_t n = cands.size();
+  std::vector<double> bound(n, -1), optimistic(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    Candidate& c = cands[i];
+    c.weight = semantic ? semanticWeight(c.p_W, plan.cubes, beta) : 1.0;
+    optimistic[i] = (1 + 1e-9) * c.weight / flightTime((c.p_W - start).norm(), 0.0);
+  }
+  auto evaluate = [&](std::size_t i) {
+    const auto tg = Clock::now();
     Candidate& c = cands[i];
     const Gain g = informationGain(view, c.p_W, gain_);
     c.gain = g.gain;
     c.yaw = g.yaw;
-    c.weight = semantic ? semanticWeight(c.p_W, plan.cubes, beta) : 1.0;
+    c.evaluated = true;
     const double t_lb = flightTime((c.p_W - start).norm(), yawDiff(c.yaw, yaw));
     bound[i] = c.gain < cfg_.min_gain ? -1 : c.gain * c.weight / t_lb;
     // Turning in place is a candidate only when it turns to a new view: what the camera sees
     // now it integrates every frame, so the gain left in that window is out of its reach.
     if (c.in_place && yawDiff(c.yaw, yaw) < gain_.hfov / 4) bound[i] = -1;
-  }
-  plan.stats.gain_ms = msSince(t);
+    ++plan.stats.gains;
+    gain_ms += msSince(tg);
+  };
+  if (!cfg_.lazy_gain)
+    for (std::size_t i = 0; i < n; ++i) evaluate(i);
+  std::vector<std::size_t> pending;  // not evaluated yet, by decreasing optimistic bound
+  for (std::size_t i = 0; i < n; ++i)
+    if (!cands[i].evaluated) pending.push_back(i);
+  std::stable_sort(pending.begin(), pending.end(), [&](auto a, auto b) { return optimistic[a] > optimistic[b]; });
+  std::size_t next_pending = 0;
+  std::vector<char> visited(n, 0);
+  // The unvisited candidate of highest bound (lowest index among equals), evaluating pending
+  // ones while one of them could still have a higher bound; nullopt when none can beat `floor`.
+  auto next = [&](double floor) -> std::optional<std::size_t> {
+    for (;;) {
+      std::optional<std::size_t> top;
+      for (std::size_t i = 0; i < n; ++i)
+        if (cands[i].evaluated && !visited[i] && (!top || bound[i] > bound[*top])) top = i;
+      if (next_pending < pending.size()) {
+        const double o = optimistic[pending[next_pending]];
+        if (o > floor && (!top || o >= bound[*top])) {
+          evaluate(pending[next_pending++]);
+          continue;
+        }
+      }
+      return top;
+    }
+  };
 
   // Paths by decreasing bound; stop when no bound beats the best utility found.
-  t = Clock::now();
-  std::vector<std::size_t> order(cands.size());
-  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](auto a, auto b) { return bound[a] > bound[b]; });
   std::optional<std::size_t> best;
   int failed = 0;
-  for (std::size_t i : order) {
+  double path_ms = 0;
+  for (;;) {
+    if (best && failed >= cfg_.max_failed_paths) break;  // the budget: the best reachable so far
+    const auto i_next = next(best ? cands[*best].utility : -1.0);
+    if (!i_next) break;
+    const std::size_t i = *i_next;
+    visited[i] = 1;
     if (bound[i] < 0) break;
     if (best && bound[i] <= cands[*best].utility) break;
-    if (best && failed >= cfg_.max_failed_paths) break;  // the budget: the best reachable so far
+    const auto tp = Clock::now();
     Candidate& c = cands[i];
     if (c.in_place) {
       c.path = {start};
@@ -206,6 +249,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
       ++plan.stats.paths;
       if (!path) {
         ++failed;
+        path_ms += msSince(tp);
         continue;
       }
       c.path = *path;
@@ -216,8 +260,10 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
     c.time = flightTime(c.path_length, yawDiff(c.yaw, yaw));
     c.utility = c.gain * c.weight / c.time;
     if (!best || c.utility > cands[*best].utility) best = i;
+    path_ms += msSince(tp);
   }
-  plan.stats.path_ms = msSince(t);
+  plan.stats.gain_ms = gain_ms;
+  plan.stats.path_ms = path_ms;
   if (best) plan.best = cands[*best];
   plan.candidates = std::move(cands);
   return plan;

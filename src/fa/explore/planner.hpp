@@ -13,7 +13,8 @@
 // Paths are computed only where needed: candidates are visited by decreasing upper bound of
 // their utility (gain w / max(straight distance / v, yaw / omega), a path being no shorter than
 // the straight line), and the search stops when no remaining bound beats the best utility
-// found: the same winner as planning a path to every candidate.
+// found: the same winner as planning a path to every candidate. Gains are computed the same
+// way, lazily (planner.lazy_gain): only for candidates whose bound could still win.
 #include <cstdint>
 #include <optional>
 #include <random>
@@ -52,12 +53,13 @@ struct Candidate {
   bool in_place = false;   ///< candidate 0: turn in place
   bool semantic = false;   ///< sampled inside a semantic cube
   bool reachable = false;  ///< a path was found (only evaluated where needed)
+  bool evaluated = false;  ///< gain and yaw computed (lazily: only where the candidate could still win)
   std::vector<Vec3> path;
 };
 
 struct PlanStats {
   double total_ms = 0, sample_ms = 0, gain_ms = 0, path_ms = 0, semantic_ms = 0;
-  std::size_t tried = 0, accepted = 0, paths = 0, frontiers = 0;
+  std::size_t tried = 0, accepted = 0, paths = 0, frontiers = 0, gains = 0;  // gains: candidates whose gain was computed
 };
 
 struct Plan {
@@ -71,7 +73,10 @@ class ExplorationPlanner {
  public:
   /// `gain` carries the camera's fields of view and pitch. Throws std::invalid_argument for
   /// an unknown planner name.
-  ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed);
+  /// `estimated_poses`: the map is built on estimated poses (the SLAM in the loop), so paths
+  /// keep mav.slam_clearance more clearance where there is room.
+  ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed,
+                     bool estimated_poses = false);
   /// One replanning from `start` (where the MAV next rests) with heading `yaw`. `query`: the
   /// normalised text feature (semantic planner; nullptr or empty = none, then geometric).
   Plan plan(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,

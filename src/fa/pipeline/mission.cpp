@@ -208,7 +208,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
         mav_(o.mav, startPosition(scene, simcfg, o.mav), startYaw(scene)),
         imu_(sim_.imu_rate, sim_.gravity, sim_.acc_noise, sim_.gyr_noise, sim_.acc_bias_walk, sim_.gyr_bias_walk, o.seed),
         frontiers_(o.map.voxel_size, o.planner.frontier_cell, o.planner.frontier_margin),
-        planner_(o.planner, o.mav, gainConfig(o, simcfg), o.seed), distance_(scene.vertices_W, scene.triangles) {
+        planner_(o.planner, o.mav, gainConfig(o, simcfg), o.seed, o.poses == "slam"), distance_(scene.vertices_W, scene.triangles) {
     tables_ = tablesOf(scene);
     slam_in_loop_ = o.poses == "slam";
     rate_ = slam_in_loop_ ? o.mav.slam_camera_rate_hz : o.mav.camera_rate_hz;
@@ -384,7 +384,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   };
   std::array<LabelSlot, 8> labels_;
   // Measurements.
-  std::vector<double> planning_ms_, frontier_ms_, frontier_ms_per_frame_, render_ms_, sample_ms_, gain_ms_, path_ms_;
+  std::vector<double> planning_ms_, frontier_ms_, frontier_ms_per_frame_, render_ms_, sample_ms_, gain_ms_, path_ms_, gains_;
   std::vector<double> frontier_cells_examined_;
   double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
   Vec3 min_clearance_at_ = Vec3::Zero();
@@ -552,6 +552,7 @@ void MissionSource::replan() {
   planning_ms_.push_back(plan.stats.total_ms);
   sample_ms_.push_back(plan.stats.sample_ms);
   gain_ms_.push_back(plan.stats.gain_ms);
+  gains_.push_back(double(plan.stats.gains));
   path_ms_.push_back(plan.stats.path_ms);
   last_candidates_ = plan.candidates;
   last_cubes_ = plan.cubes;
@@ -928,6 +929,9 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["planning_ms"] = stats(planning_ms_);
   j["planning_cache_hit_rate"] = stats(cache_hit_rate_);  // the memo of the planner's lookups (explore::CellCache), per replanning
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
+  j["planning_gains"] = stats(gains_);
+  // Paths that kept mav.slam_clearance (SLAM in the loop), and those that had to fall back to the bare radius.
+  j["paths_clearance"] = {{"preferred", planner_.paths().preferredPaths()}, {"fallback", planner_.paths().fallbackPaths()}};  // candidates whose gain was computed, per replanning (planner.lazy_gain)
   j["frontier_ms"] = stats(frontier_ms_per_frame_);
   j["frontier_update_ms"] = stats(frontier_ms_);
   j["frontier_cells_examined"] = stats(frontier_cells_examined_);
@@ -953,8 +957,9 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["events"] = events_;
   json cands = json::array();
   for (const auto& c : last_candidates_)
-    cands.push_back({{"p_W", {c.p_W.x(), c.p_W.y(), c.p_W.z()}}, {"gain", c.gain}, {"weight", c.weight}, {"utility", c.utility},
-                     {"reachable", c.reachable}, {"in_place", c.in_place}, {"semantic", c.semantic}, {"yaw", c.yaw}});
+    cands.push_back({{"p_W", {c.p_W.x(), c.p_W.y(), c.p_W.z()}}, {"gain", c.evaluated ? json(c.gain) : json(nullptr)},
+                     {"weight", c.weight}, {"utility", c.utility}, {"reachable", c.reachable}, {"in_place", c.in_place},
+                     {"semantic", c.semantic}, {"yaw", c.evaluated ? json(c.yaw) : json(nullptr)}});
   j["last_candidates"] = cands;
   return j;
 }
