@@ -47,6 +47,7 @@ list(FILTER FA_LIB_SOURCES EXCLUDE REGEX "_test\\.cpp$")
 # from npm's @foxglove/schemas (viewer/tools/foxglove-proto.mjs, after npm ci), compiled with
 # Debian's protoc into the library.
 find_package(Protobuf REQUIRED)  # libprotobuf-dev, protobuf-compiler
+find_package(OpenSSL REQUIRED)  # the operator service's optional TLS (Beast's ssl_stream; Debian libssl-dev)
 find_program(FA_NODE node)
 find_program(FA_NPM npm)
 set(FA_PROTO_DIR ${CMAKE_BINARY_DIR}/proto)
@@ -90,7 +91,7 @@ target_include_directories(findanything PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_
 target_link_libraries(findanything PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} TBB::tbb embree yaml-cpp
   spdlog::spdlog fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)
-target_link_libraries(findanything PRIVATE nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres ${FA_OMPL_LIBRARY})
+target_link_libraries(findanything PRIVATE nanoflann::nanoflann ${TORCH_LIBRARIES} Ceres::ceres ${FA_OMPL_LIBRARY} OpenSSL::SSL OpenSSL::Crypto)
 # OMPL's config lists /usr/include among its include dirs (and its pkg-config adds -std=c++14):
 # only its own folder is used.
 target_include_directories(findanything SYSTEM PRIVATE ${OMPL_INCLUDE_DIR})
@@ -144,7 +145,7 @@ if(FA_BUILD_TESTS)
     list(FILTER FA_TEST_SOURCES INCLUDE REGEX "${FA_TEST_FILTER}")
   endif()
   add_executable(fa_tests ${FA_TEST_SOURCES})
-  target_link_libraries(fa_tests PRIVATE findanything_bench findanything GTest::gtest GTest::gtest_main)
+  target_link_libraries(fa_tests PRIVATE findanything_bench findanything GTest::gtest GTest::gtest_main OpenSSL::SSL OpenSSL::Crypto)
   target_compile_definitions(fa_tests PRIVATE
     FA_SHARED_DATA_DIR="${FA_SHARED_DATA_DIR}"
     FA_BINARY="$<TARGET_FILE:fa>")

@@ -28,6 +28,7 @@ PACKAGES=(
   chromium               # the viewer's browser tests (headless, driven by npm's playwright-core)
   libprotobuf-dev protobuf-compiler  # the Foxglove protocol's protobuf messages (.proto from npm's @foxglove/schemas)
   libboost-dev           # Boost.Beast: the operator service's HTTP and WebSocket server (Boost 1.74, as OMPL)
+  libssl-dev             # the operator service's optional TLS (https / wss)
 )
 
 missing=()

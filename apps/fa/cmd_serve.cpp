@@ -158,6 +158,8 @@ void registerServe(CLI::App& app, Settings& s) {
   addSetOption(cmd, o->cfg, "--listen", "ADDR:PORT to listen on (default 127.0.0.1:8080)", {"serve.listen"});
   addSetOption(cmd, o->cfg, "--token", "access token (required off loopback; generated when empty)", {"serve.token"});
   addSetOption(cmd, o->cfg, "--allow-origin", "comma-separated web origins allowed to call the API", {"serve.allow_origin"});
+  addSetOption(cmd, o->cfg, "--tls-cert", "PEM certificate chain: serve https and wss (needs --tls-key)", {"serve.tls_cert"});
+  addSetOption(cmd, o->cfg, "--tls-key", "PEM private key of --tls-cert", {"serve.tls_key"});
   cmd->callback([&s, o] { runServe(s, *o); });
 }
 

@@ -409,25 +409,23 @@ TEST_F(PathsInAMap, APreferredClearanceIsKeptWhereThereIsRoomAndDroppedWhereTher
   PathConfig cfg = cfg_;
   cfg.preferred_radius = 0.2;
   cfg.preferred_free_zone = 0.3;
+  ASSERT_TRUE(view.freeSphere(goal, cfg.preferred_radius));
   const PathPlanner planner(cfg);
   const auto path = planner.plan(view, start, goal, bounds);
   ASSERT_TRUE(path.has_value());
   EXPECT_EQ(planner.preferredPaths(), 1u);
   EXPECT_TRUE(planner.valid(view, *path));
-  // Outside the zones every point keeps the preferred clearance from the true surfaces (less
-  // the map's quantisation, as above), where the bare radius alone would let it pass closer.
-  double closest = 1e9;
+  // Outside the start's zone every point keeps the preferred clearance from the true surfaces
+  // (less the map's quantisation, as above), where the bare radius alone would let it pass closer.
   for (std::size_t i = 1; i < path->size(); ++i) {
     const Vec3 a = (*path)[i - 1], b = (*path)[i];
     const int n = int(std::ceil((b - a).norm() / 0.01));
     for (int k = 0; k <= n; ++k) {
       const Vec3 p = a + (b - a) * (double(k) / n);
-      if ((p - start).norm() < cfg.preferred_free_zone || (p - goal).norm() < cfg.preferred_free_zone) continue;
-      closest = std::min(closest, scene_.boxDistance(p));
+      if ((p - start).norm() < cfg.preferred_free_zone) continue;
       EXPECT_GE(scene_.distance(p), cfg.preferred_radius - 0.0433) << p.transpose();
     }
   }
-  EXPECT_GE(closest, cfg.preferred_radius - 0.0433);
   // A clearance there is no room for anywhere in the flight band (the floor is 0.35 m below):
   // the path falls back to the bare radius.
   cfg.preferred_radius = 0.6;

@@ -27,40 +27,27 @@ Vec3 toVec(const ob::State* s) {
 }
 
 // The robot's clearance along a motion: every segment free at the robot's radius and, with a
-// preferred clearance, free at that radius too outside the zones around the start and the goal.
+// preferred clearance, free at that radius too outside the zone around the start.
 struct Clearance {
   const MapView& view;
   double radius = 0, preferred = 0, zone = 0;
-  Vec3 start = Vec3::Zero(), goal = Vec3::Zero();
+  Vec3 start = Vec3::Zero();
 
-  bool inZone(const Vec3& p) const { return (p - start).norm() < zone || (p - goal).norm() < zone; }
+  bool inZone(const Vec3& p) const { return (p - start).norm() < zone; }
   bool state(const Vec3& p) const { return view.freeSphere(p, radius) && (preferred <= 0 || inZone(p) || view.freeSphere(p, preferred)); }
   bool motion(const Vec3& a, const Vec3& b) const {
     if (!view.freeSegment(a, b, radius)) return false;
     if (preferred <= 0) return true;
-    // The parameters u in [0, 1] of a + u (b - a) inside either zone, then the pieces between.
-    const Vec3 d = b - a;
+    // The parameters u in [0, 1] of a + u (b - a) inside the zone: the pieces before and after
+    // it keep the preferred clearance.
+    const Vec3 d = b - a, ac = a - start;
     const double dd = d.squaredNorm();
-    std::vector<std::pair<double, double>> in;
-    for (const Vec3& c : {start, goal}) {
-      const Vec3 ac = a - c;
-      if (dd <= 0) {
-        if (ac.norm() < zone) in.push_back({0, 1});
-        continue;
-      }
-      const double B = ac.dot(d) / dd, C = (ac.squaredNorm() - zone * zone) / dd, disc = B * B - C;
-      if (disc <= 0) continue;
-      const double u0 = std::max(0.0, -B - std::sqrt(disc)), u1 = std::min(1.0, -B + std::sqrt(disc));
-      if (u0 < u1) in.push_back({u0, u1});
-    }
-    std::sort(in.begin(), in.end());
-    double u = 0;
     auto piece = [&](double u0, double u1) { return u1 - u0 < 1e-9 || view.freeSegment(a + u0 * d, a + u1 * d, preferred); };
-    for (const auto& [u0, u1] : in) {
-      if (u0 > u && !piece(u, u0)) return false;
-      u = std::max(u, u1);
-    }
-    return u >= 1 || piece(u, 1);
+    if (dd <= 0) return inZone(a) || view.freeSphere(a, preferred);
+    const double B = ac.dot(d) / dd, C = (ac.squaredNorm() - zone * zone) / dd, disc = B * B - C;
+    if (disc <= 0) return piece(0, 1);
+    const double u0 = std::clamp(-B - std::sqrt(disc), 0.0, 1.0), u1 = std::clamp(-B + std::sqrt(disc), 0.0, 1.0);
+    return piece(0, u0) && piece(u1, 1);
   }
 };
 
@@ -144,11 +131,13 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
                                                    const Eigen::AlignedBox3d& bounds) const {
   if (!view.freeSphere(start, cfg_.radius) || !view.freeSphere(goal, cfg_.radius)) return std::nullopt;
   if (cfg_.preferred_radius > cfg_.radius) {
-    // The preferred clearance where there is room; the bare radius where there is not.
-    if (auto path = search(view, start, goal, bounds, cfg_.preferred_radius, cfg_.preferred_iterations)) {
-      ++preferred_found_;
-      return path;
-    }
+    // The preferred clearance where there is room (a goal that has it); the bare radius where
+    // there is not.
+    if (view.freeSphere(goal, cfg_.preferred_radius))
+      if (auto path = search(view, start, goal, bounds, cfg_.preferred_radius, cfg_.preferred_iterations)) {
+        ++preferred_found_;
+        return path;
+      }
     auto path = search(view, start, goal, bounds, 0, cfg_.max_iterations);
     fallback_found_ += path.has_value();
     return path;
@@ -158,7 +147,7 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
 
 std::optional<std::vector<Vec3>> PathPlanner::search(const MapView& view, const Vec3& start, const Vec3& goal,
                                                      const Eigen::AlignedBox3d& bounds, double preferred, int max_iterations) const {
-  const Clearance clearance{view, cfg_.radius, preferred, cfg_.preferred_free_zone, start, goal};
+  const Clearance clearance{view, cfg_.radius, preferred, cfg_.preferred_free_zone, start};
   if (clearance.motion(start, goal)) return std::vector<Vec3>{start, goal};
   if (bounds.isEmpty()) return std::nullopt;
 

@@ -21,10 +21,11 @@ namespace fa::explore {
 
 struct PathConfig {
   double radius = 0.25;      ///< m, robot radius
-  /// m, clearance sought first where there is room (0 or <= radius: none). A path is then
-  /// planned with this radius outside balls of `preferred_free_zone` around the start and the
-  /// goal (where the robot may already be near a wall), and with `radius` everywhere; when no
-  /// such path is found in `preferred_iterations`, with `radius` alone (a door).
+  /// m, clearance sought first where there is room (0 or <= radius: none). When the goal's
+  /// sphere of this radius is free, a path is first planned with this radius outside a ball
+  /// of `preferred_free_zone` around the start (where the robot may already be near a wall)
+  /// and with `radius` everywhere; when none is found in `preferred_iterations`, with
+  /// `radius` alone (a door).
   double preferred_radius = 0;
   double preferred_free_zone = 0.5;  ///< m
   int preferred_iterations = 300;

@@ -102,7 +102,7 @@ std::optional<Vec3> ExplorationPlanner::sampleNear(const MapView& view, const Ve
   // A point up to `spread` from p, in the flight band, whose robot sphere is free.
   std::uniform_real_distribution<double> U(-1, 1), Z(mav_.z_min, mav_.z_max);
   const Vec3 q(p.x() + spread * U(rng_), p.y() + spread * U(rng_), std::clamp(p.z() + 0.5 * spread * U(rng_), mav_.z_min, mav_.z_max));
-  if (view.freeSphere(q, paths_.config().radius)) return q;
+  if (view.freeSphere(q, goalRadius())) return q;
   return std::nullopt;
 }
 
@@ -149,7 +149,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
       const Vec3 lo = cube.box_W.min(), sz = cube.box_W.sizes();
       Vec3 q(lo.x() + U(rng_) * sz.x(), lo.y() + U(rng_) * sz.y(), lo.z() + U(rng_) * sz.z());
       q.z() = std::clamp(q.z(), mav_.z_min, mav_.z_max);
-      if (!view.freeSphere(q, paths_.config().radius)) continue;
+      if (!view.freeSphere(q, goalRadius())) continue;
       Candidate c;
       c.p_W = q;
       c.semantic = true;

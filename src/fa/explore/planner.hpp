@@ -15,6 +15,7 @@
 // the straight line), and the search stops when no remaining bound beats the best utility
 // found: the same winner as planning a path to every candidate. Gains are computed the same
 // way, lazily (planner.lazy_gain): only for candidates whose bound could still win.
+#include <algorithm>
 #include <cstdint>
 #include <optional>
 #include <random>
@@ -73,8 +74,8 @@ class ExplorationPlanner {
  public:
   /// `gain` carries the camera's fields of view and pitch. Throws std::invalid_argument for
   /// an unknown planner name.
-  /// `estimated_poses`: the map is built on estimated poses (the SLAM in the loop), so paths
-  /// keep mav.slam_clearance more clearance where there is room.
+  /// `estimated_poses`: the map is built on estimated poses (the SLAM in the loop), so
+  /// candidates keep mav.slam_clearance more clearance, and paths too where there is room.
   ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed,
                      bool estimated_poses = false);
   /// One replanning from `start` (where the MAV next rests) with heading `yaw`. `query`: the
@@ -93,6 +94,9 @@ class ExplorationPlanner {
                    const std::vector<float>* query);
   Plan planNearest(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw);
   std::optional<Vec3> sampleNear(const MapView& view, const Vec3& p, double spread);
+  /// The clearance a candidate's own sphere must have: the preferred one when there is one
+  /// (the SLAM in the loop: a goal is where the robot stops, next to what it looks at).
+  double goalRadius() const { return std::max(paths_.config().radius, paths_.config().preferred_radius); }
   /// Time to fly `length` and turn by `yaw_change`: max(length / v, yaw / omega, min_time).
   double flightTime(double length, double yaw_change) const;
   PlannerConfig cfg_;

@@ -10,7 +10,10 @@
 #include <thread>
 
 #include <boost/asio.hpp>
+#include <boost/asio/ssl.hpp>
 #include <boost/beast.hpp>
+#include <boost/beast/ssl.hpp>
+#include <boost/beast/websocket/ssl.hpp>
 #include <fmt/format.h>
 
 namespace fa::serve {
@@ -155,6 +158,8 @@ struct HttpServer::Impl {
   ServerStats stats;
   std::atomic<std::uint64_t> next_ws_id{1};
   bool running = false;
+  /// TLS (serve.tls_cert and serve.tls_key set): every connection is https / wss.
+  std::optional<net::ssl::context> tls;
 
   void accept();
 
@@ -180,7 +185,7 @@ struct HttpServer::Impl {
   }
 
   bool originAllowed(std::string_view origin, const std::string& host) const {
-    if (origin == "http://" + host) return true;
+    if (origin == (tls ? "https://" : "http://") + host) return true;
     return std::find(allow_origins.begin(), allow_origins.end(), std::string(origin)) != allow_origins.end();
   }
 
@@ -244,7 +249,7 @@ struct HttpServer::Impl {
     }
     res.set(http::field::content_type, reply.content_type);
     if (path_is_api(target)) res.set(http::field::cache_control, "no-store");
-    if (set_cookie) res.set(http::field::set_cookie, "fa_token=" + token + "; Path=/; HttpOnly; SameSite=Strict");
+    if (set_cookie) res.set(http::field::set_cookie, "fa_token=" + token + "; Path=/; HttpOnly; SameSite=Strict" + (tls ? "; Secure" : ""));
     if (req.method() != http::verb::head) res.body() = std::move(reply.body);
     res.prepare_payload();
     res.keep_alive(req.keep_alive());
@@ -255,12 +260,20 @@ struct HttpServer::Impl {
 
 namespace {
 
+/// The connection under HTTP: plain TCP, or TLS over it (serve.tls_cert).
+using PlainStream = beast::tcp_stream;
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;
+template <class Stream>
+constexpr bool kTls = std::is_same_v<Stream, TlsStream>;
+
 /// A WebSocket client: reads messages to the handler, writes queued messages one at a time
 /// on its strand. The queue is bounded (bytes): past the bound the client is closed with
 /// 1008 (policy): the protocol layer coalesces before it queues.
-class WsSession : public WsConnection, public std::enable_shared_from_this<WsSession> {
+template <class Stream>
+class WsSession : public WsConnection, public std::enable_shared_from_this<WsSession<Stream>> {
  public:
-  WsSession(tcp::socket&& s, HttpServer::Impl& srv) : ws_(std::move(s)), srv_(srv), id_(srv.next_ws_id++) {}
+  WsSession(Stream&& s, HttpServer::Impl& srv) : ws_(std::move(s)), srv_(srv), id_(srv.next_ws_id++) {}
+  using std::enable_shared_from_this<WsSession<Stream>>::shared_from_this;
 
   void run(http::request<http::string_body> req, std::string subprotocol) {
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
@@ -336,7 +349,7 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
     }
   }
 
-  websocket::stream<beast::tcp_stream> ws_;
+  websocket::stream<Stream> ws_;
   HttpServer::Impl& srv_;
   std::uint64_t id_;
   beast::flat_buffer buffer_;
@@ -346,19 +359,47 @@ class WsSession : public WsConnection, public std::enable_shared_from_this<WsSes
   bool open_ = false;
 };
 
-class HttpSession : public std::enable_shared_from_this<HttpSession> {
+template <class Stream>
+class HttpSession : public std::enable_shared_from_this<HttpSession<Stream>> {
  public:
-  HttpSession(tcp::socket&& s, HttpServer::Impl& srv) : stream_(std::move(s)), srv_(srv) {}
+  HttpSession(tcp::socket&& s, HttpServer::Impl& srv) requires(!kTls<Stream>) : stream_(std::move(s)), srv_(srv) {}
+  HttpSession(tcp::socket&& s, HttpServer::Impl& srv) requires(kTls<Stream>) : stream_(std::move(s), *srv.tls), srv_(srv) {}
+  using std::enable_shared_from_this<HttpSession<Stream>>::shared_from_this;
   void run() {
-    net::dispatch(stream_.get_executor(), [self = shared_from_this()] { self->read(); });
+    net::dispatch(stream_.get_executor(), [self = shared_from_this()] {
+      if constexpr (kTls<Stream>) {
+        // The TLS handshake first, within the same timeout (a plain-HTTP client fails here).
+        beast::get_lowest_layer(self->stream_).expires_after(std::chrono::milliseconds(std::int64_t(self->srv_.cfg.timeout_s * 1000)));
+        self->stream_.async_handshake(net::ssl::stream_base::server, [self](beast::error_code ec) {
+          if (ec) {
+            ++self->srv_.stats.tls_failures;
+            return;
+          }
+          self->read();
+        });
+      } else {
+        self->read();
+      }
+    });
   }
 
  private:
+  /// Ends the connection after the last reply: a TCP half-close, or TLS's close_notify first.
+  void shutdown() {
+    if constexpr (kTls<Stream>) {
+      beast::get_lowest_layer(stream_).expires_after(std::chrono::seconds(2));
+      stream_.async_shutdown([self = shared_from_this()](beast::error_code) {});
+    } else {
+      beast::error_code e;
+      stream_.socket().shutdown(tcp::socket::shutdown_send, e);
+    }
+  }
+
   void read() {
     parser_.emplace();
     parser_->body_limit(srv_.cfg.body_limit);
     parser_->header_limit(16 * 1024);
-    stream_.expires_after(std::chrono::milliseconds(std::int64_t(srv_.cfg.timeout_s * 1000)));
+    beast::get_lowest_layer(stream_).expires_after(std::chrono::milliseconds(std::int64_t(srv_.cfg.timeout_s * 1000)));
     http::async_read(stream_, buffer_, *parser_, [self = shared_from_this()](beast::error_code ec, std::size_t) { self->onRead(ec); });
   }
 
@@ -369,8 +410,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       if (ec && ec != http::error::end_of_stream && ec != beast::error::timeout && ec != net::error::operation_aborted &&
           ec != net::error::connection_reset && parser_ && parser_->is_header_done() == false && buffer_.size() > 0)
         return fail(400, "malformed HTTP request");
-      stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
-      return;
+      return shutdown();
     }
     auto req = parser_->release();
     if (websocket::is_upgrade(req)) return upgrade(std::move(req));
@@ -400,8 +440,8 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       res->keep_alive(false);
       return write(res);
     }
-    stream_.expires_never();
-    std::make_shared<WsSession>(stream_.release_socket(), srv_)->run(std::move(req), chosen);
+    beast::get_lowest_layer(stream_).expires_never();
+    std::make_shared<WsSession<Stream>>(std::move(stream_), srv_)->run(std::move(req), chosen);
   }
 
   void fail(int status, const std::string& message) {
@@ -416,19 +456,15 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   }
 
   void write(std::shared_ptr<http::response<http::string_body>> res) {
-    stream_.expires_after(std::chrono::milliseconds(std::int64_t(srv_.cfg.timeout_s * 1000)));
+    beast::get_lowest_layer(stream_).expires_after(std::chrono::milliseconds(std::int64_t(srv_.cfg.timeout_s * 1000)));
     http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
       if (ec) return;
-      if (!res->keep_alive()) {
-        beast::error_code e;
-        self->stream_.socket().shutdown(tcp::socket::shutdown_send, e);
-        return;
-      }
+      if (!res->keep_alive()) return self->shutdown();
       self->read();
     });
   }
 
-  beast::tcp_stream stream_;
+  Stream stream_;
   HttpServer::Impl& srv_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
@@ -439,7 +475,10 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 void HttpServer::Impl::accept() {
   acceptor->async_accept(net::make_strand(ioc), [this](beast::error_code ec, tcp::socket s) {
     if (ec == net::error::operation_aborted) return;
-    if (!ec) std::make_shared<HttpSession>(std::move(s), *this)->run();
+    if (!ec) {
+      if (tls) std::make_shared<HttpSession<TlsStream>>(std::move(s), *this)->run();
+      else std::make_shared<HttpSession<PlainStream>>(std::move(s), *this)->run();
+    }
     if (acceptor && acceptor->is_open()) accept();
   });
 }
@@ -460,6 +499,28 @@ HttpServer::HttpServer(ServeConfig cfg, std::function<Reply(const Request&)> api
   impl_->port = std::stoi(l.substr(colon + 1));
   impl_->token = impl_->cfg.token;
   if (impl_->token.empty() && !isLoopback(impl_->address)) impl_->token = randomToken();
+  if (!impl_->cfg.tls_cert.empty()) {
+    // TLS 1.2 and later only; the certificate chain and key as PEM files (what certbot or
+    // `openssl req -x509` write). A file that is missing or not PEM fails here, named.
+    auto& ctx = impl_->tls.emplace(net::ssl::context::tls_server);
+    ctx.set_options(net::ssl::context::default_workarounds | net::ssl::context::no_sslv2 | net::ssl::context::no_sslv3 |
+                    net::ssl::context::no_tlsv1 | net::ssl::context::no_tlsv1_1 | net::ssl::context::single_dh_use);
+    boost::system::error_code ec;
+    auto readable = [](const std::string& f, const char* field) {
+      std::ifstream in(f);
+      if (!in) throw std::runtime_error(fmt::format("serve.{} {}: cannot read the file", field, f));
+    };
+    readable(impl_->cfg.tls_cert, "tls_cert");
+    readable(impl_->cfg.tls_key, "tls_key");
+    ctx.use_certificate_chain_file(impl_->cfg.tls_cert, ec);
+    if (ec) throw std::runtime_error(fmt::format("serve.tls_cert {}: not a PEM certificate chain ({})", impl_->cfg.tls_cert, ec.message()));
+    ctx.use_private_key_file(impl_->cfg.tls_key, net::ssl::context::pem, ec);
+    if (ec)
+      throw std::runtime_error(fmt::format("serve.tls_key {}: not a PEM private key of the certificate in {} ({})", impl_->cfg.tls_key,
+                                           impl_->cfg.tls_cert, ec.message()));
+    if (SSL_CTX_check_private_key(ctx.native_handle()) != 1)
+      throw std::runtime_error(fmt::format("serve.tls_key {}: does not match the certificate in {}", impl_->cfg.tls_key, impl_->cfg.tls_cert));
+  }
 }
 
 HttpServer::~HttpServer() { stop(); }
@@ -507,7 +568,7 @@ const ServerStats& HttpServer::stats() const { return impl_->stats; }
 std::string HttpServer::url() const {
   const auto& a = impl_->address;
   const std::string host = a == "0.0.0.0" ? "127.0.0.1" : (a.find(':') != std::string::npos ? "[" + a + "]" : a);
-  return fmt::format("http://{}:{}/{}", host, impl_->port, impl_->token.empty() ? "" : "?token=" + impl_->token);
+  return fmt::format("{}://{}:{}/{}", impl_->tls ? "https" : "http", host, impl_->port, impl_->token.empty() ? "" : "?token=" + impl_->token);
 }
 
 }  // namespace fa::serve

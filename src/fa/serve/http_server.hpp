@@ -9,7 +9,8 @@
 // page's own requests carry it) or the fa_token cookie; Host must name this machine (DNS
 // rebinding); a request with an Origin must come from the server's own origin or one listed
 // in serve.allow_origin (CORS headers only for those); body, header and message limits, and
-// an idle timeout. Static files are served only from below the viewer's folder.
+// an idle timeout. Static files are served only from below the viewer's folder. Optional
+// TLS (serve.tls_cert, serve.tls_key): then every connection is https / wss on the same port.
 #include <atomic>
 #include <functional>
 #include <csignal>
@@ -45,6 +46,7 @@ struct WsHandler {
 
 struct ServerStats {
   std::atomic<std::uint64_t> requests{0}, rejected{0}, ws_clients{0};
+  std::atomic<std::uint64_t> tls_failures{0};  ///< connections whose TLS handshake failed (a plain-HTTP client, a bad certificate)
 };
 
 class HttpServer {
@@ -60,7 +62,7 @@ class HttpServer {
   int start();
   void stop();
   int port() const;
-  /// http://ADDR:PORT/ with ?token=... when a token is needed.
+  /// http://ADDR:PORT/ (https with TLS) with ?token=... when a token is needed.
   std::string url() const;
   /// The token in force (configured or generated); empty when none is needed.
   const std::string& token() const;

@@ -14,6 +14,11 @@
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <openssl/err.h>
+#include <openssl/evp.h>
+#include <openssl/pem.h>
+#include <openssl/ssl.h>
+#include <openssl/x509.h>
 
 #include "fa/serve/http_server.hpp"
 #include "fa/pipeline/mission.hpp"
@@ -468,6 +473,138 @@ TEST(Serve, ATokenGuardsEveryRequestAsHeaderQueryOrCookie) {
   HttpServer open(any, [](const Request&) { return Reply::error(404, "x"); }, "");
   EXPECT_EQ(open.token().size(), 32u);
   EXPECT_TRUE(isLoopback("127.0.0.1") && isLoopback("localhost") && isLoopback("::1") && !isLoopback("10.0.0.1"));
+}
+
+// ---- TLS -------------------------------------------------------------------------------
+
+/// A P-256 key and a self-signed certificate for CN=localhost, written as PEM files.
+void writeSelfSigned(const std::filesystem::path& cert_file, const std::filesystem::path& key_file) {
+  EVP_PKEY* key = EVP_EC_gen("P-256");
+  ASSERT_NE(key, nullptr);
+  X509* x = X509_new();
+  ASN1_INTEGER_set(X509_get_serialNumber(x), 1);
+  X509_gmtime_adj(X509_getm_notBefore(x), -60);
+  X509_gmtime_adj(X509_getm_notAfter(x), 3600);
+  X509_set_pubkey(x, key);
+  X509_NAME* name = X509_get_subject_name(x);
+  X509_NAME_add_entry_by_txt(name, "CN", MBSTRING_ASC, reinterpret_cast<const unsigned char*>("localhost"), -1, -1, 0);
+  X509_set_issuer_name(x, name);
+  ASSERT_GT(X509_sign(x, key, EVP_sha256()), 0);
+  FILE* f = std::fopen(cert_file.c_str(), "w");
+  PEM_write_X509(f, x);
+  std::fclose(f);
+  f = std::fopen(key_file.c_str(), "w");
+  PEM_write_PrivateKey(f, key, nullptr, nullptr, 0, nullptr, nullptr);
+  std::fclose(f);
+  X509_free(x);
+  EVP_PKEY_free(key);
+}
+
+/// Bytes over TLS to 127.0.0.1:port, the server's certificate verified against `ca_file`;
+/// reads until the server closes or `until` appears. Empty when the handshake fails.
+std::string tlsExchange(int port, const std::string& ca_file, const std::string& out, const std::string& until = "") {
+  SSL_CTX* ctx = SSL_CTX_new(TLS_client_method());
+  SSL_CTX_load_verify_locations(ctx, ca_file.c_str(), nullptr);
+  SSL_CTX_set_verify(ctx, SSL_VERIFY_PEER, nullptr);
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  std::string all;
+  SSL* ssl = SSL_new(ctx);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0) {
+    SSL_set_fd(ssl, fd);
+    if (SSL_connect(ssl) == 1 && SSL_write(ssl, out.data(), int(out.size())) == int(out.size())) {
+      char buf[65536];
+      for (int n; (until.empty() || all.find(until) == std::string::npos) && (n = SSL_read(ssl, buf, sizeof buf)) > 0;)
+        all.append(buf, std::size_t(n));
+    }
+  }
+  SSL_free(ssl);
+  ::close(fd);
+  SSL_CTX_free(ctx);
+  return all;
+}
+
+int statusOf(const std::string& reply) { return reply.size() > 12 && reply.rfind("HTTP/1.1 ", 0) == 0 ? std::stoi(reply.substr(9, 3)) : 0; }
+
+TEST(Serve, TlsServesHttpsAndWssAndRefusesPlainHttpAndBadKeyFiles) {
+  const auto dir = std::filesystem::temp_directory_path() / "fa_serve_tls_test";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const auto cert = dir / "cert.pem", key = dir / "key.pem", other_cert = dir / "other.pem", other_key = dir / "other-key.pem";
+  writeSelfSigned(cert, key);
+  writeSelfSigned(other_cert, other_key);
+  {
+    ServeConfig cfg;
+    cfg.tls_cert = cert.string();
+    cfg.tls_key = key.string();
+    cfg.token = "tls-token-5678";
+    ServerFixture s(cfg);
+    EXPECT_EQ(s.server->url().rfind("https://127.0.0.1:", 0), 0u) << s.server->url();
+    const std::string auth = "Authorization: Bearer tls-token-5678\r\n";
+    const auto status = tlsExchange(s.port, cert.string(), request("GET", "/api/status", s.port, "", auth));
+    EXPECT_EQ(statusOf(status), 200) << status.substr(0, 200);
+    const auto q = tlsExchange(s.port, cert.string(), request("POST", "/api/query", s.port, R"({"text": "box", "top": 1})", auth));
+    ASSERT_EQ(statusOf(q), 200);
+    EXPECT_EQ(json::parse(q.substr(q.find("\r\n\r\n") + 4))["top"][0]["segment"].get<std::uint32_t>(), s.scene.box_id);
+    EXPECT_EQ(statusOf(tlsExchange(s.port, cert.string(), request("GET", "/api/status", s.port))), 401) << "the token still guards it";
+    const auto cookie = tlsExchange(s.port, cert.string(), request("GET", "/?token=tls-token-5678", s.port));
+    EXPECT_NE(cookie.find("SameSite=Strict; Secure"), std::string::npos) << "the cookie stays on https";
+    // The same origin is now https's.
+    EXPECT_EQ(statusOf(tlsExchange(s.port, cert.string(), request("GET", "/api/status", s.port, "", auth + "Origin: https://127.0.0.1:" +
+                                                                                                    std::to_string(s.port) + "\r\n"))), 200);
+    EXPECT_EQ(statusOf(tlsExchange(s.port, cert.string(), request("GET", "/api/status", s.port, "", auth + "Origin: http://127.0.0.1:" +
+                                                                                                    std::to_string(s.port) + "\r\n"))), 403);
+    // A client that does not trust this certificate gets nothing; plain HTTP gets no reply.
+    EXPECT_EQ(tlsExchange(s.port, other_cert.string(), request("GET", "/api/status", s.port, "", auth)), "");
+    EXPECT_EQ(s.call("GET", "/api/status", "", auth).status, 0);
+    EXPECT_GE(s.server->stats().tls_failures.load(), 1u);
+    EXPECT_EQ(statusOf(tlsExchange(s.port, cert.string(), request("GET", "/api/status", s.port, "", auth))), 200) << "still serving";
+  }
+  {
+    // wss: the WebSocket handshake and a first message over the same TLS port.
+    ServeConfig cfg;
+    cfg.listen = "127.0.0.1:0";
+    cfg.tls_cert = cert.string();
+    cfg.tls_key = key.string();
+    WsHandler ws;
+    ws.open = [](std::shared_ptr<WsConnection> c) { c->send("hello over wss", false); };
+    HttpServer server(cfg, [](const Request&) { return Reply::error(404, "none"); }, "", ws);
+    const int port = server.start();
+    const std::string upgrade = "GET /ws HTTP/1.1\r\nHost: 127.0.0.1:" + std::to_string(port) +
+                                "\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                                "Sec-WebSocket-Version: 13\r\n\r\n";
+    const auto reply = tlsExchange(port, cert.string(), upgrade, "hello over wss");
+    EXPECT_EQ(statusOf(reply), 101) << reply.substr(0, 200);
+    EXPECT_NE(reply.find("s3pPLMBiTxaQ9kYGzzhZRbK+xOo="), std::string::npos) << "RFC 6455's accept key";
+    // The server's first frame: FIN + text, unmasked, its length, the payload.
+    const auto frame = reply.find("\x81\x0ehello over wss");
+    EXPECT_NE(frame, std::string::npos);
+    server.stop();
+  }
+  // Bad files: each named, the server never starts.
+  auto refused = [](const std::string& c, const std::string& k) -> std::string {
+    ServeConfig cfg;
+    cfg.listen = "127.0.0.1:0";
+    cfg.tls_cert = c;
+    cfg.tls_key = k;
+    try {
+      HttpServer server(cfg, [](const Request&) { return Reply::error(404, "none"); }, "");
+    } catch (const std::exception& e) {
+      return e.what();
+    }
+    return "";
+  };
+  std::ofstream(dir / "junk.pem") << "not a certificate";
+  EXPECT_NE(refused((dir / "missing.pem").string(), key.string()).find("missing.pem"), std::string::npos);
+  EXPECT_NE(refused((dir / "junk.pem").string(), key.string()).find("junk.pem: not a PEM certificate"), std::string::npos);
+  EXPECT_NE(refused(cert.string(), (dir / "junk.pem").string()).find("junk.pem: not a PEM private key"), std::string::npos);
+  const auto mismatch = refused(cert.string(), other_key.string());
+  EXPECT_NE(mismatch.find("other-key.pem: not a PEM private key of the certificate in"), std::string::npos) << mismatch;
+  EXPECT_NE(refused(cert.string(), "").find("serve.tls_key"), std::string::npos);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
