@@ -44,6 +44,8 @@ const minutes = Number(arg('--minutes', '10'));
 const outDir = arg('--out', path.join(root, 'out/bench-serve'));
 const seed = Number(arg('--seed', '1'));
 const queueLimit = Number(arg('--queue-limit', String(4 << 20)));
+/// --fa-set KEY=VALUE (repeatable): more fa settings for the live phase's server, e.g. serve.io_nice=5.
+const faSets = process.argv.flatMap((a, i) => (a === '--fa-set' && process.argv[i + 1] ? ['--set', process.argv[i + 1]] : []));
 const texts = ['fire extinguisher', 'exit sign', 'kitchen', 'chair', 'bed', 'bathroom', 'sofa', 'table', 'door', 'plant', 'lamp', 'shelf'];
 
 const log = (...a) => console.error('[bench-serve]', ...a);
@@ -180,7 +182,7 @@ async function livePhase() {
   // A 4 MiB send-queue bound (16 MiB by default) so the stalled client overflows within its
   // 10 s window while the map streams about 2 MB/s: its updates are then skipped and coalesced.
   const srv = await startServing(fa, ['map', scene, '--out', mapOut, '--serve', '127.0.0.1:0', '-q', '--set', 'pipeline.mode=online',
-    '--set', `serve.ws_queue_limit=${queueLimit}`]);
+    '--set', `serve.ws_queue_limit=${queueLimit}`, ...faSets]);
   lowerPriority();
   const t0 = Date.now();
   const T = () => (Date.now() - t0) / 1000;
@@ -270,7 +272,7 @@ async function livePhase() {
   const rss = status.map((s) => s.rss);
   const afterReplay = status.filter((s) => mapDone && s.t >= mapDone + 10);
   const live = {
-    scene, minutes, replay_s: mapDone, frames: mapJson.frames_integrated, frames_late: mapJson.frames_late,
+    scene, minutes, fa_sets: faSets.filter((x) => x !== '--set'), replay_s: mapDone, frames: mapJson.frames_integrated, frames_late: mapJson.frames_late,
     frames_not_integrated: mapJson.frames_not_integrated, frames_semantic: mapJson.frames_semantic, frames_depth_only: mapJson.frames_depth_only,
     segments_final: mapJson.segments, triangles_final: mapJson.mesh_triangles,
     query_http: {

@@ -13,10 +13,10 @@ struct MavConfig {
   double yaw_rate_max = 0.75;  ///< rad/s, yaw-rate limit
   double radius = 0.25;        ///< m, robot radius (the simulator's doors are 0.78 m clear)
   double safety_margin = 0.0;  ///< m, added to the radius in every collision check (which already covers every 10 cm cell within reach, map_view.hpp)
-  /// m, with the SLAM in the loop: extra clearance a candidate view keeps, and a path where
-  /// there is room (the estimate's drift moves the map against the world by centimetres), the
-  /// bare radius only where there is not (a 0.78 m door) and near the path's start
-  /// (path_planner.hpp).
+  /// m, with the SLAM in the loop: extra clearance paths and candidate goals keep where there
+  /// is room (the estimate's drift moves the map against the world by centimetres); the bare
+  /// radius where there is not (a 0.78 m door, a goal by a table) and near a path's start
+  /// (path_planner.hpp, ExplorationPlanner::roomier).
   double slam_clearance = 0.2;  // about the p90 of the estimate's live error in the SLAM benches (0.18-0.20 m)
   double camera_rate_hz = 5;   ///< Hz, frames rendered with ground-truth poses (the mapping rate)
   double slam_camera_rate_hz = 10;  ///< Hz, frames rendered when the SLAM is in the loop

@@ -98,11 +98,26 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
   seedOmpl(seed);
 }
 
+Vec3 ExplorationPlanner::roomier(const MapView& view, const Vec3& q) {
+  // A goal is where the robot stops, next to what it looks at: with a preferred clearance
+  // (the SLAM in the loop) a goal without it moves up to 0.2 m to a point that has it, when
+  // one of a few tries finds one. Without a preferred clearance nothing is drawn.
+  const double preferred = paths_.config().preferred_radius;
+  if (preferred <= paths_.config().radius || view.freeSphere(q, preferred)) return q;
+  std::uniform_real_distribution<double> U(-0.2, 0.2);
+  for (int k = 0; k < 8; ++k) {
+    Vec3 p = q + Vec3(U(rng_), U(rng_), U(rng_));
+    p.z() = std::clamp(p.z(), mav_.z_min, mav_.z_max);
+    if (view.freeSphere(p, preferred)) return p;
+  }
+  return q;
+}
+
 std::optional<Vec3> ExplorationPlanner::sampleNear(const MapView& view, const Vec3& p, double spread) {
   // A point up to `spread` from p, in the flight band, whose robot sphere is free.
   std::uniform_real_distribution<double> U(-1, 1), Z(mav_.z_min, mav_.z_max);
   const Vec3 q(p.x() + spread * U(rng_), p.y() + spread * U(rng_), std::clamp(p.z() + 0.5 * spread * U(rng_), mav_.z_min, mav_.z_max));
-  if (view.freeSphere(q, goalRadius())) return q;
+  if (view.freeSphere(q, paths_.config().radius)) return roomier(view, q);
   return std::nullopt;
 }
 
@@ -149,9 +164,9 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
       const Vec3 lo = cube.box_W.min(), sz = cube.box_W.sizes();
       Vec3 q(lo.x() + U(rng_) * sz.x(), lo.y() + U(rng_) * sz.y(), lo.z() + U(rng_) * sz.z());
       q.z() = std::clamp(q.z(), mav_.z_min, mav_.z_max);
-      if (!view.freeSphere(q, goalRadius())) continue;
+      if (!view.freeSphere(q, paths_.config().radius)) continue;
       Candidate c;
-      c.p_W = q;
+      c.p_W = roomier(view, q);
       c.semantic = true;
       cands.push_back(c);
     }

@@ -15,7 +15,6 @@
 // the straight line), and the search stops when no remaining bound beats the best utility
 // found: the same winner as planning a path to every candidate. Gains are computed the same
 // way, lazily (planner.lazy_gain): only for candidates whose bound could still win.
-#include <algorithm>
 #include <cstdint>
 #include <optional>
 #include <random>
@@ -74,8 +73,8 @@ class ExplorationPlanner {
  public:
   /// `gain` carries the camera's fields of view and pitch. Throws std::invalid_argument for
   /// an unknown planner name.
-  /// `estimated_poses`: the map is built on estimated poses (the SLAM in the loop), so
-  /// candidates keep mav.slam_clearance more clearance, and paths too where there is room.
+  /// `estimated_poses`: the map is built on estimated poses (the SLAM in the loop), so paths
+  /// and candidate goals keep mav.slam_clearance more clearance where there is room.
   ExplorationPlanner(const PlannerConfig& cfg, const MavConfig& mav, const GainConfig& gain, std::uint64_t seed,
                      bool estimated_poses = false);
   /// One replanning from `start` (where the MAV next rests) with heading `yaw`. `query`: the
@@ -94,9 +93,9 @@ class ExplorationPlanner {
                    const std::vector<float>* query);
   Plan planNearest(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw);
   std::optional<Vec3> sampleNear(const MapView& view, const Vec3& p, double spread);
-  /// The clearance a candidate's own sphere must have: the preferred one when there is one
-  /// (the SLAM in the loop: a goal is where the robot stops, next to what it looks at).
-  double goalRadius() const { return std::max(paths_.config().radius, paths_.config().preferred_radius); }
+  /// q (free at the robot's radius), or a point up to 0.2 m from it that has the paths'
+  /// preferred clearance (the SLAM in the loop) when a few tries find one.
+  Vec3 roomier(const MapView& view, const Vec3& q);
   /// Time to fly `length` and turn by `yaw_change`: max(length / v, yaw / omega, min_time).
   double flightTime(double length, double yaw_change) const;
   PlannerConfig cfg_;

@@ -1,6 +1,10 @@
 // The one translation unit with Boost.Beast in it (see http_server.hpp).
 #include "fa/serve/http_server.hpp"
 
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <csignal>
 #include <deque>
 #include <filesystem>
@@ -543,7 +547,12 @@ int HttpServer::start() {
   // The I/O threads never take Ctrl-C or TERM: the thread that waits for them does (fa serve).
   sigset_t stop = stopSignals(), old;
   pthread_sigmask(SIG_BLOCK, &stop, &old);
-  for (int i = 0; i < I.cfg.threads; ++i) I.threads.emplace_back([&I] { I.ioc.run(); });
+  for (int i = 0; i < I.cfg.threads; ++i)
+    I.threads.emplace_back([&I] {
+      // Below the mapper when asked (serve.io_nice; a thread's niceness is its own on Linux).
+      if (I.cfg.io_nice > 0) setpriority(PRIO_PROCESS, pid_t(syscall(SYS_gettid)), getpriority(PRIO_PROCESS, 0) + I.cfg.io_nice);
+      I.ioc.run();
+    });
   pthread_sigmask(SIG_SETMASK, &old, nullptr);
   return I.port;
 }

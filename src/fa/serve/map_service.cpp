@@ -30,6 +30,7 @@ void ServeConfig::validate() const {
   if (!(timeout_s > 0)) bad("timeout_s", "must be positive");
   if (threads < 1 || threads > 64) bad("threads", "must be 1-64");
   if (stream_nice < 0 || stream_nice > 19) bad("stream_nice", "must be 0-19");
+  if (io_nice < 0 || io_nice > 19) bad("io_nice", "must be 0-19");
   if (tls_cert.empty() != tls_key.empty()) bad(tls_cert.empty() ? "tls_cert" : "tls_key", "TLS needs both serve.tls_cert and serve.tls_key");
   if (text_max_bytes < 1) bad("text_max_bytes", "must be positive");
   if (top_max < 1) bad("top_max", "must be positive");

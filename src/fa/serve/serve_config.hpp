@@ -33,6 +33,9 @@ struct ServeConfig {
   /// Niceness added to the thread that meshes and encodes the streamed map (the Foxglove
   /// pump): on a robot the mapper comes first, the operators' stream takes what is left.
   int stream_nice = 10;
+  /// Niceness added to the I/O threads (HTTP replies, queries, WebSocket writes): above 0 the
+  /// mapper wins a contended core; queries are ranked on these threads.
+  int io_nice = 0;
   /// TLS: the certificate chain and its private key, PEM files; both empty = plain HTTP.
   /// Browsers need TLS for a server that is not on loopback to keep the token off the air.
   std::string tls_cert, tls_key;
@@ -54,6 +57,7 @@ struct ServeConfig {
     v("ws_queue_limit", ws_queue_limit, "bytes", "bytes queued to one WebSocket client before its updates are skipped (coalesced)");
     v("ws_period_s", ws_period_s, "s", "time between updates of the Foxglove channels");
     v("stream_nice", stream_nice, "", "niceness added to the map-streaming thread (0-19; the mapper keeps its own)");
+    v("io_nice", io_nice, "", "niceness added to the server's I/O threads (0-19; queries run there)");
     v("tls_cert", tls_cert, "", "PEM certificate chain for https / wss (empty = plain HTTP; needs tls_key)");
     v("tls_key", tls_key, "", "PEM private key of tls_cert");
   }
