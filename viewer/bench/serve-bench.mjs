@@ -1,6 +1,7 @@
 // fa's operator service under load (issue "The live operator service", its "Measure" list),
 // side by side in one script: `make bench-serve` or
 //   node viewer/bench/serve-bench.mjs [--scene DIR] [--map DIR] [--minutes M] [--out DIR]
+//        [--clients nice|idle] [--fa-set KEY=VALUE ...] [--queue-limit BYTES]
 //
 // Phase 1, live: `fa map SCENE --serve --set pipeline.mode=online` replays the scene on a wall
 // clock at its camera rate while 8 clients use it for M minutes (the replay ends first; the
@@ -20,7 +21,7 @@
 // a late-joining protocol client's whole-mesh snapshot, timed; the viewer's load, a query's
 // recolouring and a pick, timed in the page.
 // Writes OUT/serve.json and OUT/serve.png (memory and latency over time).
-import { spawn } from 'node:child_process';
+import { execFileSync, spawn } from 'node:child_process';
 import { createHash } from 'node:crypto';
 import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
@@ -44,6 +45,10 @@ const minutes = Number(arg('--minutes', '10'));
 const outDir = arg('--out', path.join(root, 'out/bench-serve'));
 const seed = Number(arg('--seed', '1'));
 const queueLimit = Number(arg('--queue-limit', String(4 << 20)));
+/// --clients idle: the clients (this script and Chromium) run under SCHED_IDLE during the live
+/// phase, taking only the CPU the server leaves (as on the operators' own machines); default
+/// nice: nice 5 for this script, 10 for Chromium.
+const idleClients = arg('--clients', 'nice') === 'idle';
 /// --fa-set KEY=VALUE (repeatable): more fa settings for the live phase's server, e.g. serve.io_nice=5.
 const faSets = process.argv.flatMap((a, i) => (a === '--fa-set' && process.argv[i + 1] ? ['--set', process.argv[i + 1]] : []));
 const texts = ['fire extinguisher', 'exit sign', 'kitchen', 'chair', 'bed', 'bathroom', 'sofa', 'table', 'door', 'plant', 'lamp', 'shelf'];
@@ -137,11 +142,19 @@ function protocolClient(url, name, verify) {
 }
 
 /// The clients stand for the operators' laptops: on this one machine they run at a lower CPU
-/// priority than the server they measure (nice 5 for this script, 10 for Chromium), so what
-/// is measured is the server, not a 2-core machine also rasterising four views in software.
-/// Called after fa is spawned (it keeps its priority).
+/// priority than the server they measure (nice 5 for this script, 10 for Chromium; or
+/// SCHED_IDLE with --clients idle), so what is measured is the server, not a 2-core machine
+/// also rasterising four views in software. Called after fa is spawned (it keeps its priority).
 function lowerPriority() {
+  if (idleClients) {
+    try { execFileSync('chrt', ['-a', '--idle', '-p', '0', String(process.pid)]); } catch (e) { log('could not make the clients idle: ' + e.message); }
+    return;
+  }
   try { os.setPriority(0, 5); } catch (e) { log('could not lower the clients\' priority: ' + e.message); }
+}
+/// Back to the normal policy after the live phase (SCHED_IDLE is inherited by what is spawned next).
+function restorePriority() {
+  if (idleClients) try { execFileSync('chrt', ['-a', '--other', '-p', '0', String(process.pid)]); } catch (e) { log('could not restore the priority: ' + e.message); }
 }
 
 // ---- phase 0: the same replay with no client (the peer of phase 1's mapping numbers) --------
@@ -170,7 +183,7 @@ async function livePhase() {
   const mapOut = path.join(work, 'map');
   // The browsers start before the replay (an operator's browser is open before the robot
   // flies; four Chromiums starting cost this 2-core machine more than the mapper can spare).
-  const browser = await launch({ nice: 10 });  // this script still runs at its own priority here
+  const browser = await launch({ nice: 10, idle: idleClients });  // this script still runs at its own priority here
   const pages = [];
   for (let k = 0; k < 4; ++k) {
     const ctx = await browser.newContext({ viewport: { width: 960, height: 600 } });
@@ -272,7 +285,7 @@ async function livePhase() {
   const rss = status.map((s) => s.rss);
   const afterReplay = status.filter((s) => mapDone && s.t >= mapDone + 10);
   const live = {
-    scene, minutes, fa_sets: faSets.filter((x) => x !== '--set'), replay_s: mapDone, frames: mapJson.frames_integrated, frames_late: mapJson.frames_late,
+    scene, minutes, clients: idleClients ? 'SCHED_IDLE' : 'nice 5 (script), 10 (Chromium)', fa_sets: faSets.filter((x) => x !== '--set'), replay_s: mapDone, frames: mapJson.frames_integrated, frames_late: mapJson.frames_late,
     frames_not_integrated: mapJson.frames_not_integrated, frames_semantic: mapJson.frames_semantic, frames_depth_only: mapJson.frames_depth_only,
     segments_final: mapJson.segments, triangles_final: mapJson.mesh_triangles,
     query_http: {
@@ -422,6 +435,7 @@ if (!existsSync(bigMap)) {
 }
 const alone = process.argv.includes('--no-alone') ? null : await replayAlone();
 const { live, series } = await livePhase();
+restorePriority();
 const big = await bigPhase();
 const result = { machine: { cpus: os.cpus().length, model: os.cpus()[0]?.model, node: process.version }, build: 'Release', alone, live, big };
 writeFileSync(path.join(outDir, 'serve.json'), JSON.stringify(result, null, 1));

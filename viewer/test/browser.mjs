@@ -30,13 +30,15 @@ export function startServing(fa, args) {
 }
 
 /// Debian's Chromium, software GL. `nice`: run it (and its GPU and renderer processes) that
-/// much below this process's CPU priority (the benchmarks: the browsers stand for the
-/// operators' own machines).
-export async function launch({ nice = 0 } = {}) {
+/// much below this process's CPU priority; `idle`: under SCHED_IDLE instead, so it only gets
+/// the CPU nothing else wants (the benchmarks: the browsers stand for the operators' own
+/// machines).
+export async function launch({ nice = 0, idle = false } = {}) {
   let executablePath = chromiumPath;
-  if (nice > 0) {
+  if (nice > 0 || idle) {
     executablePath = path.join(mkdtempSync(path.join(os.tmpdir(), 'fa-chromium-')), 'chromium');
-    writeFileSync(executablePath, `#!/bin/sh\nexec nice -n ${nice} ${chromiumPath} "$@"\n`, { mode: 0o755 });
+    const wrap = idle ? 'chrt --idle 0' : `nice -n ${nice}`;
+    writeFileSync(executablePath, `#!/bin/sh\nexec ${wrap} ${chromiumPath} "$@"\n`, { mode: 0o755 });
   }
   return chromium.launch({ executablePath, args: ['--use-gl=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist'] });
 }

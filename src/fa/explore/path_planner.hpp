@@ -5,7 +5,9 @@
 // reduced, close ones collapsed). Validity: a state is valid when the robot's sphere is free, a
 // motion when every 10 cm max-pooled map cell within the robot's radius of the segment is free
 // (MapView::freeCapsule): unknown space is never entered.
-// A goal in line of sight is joined straight, without sampling.
+// A goal in line of sight is joined straight, without sampling. With a preferred clearance
+// (PathConfig::preferred_radius: the SLAM in the loop) a path keeps it where there is room and
+// falls back to the bare radius where there is not.
 //
 // Determinism: OMPL's generators used here (the state sampler, the planner's, the simplifier's)
 // are seeded from PathConfig::seed and the number of queries so far, not from OMPL's

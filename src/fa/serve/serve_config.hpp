@@ -33,9 +33,10 @@ struct ServeConfig {
   /// Niceness added to the thread that meshes and encodes the streamed map (the Foxglove
   /// pump): on a robot the mapper comes first, the operators' stream takes what is left.
   int stream_nice = 10;
-  /// Niceness added to the I/O threads (HTTP replies, queries, WebSocket writes): above 0 the
-  /// mapper wins a contended core; queries are ranked on these threads.
-  int io_nice = 0;
+  /// Niceness added to the I/O threads (HTTP replies, queries, WebSocket writes): the mapper
+  /// wins a contended core; queries are ranked on these threads (make bench-serve, 8 clients:
+  /// 3 frames of 998 dropped with 5 against 13 and 30 with 0, query p99 13.6 against 13-21 ms).
+  int io_nice = 5;
   /// TLS: the certificate chain and its private key, PEM files; both empty = plain HTTP.
   /// Browsers need TLS for a server that is not on loopback to keep the token off the air.
   std::string tls_cert, tls_key;
