@@ -929,9 +929,9 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["planning_ms"] = stats(planning_ms_);
   j["planning_cache_hit_rate"] = stats(cache_hit_rate_);  // the memo of the planner's lookups (explore::CellCache), per replanning
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
-  j["planning_gains"] = stats(gains_);
+  j["planning_gains"] = stats(gains_);  // candidates whose gain was computed, per replanning (planner.lazy_gain)
   // Paths that kept mav.slam_clearance (SLAM in the loop), and those that had to fall back to the bare radius.
-  j["paths_clearance"] = {{"preferred", planner_.paths().preferredPaths()}, {"fallback", planner_.paths().fallbackPaths()}};  // candidates whose gain was computed, per replanning (planner.lazy_gain)
+  j["paths_clearance"] = {{"preferred", planner_.paths().preferredPaths()}, {"fallback", planner_.paths().fallbackPaths()}};
   j["frontier_ms"] = stats(frontier_ms_per_frame_);
   j["frontier_update_ms"] = stats(frontier_ms_);
   j["frontier_cells_examined"] = stats(frontier_cells_examined_);

@@ -1,7 +1,5 @@
 #include "fa/serve/foxglove_bridge.hpp"
 
-#include <sys/resource.h>
-#include <sys/syscall.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -386,8 +384,7 @@ void FoxgloveBridge::sendTo(Client& c) {
 }
 
 void FoxgloveBridge::pump() {
-  // Below the mapper (Linux: a thread's niceness is its own; raising it needs no privilege).
-  if (cfg_.stream_nice > 0) setpriority(PRIO_PROCESS, pid_t(syscall(SYS_gettid)), getpriority(PRIO_PROCESS, 0) + cfg_.stream_nice);
+  niceThisThread(cfg_.stream_nice);  // below the mapper (serve.stream_nice)
   while (running_) {
     const auto t0 = std::chrono::steady_clock::now();
     bool any = false;

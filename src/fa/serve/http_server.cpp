@@ -133,6 +133,10 @@ bool isLoopback(const std::string& host) {
   return !ec && a.is_loopback();
 }
 
+void niceThisThread(int by) {
+  if (by > 0) setpriority(PRIO_PROCESS, pid_t(syscall(SYS_gettid)), getpriority(PRIO_PROCESS, 0) + by);
+}
+
 sigset_t stopSignals() {
   sigset_t set;
   sigemptyset(&set);
@@ -549,8 +553,7 @@ int HttpServer::start() {
   pthread_sigmask(SIG_BLOCK, &stop, &old);
   for (int i = 0; i < I.cfg.threads; ++i)
     I.threads.emplace_back([&I] {
-      // Below the mapper when asked (serve.io_nice; a thread's niceness is its own on Linux).
-      if (I.cfg.io_nice > 0) setpriority(PRIO_PROCESS, pid_t(syscall(SYS_gettid)), getpriority(PRIO_PROCESS, 0) + I.cfg.io_nice);
+      niceThisThread(I.cfg.io_nice);  // below the mapper (serve.io_nice)
       I.ioc.run();
     });
   pthread_sigmask(SIG_SETMASK, &old, nullptr);

@@ -78,6 +78,9 @@ class HttpServer {
 bool isLoopback(const std::string& host);
 /// 32 random hex digits from the system's random device.
 std::string randomToken();
+/// Raises the calling thread's niceness by `by` (Linux: a thread's niceness is its own;
+/// raising it needs no privilege): the server's threads run below the mapper's.
+void niceThisThread(int by);
 /// The signals that stop a server (SIGINT, SIGTERM): its I/O threads block them, the thread
 /// that waits for them (sigwait) takes them.
 sigset_t stopSignals();
