@@ -73,6 +73,11 @@ struct PlannerConfig {
   double cube_size = 1.0;      ///< m, edge of a semantic cube
   double cube_nms_iou = 0.3;   ///< 3-D NMS: a cube overlapping a better one by this IoU is dropped
   int found_min_voxels = 30;   ///< a query is found when a segment above beta holds this many voxels
+  /// Beyond the paper: a cube seen from afar (through a door) is unknown inside, so no
+  /// candidate can be sampled in it; up to this share of n_c frontier candidates are then
+  /// drawn from the frontiers within cube_frontier_reach of a cube (0: the paper's sampling).
+  double cube_frontier_share = 0.5;
+  double cube_frontier_reach = 1.0;  ///< m, a frontier this close to a cube is one of its frontiers
   double min_gain = 0.02;      ///< candidates with less information gain are not worth flying to
   double min_time = 1.0;       ///< s, least time of a candidate in the utility (turning in place by a hair is not free)
 
@@ -100,6 +105,8 @@ struct PlannerConfig {
     v("cube_size", cube_size, "m", "edge of a semantic cube");
     v("cube_nms_iou", cube_nms_iou, "", "3-D NMS IoU between semantic cubes");
     v("found_min_voxels", found_min_voxels, "voxels", "voxels of a segment above beta that make the query found");
+    v("cube_frontier_share", cube_frontier_share, "", "share of n_c frontier candidates drawn near the semantic cubes first (0: the paper)");
+    v("cube_frontier_reach", cube_frontier_reach, "m", "distance from a cube within which a frontier is a cube's frontier");
     v("min_gain", min_gain, "", "least information gain of a candidate");
     v("min_time", min_time, "s", "least time of a candidate in the utility");
   }

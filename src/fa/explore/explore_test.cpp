@@ -162,6 +162,43 @@ TEST(Semantic, CubeNmsKeepsTheBestOfOverlappingCubes) {
   EXPECT_FLOAT_EQ(kept[2].score, 0.55f);
 }
 
+TEST(Semantic, ACubeLiesInTheFlightBandSoViewsCanBeSampledInIt) {
+  // A floor segment (centroid at z = 0) with the flight band [0.7, 1.9]: the paper's 1 m cube
+  // would span z -0.5..0.5, wholly below any position of the robot; its centre is lifted to
+  // the band's bottom, its size kept.
+  const auto floor = segmentCube(Vec3(2, 4, 0), 1.0, 0.7, 1.9);
+  EXPECT_TRUE(floor.min().isApprox(Vec3(1.5, 3.5, 0.2)));
+  EXPECT_TRUE(floor.max().isApprox(Vec3(2.5, 4.5, 1.2)));
+  EXPECT_TRUE(floor.contains(Vec3(2, 4, 0.7)));
+  // A ceiling lamp comes down to the band's top; a segment in the band keeps its cube.
+  EXPECT_NEAR(segmentCube(Vec3(0, 0, 2.6), 1.0, 0.7, 1.9).center().z(), 1.9, 1e-12);
+  EXPECT_TRUE(segmentCube(Vec3(1, 1, 1.2), 1.0, 0.7, 1.9).center().isApprox(Vec3(1, 1, 1.2)));
+  // Without a band (the defaults) it is the paper's cube.
+  EXPECT_TRUE(segmentCube(Vec3(2, 4, 0), 1.0).center().isApprox(Vec3(2, 4, 0)));
+}
+
+TEST(Semantic, TheFrontiersNearACubeAreTheOnesWithinReachOfIt) {
+  std::vector<SemanticCube> cubes(2);
+  cubes[0].box_W = Eigen::AlignedBox3d(Vec3(0, 0, 0), Vec3(1, 1, 1));
+  cubes[1].box_W = Eigen::AlignedBox3d(Vec3(5, 0, 0), Vec3(6, 1, 1));
+  std::vector<FrontierCell> f;
+  for (double x : {0.5, 1.9, 2.1, 3.0, 4.2, 6.5, 7.1}) f.push_back({Vec3(x, 0.5, 0.5), 0, Eigen::Vector3i::Zero()});
+  // The slow reference: the distance to the nearest point of each box, by clamping.
+  const double reach = 1.0;
+  std::vector<std::size_t> expected;
+  for (std::size_t i = 0; i < f.size(); ++i)
+    for (const auto& c : cubes) {
+      const Vec3 q = f[i].centre_W.cwiseMax(c.box_W.min()).cwiseMin(c.box_W.max());
+      if ((q - f[i].centre_W).norm() <= reach) {
+        expected.push_back(i);
+        break;
+      }
+    }
+  EXPECT_EQ(frontiersNearCubes(f, cubes, reach), expected);
+  EXPECT_EQ(expected, (std::vector<std::size_t>{0, 1, 4, 5}));  // inside, 0.9 m, 0.8 m, 0.5 m away
+  EXPECT_TRUE(frontiersNearCubes(f, {}, reach).empty());
+}
+
 class PathsInAMap : public ::testing::Test {
  protected:
   void SetUp() override {

@@ -27,6 +27,8 @@ void PlannerConfig::validate() const {
   if (!(cube_size > 0) || !(replan_period > 0) || !(path_step > 0) || !(goal_tolerance > 0))
     throw std::invalid_argument("planner.cube_size, replan_period, path_step and goal_tolerance must be positive");
   if (explored_after < 1) throw std::invalid_argument("planner.explored_after must be >= 1");
+  if (!(cube_frontier_share >= 0 && cube_frontier_share <= 1) || !(cube_frontier_reach >= 0))
+    throw std::invalid_argument("planner.cube_frontier_share must be in [0, 1] and cube_frontier_reach >= 0");
 }
 
 double boxIoU(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b) {
@@ -51,11 +53,17 @@ std::vector<SemanticCube> cubeNms(std::vector<SemanticCube> cubes, double iou) {
   return kept;
 }
 
+Eigen::AlignedBox3d segmentCube(const Vec3& centroid_W, double cube_size, double z_lo, double z_hi) {
+  Vec3 c = centroid_W;
+  c.z() = std::clamp(c.z(), z_lo, std::max(z_lo, z_hi));
+  const Vec3 half = Vec3::Constant(cube_size / 2);
+  return Eigen::AlignedBox3d(c - half, c + half);
+}
+
 std::vector<SemanticCube> semanticCubes(const submap::SubmapManager& submaps, const std::vector<float>& query, double beta,
-                                        double cube_size, double nms_iou, std::uint32_t min_voxels) {
+                                        double cube_size, double nms_iou, std::uint32_t min_voxels, double z_lo, double z_hi) {
   std::vector<SemanticCube> cubes;
   if (query.empty()) return cubes;
-  const Vec3 half = Vec3::Constant(cube_size / 2);
   for (std::size_t i = 0; i < submaps.size(); ++i) {
     const auto& s = submaps.submap(i);
     const auto act = query::activations(s.segments, query);
@@ -63,11 +71,23 @@ std::vector<SemanticCube> semanticCubes(const submap::SubmapManager& submaps, co
       if (act[r] < beta) continue;
       const auto& info = s.segments.segments()[r];
       if (info.voxels < min_voxels) continue;
-      const Vec3 c_W = s.T_WK * info.centroid_K;
-      cubes.push_back({Eigen::AlignedBox3d(c_W - half, c_W + half), act[r], i, info.id, info.voxels});
+      cubes.push_back({segmentCube(s.T_WK * info.centroid_K, cube_size, z_lo, z_hi), act[r], i, info.id, info.voxels});
     }
   }
   return cubeNms(std::move(cubes), nms_iou);
+}
+
+std::vector<std::size_t> frontiersNearCubes(const std::vector<FrontierCell>& frontiers, const std::vector<SemanticCube>& cubes,
+                                            double reach) {
+  std::vector<std::size_t> near;
+  const double reach2 = reach * reach;
+  for (std::size_t f = 0; f < frontiers.size(); ++f)
+    for (const auto& cube : cubes)
+      if (cube.box_W.squaredExteriorDistance(frontiers[f].centre_W) <= reach2) {
+        near.push_back(f);
+        break;
+      }
+  return near;
 }
 
 double semanticWeight(const Vec3& p, const std::vector<SemanticCube>& cubes, double beta) {
@@ -143,7 +163,9 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   const double beta = cfg_.beta;
   const bool semantic = query && !query->empty();
   auto t = Clock::now();
-  if (semantic) plan.cubes = semanticCubes(view.submaps(), *query, beta, cfg_.cube_size, cfg_.cube_nms_iou, 1);
+  // The cubes' centres within the flight band: a candidate is a place the robot can be, and a
+  // segment on the floor (a bathroom's tiles) would otherwise make a cube wholly below z_min.
+  if (semantic) plan.cubes = semanticCubes(view.submaps(), *query, beta, cfg_.cube_size, cfg_.cube_nms_iou, 1, mav_.z_min, mav_.z_max);
   plan.stats.semantic_ms = msSince(t);
 
   // Sampling: candidate 0 turns in place; then inside the cubes (semantic), then near frontiers.
@@ -161,14 +183,40 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
     while (int(cands.size()) - 1 < n_c && tries < max_tries) {
       ++tries;
       const auto& cube = plan.cubes[pick(rng_)];
+      // Uniform in the cube's part within the flight band (segmentCube keeps its centre there).
       const Vec3 lo = cube.box_W.min(), sz = cube.box_W.sizes();
-      Vec3 q(lo.x() + U(rng_) * sz.x(), lo.y() + U(rng_) * sz.y(), lo.z() + U(rng_) * sz.z());
-      q.z() = std::clamp(q.z(), mav_.z_min, mav_.z_max);
+      const double z0 = std::max(lo.z(), mav_.z_min), z1 = std::max(z0, std::min(cube.box_W.max().z(), mav_.z_max));
+      const Vec3 q(lo.x() + U(rng_) * sz.x(), lo.y() + U(rng_) * sz.y(), z0 + U(rng_) * (z1 - z0));
       if (!view.freeSphere(q, paths_.config().radius)) continue;
       Candidate c;
       c.p_W = roomier(view, q);
       c.semantic = true;
       cands.push_back(c);
+    }
+  }
+  // Beyond the paper (planner.cube_frontier_share): a cube seen from afar (through a door) is
+  // unknown inside, so none of the samples drawn in it is free, and nothing there is
+  // reachable yet. Frontier candidates are then drawn first from the frontiers near the
+  // cubes: the unknown boundary that stands between the robot and them. Their weight is
+  // eq. 2's as for any candidate (beta / 2 outside the cubes): they win on their gain and
+  // time, not on the query. (Restricting this to cubes that gave no candidate was measured
+  // and dropped: "bed" median completeness 12.7 % against 32.7 %, see the README.)
+  if (semantic && !plan.cubes.empty() && !frontiers.empty() && cfg_.cube_frontier_share > 0) {
+    const auto near = frontiersNearCubes(frontiers, plan.cubes, cfg_.cube_frontier_reach);
+    const int quota = int(std::lround(cfg_.cube_frontier_share * n_c));
+    int accepted = 0;
+    tries = 0;
+    if (!near.empty()) {
+      std::uniform_int_distribution<std::size_t> pick(0, near.size() - 1);
+      while (int(cands.size()) - 1 < n_c && accepted < quota && tries < max_tries) {
+        ++tries;
+        const auto q = sampleNear(view, frontiers[near[pick(rng_)]].centre_W, 1.0);
+        if (!q) continue;
+        Candidate c;
+        c.p_W = *q;
+        cands.push_back(c);
+        ++accepted;
+      }
     }
   }
   tries = 0;

@@ -36,14 +36,24 @@ struct SemanticCube {
   std::uint32_t voxels = 0;
 };
 
+/// The cube of edge cube_size at a segment's centroid (the paper's 1 m cube), its centre's
+/// height clamped to the flight band [z_lo, z_hi]: candidates are sampled inside it, and a
+/// segment on the floor or the ceiling would otherwise make a cube no robot position is in.
+Eigen::AlignedBox3d segmentCube(const Vec3& centroid_W, double cube_size, double z_lo = -1e9, double z_hi = 1e9);
 /// Cubes of every segment whose cosine with `query` (normalised) is >= beta, best first,
-/// after NMS; segments with fewer than min_voxels voxels make none.
+/// after NMS; segments with fewer than min_voxels voxels make none. Each cube is
+/// segmentCube(centroid, cube_size, z_lo, z_hi).
 std::vector<SemanticCube> semanticCubes(const submap::SubmapManager& submaps, const std::vector<float>& query, double beta,
-                                        double cube_size, double nms_iou, std::uint32_t min_voxels = 1);
+                                        double cube_size, double nms_iou, std::uint32_t min_voxels = 1, double z_lo = -1e9,
+                                        double z_hi = 1e9);
 /// 3-D non-maximum suppression: by decreasing score, a cube whose IoU with a kept one is above
 /// `iou` is dropped.
 std::vector<SemanticCube> cubeNms(std::vector<SemanticCube> cubes, double iou);
 double boxIoU(const Eigen::AlignedBox3d& a, const Eigen::AlignedBox3d& b);
+/// Indices of the frontiers whose centre lies within `reach` of a cube (inside one: 0), in
+/// order: where planner.cube_frontier_share draws its frontier candidates first.
+std::vector<std::size_t> frontiersNearCubes(const std::vector<FrontierCell>& frontiers, const std::vector<SemanticCube>& cubes,
+                                            double reach);
 /// Equation (2): w_j = the best cosine of a cube holding p when that is >= beta, else beta / 2.
 double semanticWeight(const Vec3& p_W, const std::vector<SemanticCube>& cubes, double beta);
 
