@@ -196,8 +196,8 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   }
   // Beyond the paper (planner.cube_frontier_share): a cube seen from afar (through a door) is
   // unknown inside, so none of the samples drawn in it is free, and nothing there is
-  // reachable yet. Frontier candidates are then drawn first from the frontiers near the
-  // cubes: the unknown boundary that stands between the robot and them. Their weight is
+  // reachable yet. Up to a share of n_c frontier candidates are therefore drawn first from
+  // the frontiers near any cube: the unknown boundary that stands between the robot and it. Their weight is
   // eq. 2's as for any candidate (beta / 2 outside the cubes): they win on their gain and
   // time, not on the query. (Restricting this to cubes that gave no candidate was measured
   // and dropped: "bed" median completeness 12.7 % against 32.7 %, see the README.)
