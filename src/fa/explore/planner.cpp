@@ -194,43 +194,36 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
       cands.push_back(c);
     }
   }
-  // Beyond the paper (planner.cube_frontier_share): a cube seen from afar (through a door) is
-  // unknown inside, so none of the samples drawn in it is free, and nothing there is
-  // reachable yet. Up to a share of n_c frontier candidates are therefore drawn first from
-  // the frontiers near any cube: the unknown boundary that stands between the robot and it. Their weight is
-  // eq. 2's as for any candidate (beta / 2 outside the cubes): they win on their gain and
-  // time, not on the query. (Restricting this to cubes that gave no candidate was measured
-  // and dropped: "bed" median completeness 12.7 % against 32.7 %, see the README.)
-  if (semantic && !plan.cubes.empty() && !frontiers.empty() && cfg_.cube_frontier_share > 0) {
-    const auto near = frontiersNearCubes(frontiers, plan.cubes, cfg_.cube_frontier_reach);
-    const int quota = int(std::lround(cfg_.cube_frontier_share * n_c));
-    int accepted = 0;
-    tries = 0;
-    if (!near.empty()) {
-      std::uniform_int_distribution<std::size_t> pick(0, near.size() - 1);
-      while (int(cands.size()) - 1 < n_c && accepted < quota && tries < max_tries) {
-        ++tries;
-        const auto q = sampleNear(view, frontiers[near[pick(rng_)]].centre_W, 1.0);
-        if (!q) continue;
-        Candidate c;
-        c.p_W = *q;
-        cands.push_back(c);
-        ++accepted;
-      }
-    }
-  }
-  tries = 0;
-  if (!frontiers.empty()) {
-    std::uniform_int_distribution<std::size_t> pick(0, frontiers.size() - 1);
-    while (int(cands.size()) - 1 < n_c && tries < max_tries) {
-      ++tries;
-      const auto q = sampleNear(view, frontiers[pick(rng_)].centre_W, 1.0);
+  // Frontier candidates: up to `quota` more, each near a frontier drawn uniformly from the
+  // first `count` of `index` (at most max_tries draws); returns the draws made.
+  auto drawNearFrontiers = [&](std::size_t count, auto&& index, int quota) {
+    int drawn = 0, accepted = 0;
+    if (count == 0) return drawn;
+    std::uniform_int_distribution<std::size_t> pick(0, count - 1);
+    while (int(cands.size()) - 1 < n_c && accepted < quota && drawn < max_tries) {
+      ++drawn;
+      const auto q = sampleNear(view, frontiers[index(pick(rng_))].centre_W, 1.0);
       if (!q) continue;
       Candidate c;
       c.p_W = *q;
       cands.push_back(c);
+      ++accepted;
     }
+    return drawn;
+  };
+  // Beyond the paper (planner.cube_frontier_share): a cube seen from afar (through a door) is
+  // unknown inside, so none of the samples drawn in it is free, and nothing there is
+  // reachable yet. Up to a share of n_c frontier candidates are therefore drawn first from
+  // the frontiers near any cube: the unknown boundary that stands between the robot and it.
+  // Their weight is eq. 2's as for any candidate (beta / 2 outside the cubes): they win on
+  // their gain and time, not on the query. (Restricting this to cubes that gave no candidate
+  // was measured and dropped: "bed" median completeness 12.7 % against 32.7 %, see the README.)
+  if (semantic && !plan.cubes.empty() && cfg_.cube_frontier_share > 0) {
+    const auto near = frontiersNearCubes(frontiers, plan.cubes, cfg_.cube_frontier_reach);
+    drawNearFrontiers(near.size(), [&](std::size_t k) { return near[k]; }, int(std::lround(cfg_.cube_frontier_share * n_c)));
   }
+  // The paper's: the rest near any frontier.
+  tries = drawNearFrontiers(frontiers.size(), [](std::size_t k) { return k; }, n_c);
   plan.stats.tried = std::size_t(tries);
   plan.stats.accepted = cands.size() - 1;
   plan.stats.sample_ms = msSince(t);
