@@ -1,5 +1,8 @@
 #include "fa/core/config.hpp"
 
+#include <unistd.h>
+
+#include <filesystem>
 #include <fstream>
 
 #include <gtest/gtest.h>
@@ -30,13 +33,14 @@ TEST(Config, OverridesAndYaml) {
   s.section("demo", d);
   s.applyOverride("demo.width=320");
   EXPECT_EQ(d.width, 320);
-  const auto file = std::filesystem::temp_directory_path() / "fa_config_test.yaml";
+  const auto file = std::filesystem::temp_directory_path() / ("fa_config_test_" + std::to_string(::getpid()) + ".yaml");
   std::ofstream(file) << "demo:\n  voxel: 0.1\n  colour: false\n  name: hello\n";
   s.loadYaml(file);
   EXPECT_DOUBLE_EQ(d.voxel, 0.1);
   EXPECT_FALSE(d.colour);
   EXPECT_EQ(d.name, "hello");
   EXPECT_NE(s.dump().find("voxel: 0.1"), std::string::npos);
+  std::filesystem::remove(file);
 }
 
 TEST(Config, ErrorsNameTheKeyAndFile) {
@@ -46,7 +50,7 @@ TEST(Config, ErrorsNameTheKeyAndFile) {
   EXPECT_THROW(s.applyOverride("demo.nope=1"), InputError);
   EXPECT_THROW(s.applyOverride("demo.width=abc"), InputError);
   EXPECT_THROW(s.applyOverride("demo.width"), InputError);
-  const auto file = std::filesystem::temp_directory_path() / "fa_config_bad.yaml";
+  const auto file = std::filesystem::temp_directory_path() / ("fa_config_bad_" + std::to_string(::getpid()) + ".yaml");
   std::ofstream(file) << "demo:\n  widht: 3\n";
   try {
     s.loadYaml(file);
@@ -55,6 +59,7 @@ TEST(Config, ErrorsNameTheKeyAndFile) {
     EXPECT_NE(std::string(e.what()).find("widht"), std::string::npos);
     EXPECT_NE(std::string(e.what()).find(file.string()), std::string::npos);
   }
+  std::filesystem::remove(file);
 }
 
 TEST(Camera, ResizeKeepsPixelCentres) {

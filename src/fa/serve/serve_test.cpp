@@ -24,6 +24,7 @@
 #include "fa/pipeline/mission.hpp"
 #include "fa/serve/map_service.hpp"
 #include "fa/serve/mesh_codec.hpp"
+#include "fa/dataset/test_util.hpp"
 #include "fa/submap/submap_test_util.hpp"
 
 namespace fa::serve {
@@ -397,11 +398,12 @@ std::string request(const std::string& method, const std::string& target, int po
 }
 
 struct ServerFixture : Fixture {
-  std::filesystem::path dir = std::filesystem::temp_directory_path() / "fa_serve_test";
+  // A folder of its own: ctest runs the tests of this fixture side by side, in processes of their own.
+  dataset::test::TempDir scratch{"serve"};
+  std::filesystem::path dir = scratch.path();
   std::unique_ptr<HttpServer> server;
   int port = 0;
   explicit ServerFixture(ServeConfig cfg = {}) {
-    std::filesystem::remove_all(dir);
     std::filesystem::create_directories(dir / "www");
     std::ofstream(dir / "www" / "index.html") << "<!doctype html><title>viewer</title>";
     std::ofstream(dir / "secret.txt") << "secret";
@@ -410,10 +412,7 @@ struct ServerFixture : Fixture {
     server = std::make_unique<HttpServer>(cfg, [this](const Request& r) { return service.handle(r); }, (dir / "www").string());
     port = server->start();
   }
-  ~ServerFixture() {
-    server->stop();
-    std::filesystem::remove_all(dir);
-  }
+  ~ServerFixture() { server->stop(); }
   HttpReply call(const std::string& method, const std::string& target, const std::string& body = "", const std::string& extra = "",
                  const std::string& host = "") {
     return roundTrip(port, request(method, target, port, body, extra, host));
@@ -530,9 +529,8 @@ std::string tlsExchange(int port, const std::string& ca_file, const std::string&
 int statusOf(const std::string& reply) { return reply.size() > 12 && reply.rfind("HTTP/1.1 ", 0) == 0 ? std::stoi(reply.substr(9, 3)) : 0; }
 
 TEST(Serve, TlsServesHttpsAndWssAndRefusesPlainHttpAndBadKeyFiles) {
-  const auto dir = std::filesystem::temp_directory_path() / "fa_serve_tls_test";
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
+  const dataset::test::TempDir scratch("serve_tls");
+  const auto& dir = scratch.path();
   const auto cert = dir / "cert.pem", key = dir / "key.pem", other_cert = dir / "other.pem", other_key = dir / "other-key.pem";
   writeSelfSigned(cert, key);
   writeSelfSigned(other_cert, other_key);
@@ -604,7 +602,6 @@ TEST(Serve, TlsServesHttpsAndWssAndRefusesPlainHttpAndBadKeyFiles) {
   const auto mismatch = refused(cert.string(), other_key.string());
   EXPECT_NE(mismatch.find("other-key.pem: not a PEM private key of the certificate in"), std::string::npos) << mismatch;
   EXPECT_NE(refused(cert.string(), "").find("serve.tls_key"), std::string::npos);
-  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
