@@ -1,14 +1,12 @@
 #include "fa/core/config.hpp"
 
-#include <unistd.h>
-
-#include <filesystem>
 #include <fstream>
 
 #include <gtest/gtest.h>
 
 #include "fa/core/camera.hpp"
 #include "fa/core/error.hpp"
+#include "fa/dataset/test_util.hpp"
 
 namespace fa {
 namespace {
@@ -33,14 +31,14 @@ TEST(Config, OverridesAndYaml) {
   s.section("demo", d);
   s.applyOverride("demo.width=320");
   EXPECT_EQ(d.width, 320);
-  const auto file = std::filesystem::temp_directory_path() / ("fa_config_test_" + std::to_string(::getpid()) + ".yaml");
+  const dataset::test::TempDir scratch("config");
+  const auto file = scratch / "config.yaml";
   std::ofstream(file) << "demo:\n  voxel: 0.1\n  colour: false\n  name: hello\n";
   s.loadYaml(file);
   EXPECT_DOUBLE_EQ(d.voxel, 0.1);
   EXPECT_FALSE(d.colour);
   EXPECT_EQ(d.name, "hello");
   EXPECT_NE(s.dump().find("voxel: 0.1"), std::string::npos);
-  std::filesystem::remove(file);
 }
 
 TEST(Config, ErrorsNameTheKeyAndFile) {
@@ -50,7 +48,8 @@ TEST(Config, ErrorsNameTheKeyAndFile) {
   EXPECT_THROW(s.applyOverride("demo.nope=1"), InputError);
   EXPECT_THROW(s.applyOverride("demo.width=abc"), InputError);
   EXPECT_THROW(s.applyOverride("demo.width"), InputError);
-  const auto file = std::filesystem::temp_directory_path() / ("fa_config_bad_" + std::to_string(::getpid()) + ".yaml");
+  const dataset::test::TempDir scratch("config_bad");
+  const auto file = scratch / "bad.yaml";
   std::ofstream(file) << "demo:\n  widht: 3\n";
   try {
     s.loadYaml(file);
@@ -59,7 +58,6 @@ TEST(Config, ErrorsNameTheKeyAndFile) {
     EXPECT_NE(std::string(e.what()).find("widht"), std::string::npos);
     EXPECT_NE(std::string(e.what()).find(file.string()), std::string::npos);
   }
-  std::filesystem::remove(file);
 }
 
 TEST(Camera, ResizeKeepsPixelCentres) {

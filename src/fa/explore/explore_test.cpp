@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include "fa/dataset/test_util.hpp"
 #include "fa/explore/frontiers.hpp"
 #include "fa/explore/gain.hpp"
 #include "fa/explore/mav.hpp"
@@ -623,7 +624,8 @@ pipeline::MissionOptions kitMission(const std::filesystem::path& dir, int w, int
 // query at 2 s, return at 8 s. The MAV flies back to the launch point along known free space
 // and hovers there; every command and its outcome is an event, told at once.
 TEST(Mission, AnOperatorChangesTheQueryThenCallsTheMavBack) {
-  const auto dir = std::filesystem::temp_directory_path() / ("fa_mission_control_test_" + std::to_string(::getpid()));
+  const dataset::test::TempDir scratch("mission_control");
+  const auto& dir = scratch.path();
   auto o = kitMission(dir, 160, 120);
   o.minutes = 30.0 / 60;
   o.control = std::make_shared<pipeline::MissionControl>();
@@ -654,13 +656,13 @@ TEST(Mission, AnOperatorChangesTheQueryThenCallsTheMavBack) {
   const Vec3 first(r["start_W"][0], r["start_W"][1], r["start_W"][2]), last(r["end_W"][0], r["end_W"][1], r["end_W"][2]);
   EXPECT_LT((last - first).norm(), 0.6) << first.transpose() << " -> " << last.transpose();
   EXPECT_GT(r["path_m"].get<double>(), 1.0) << "it went somewhere first";
-  if (!::testing::Test::HasFailure()) std::filesystem::remove_all(dir);
 }
 
 TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
   // The demo building at 160 x 120; the first-aid kit on the corridor's south wall is in view
   // from the start. 20 s of sim time, twice with the same seed.
-  const auto dir = std::filesystem::temp_directory_path() / ("fa_mission_test_" + std::to_string(::getpid()));
+  const dataset::test::TempDir scratch("mission");
+  const auto& dir = scratch.path();
   auto o = kitMission(dir, 160, 120);
   const auto a = pipeline::runMission(o);
   o.out = dir / "b";
@@ -680,7 +682,6 @@ TEST(Mission, AShortMissionFindsAVisibleObjectDeterministically) {
   EXPECT_EQ(a["frames"], b["frames"]);
   EXPECT_EQ(a["targets"][0]["found_s"], b["targets"][0]["found_s"]);
   EXPECT_EQ(a["explored_m3"], b["explored_m3"]);
-  std::filesystem::remove_all(dir);
 }
 
 TEST(Mission, TheSlamInTheLoopTracksAndMapsTheVisibleObjectWhereItIs) {
@@ -688,6 +689,7 @@ TEST(Mission, TheSlamInTheLoopTracksAndMapsTheVisibleObjectWhereItIs) {
   // 160 x 120), with our RGB-D + IMU SLAM in the loop at 10 Hz: the map is a set of submaps in
   // the navigation frame, the MAV flies through the estimate's error, the mesh is scored after
   // the Sim(3) alignment; tracking must hold, the estimate stay close, nothing collide.
+  // Named by the pid, not a TempDir: the output stays for a look when the test fails.
   const auto dir = std::filesystem::temp_directory_path() / ("fa_mission_slam_test_" + std::to_string(::getpid()));
   auto o = kitMission(dir, 320, 240);
   o.poses = "slam";
