@@ -78,6 +78,13 @@ struct PlannerConfig {
   /// drawn from the frontiers within cube_frontier_reach of a cube (0: the paper's sampling).
   double cube_frontier_share = 0.5;
   double cube_frontier_reach = 1.0;  ///< m, a frontier this close to a cube is one of its frontiers
+  /// Beyond the paper: a candidate inside a semantic cube (eq. 2's weight above beta / 2) has
+  /// its gain counted from the entropy of settled free space (GainConfig::settled_bits), so a
+  /// cube whose surroundings are mapped as well as the map allows is retired by min_gain: with
+  /// the raw entropy, known free space keeps such views at 0.05-0.09 and their doubled weight
+  /// holds the robot by a false positive just above beta. Frontier candidates, and the
+  /// geometric planner, keep the raw entropy. false: the paper's gain everywhere.
+  bool cube_gain_from_settled = true;
   double min_gain = 0.02;      ///< candidates with less information gain are not worth flying to
   double min_time = 1.0;       ///< s, least time of a candidate in the utility (turning in place by a hair is not free)
 
@@ -107,6 +114,7 @@ struct PlannerConfig {
     v("found_min_voxels", found_min_voxels, "voxels", "voxels of a segment above beta that make the query found");
     v("cube_frontier_share", cube_frontier_share, "", "share of n_c frontier candidates drawn near the semantic cubes first (0: the paper)");
     v("cube_frontier_reach", cube_frontier_reach, "m", "distance from a cube within which a frontier is a cube's frontier");
+    v("cube_gain_from_settled", cube_gain_from_settled, "", "gain inside a semantic cube counted above settled free space (false: the raw entropy)");
     v("min_gain", min_gain, "", "least information gain of a candidate");
     v("min_time", min_time, "s", "least time of a candidate in the utility");
   }

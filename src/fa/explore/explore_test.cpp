@@ -528,6 +528,106 @@ TEST_F(PathsInAMap, LazyGainsPickTheSameWinnerAsEveryGain) {
   EXPECT_LT(lazy_gains, eager_gains) << "lazy " << lazy_gains << " of " << eager_gains;
 }
 
+TEST(Gain, SettledFreeSpaceIsWorthNothing) {
+  // gain.hpp: with settled_bits a cell counts (H - settled) / (1 - settled), at least 0. Free
+  // space observed as well as the map allows (log_odd_min) is worth nothing, unknown space 1,
+  // and a cell of log-odds -2 its share of the bits above the settled entropy.
+  GainConfig cfg;
+  cfg.settled_bits = entropyBits(-5.015);
+  const auto uniform = [&](float l) {
+    const OccupancyField field = [l](const Vec3&, int, bool& occ) -> std::optional<float> {
+      occ = false;
+      return l;
+    };
+    return informationGain(field, 0.05, Vec3::Zero(), cfg).gain;
+  };
+  EXPECT_NEAR(uniform(-5.015f), 0.0, 1e-6);
+  EXPECT_NEAR(uniform(-6.0f), 0.0, 1e-12) << "never negative";
+  EXPECT_NEAR(uniform(-2.0f), (entropyBits(-2) - cfg.settled_bits) / (1 - cfg.settled_bits), 1e-9);
+  const OccupancyField unknown = [](const Vec3&, int, bool& occ) -> std::optional<float> {
+    occ = false;
+    return std::nullopt;
+  };
+  EXPECT_NEAR(informationGain(unknown, 0.05, Vec3::Zero(), cfg).gain, 1.0, 1e-12);
+  cfg.settled_bits = 0;
+  EXPECT_NEAR(uniform(-5.015f), entropyBits(-5.015), 1e-6) << "the raw entropy";
+}
+
+TEST_F(PathsInAMap, ViewsInsideACubeCountTheirGainAboveSettledFreeSpace) {
+  // planner.cube_gain_from_settled: the box is the query's segment (feature [1, 0], cosine 1),
+  // so its 1 m cube holds candidates. Two semantic planners with the same seed draw the same
+  // candidates; with the option, those in the cube (weight above beta / 2) have a gain
+  // counted above the settled entropy, lower than the raw one, and the others the raw gain.
+  features::SegmentTable table(2, features::FusionConfig{});
+  const auto cam = map::test::testCamera();
+  cv::Mat depth, colour, ids;
+  scene_.render(cam, aroundPoses(scene_).front(), m_.config().far_plane, depth, colour, ids);
+  cv::Mat K = ids.clone();
+  K.setTo(0, ids != std::int32_t(scene_.box_id));
+  ASSERT_GT(cv::countNonZero(K), 0);
+  features::PatchFeatures F;
+  F.rows = F.cols = 1, F.dim = 2, F.image_width = cam.width, F.image_height = cam.height;
+  F.data = {1.f, 0.f};
+  table.fuse(K, F, 0);
+  table.updateGeometry(m_);
+  submap::SubmapManager mgr(submap::SubmapConfig{}, m_.config(), 2);
+  mgr.addSubmap(0, Transform::Identity(), map::OccupancyMap(m_), std::move(table));
+  const Vec3 c = scene_.box.center();
+  MapView view(mgr);
+  view.setBounds(Eigen::AlignedBox3d(c - Vec3(2, 2, 0.5), c + Vec3(2, 2, 0.5)));
+  MavConfig mav;
+  mav.radius = cfg_.radius;
+  mav.z_min = cfg_.z_min;
+  mav.z_max = cfg_.z_max;
+  GainConfig gain;
+  gain.range = 2.0;
+  gain.settled_bits = entropyBits(m_.config().log_odd_min);
+  std::vector<FrontierCell> frontiers;
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> U(-1.8, 1.8);
+  while (frontiers.size() < 30) {
+    const Vec3 p(c.x() + U(rng), c.y() + U(rng), 0.35);
+    if (view.freeSphere(p, mav.radius)) frontiers.push_back({p, 0, Eigen::Vector3i::Zero()});
+  }
+  PlannerConfig on;
+  on.planner = "semantic";
+  on.lazy_gain = false;  // every candidate's gain
+  on.cube_size = 1.4;        // room around the box for candidates
+  on.max_tries_factor = 1;   // n_c draws in the cube: the rest near frontiers
+  PlannerConfig off = on;
+  off.cube_gain_from_settled = false;
+  const std::vector<float> query{1.f, 0.f};
+  ExplorationPlanner a(on, mav, gain, 5), b(off, mav, gain, 5);
+  const Vec3 start(c.x() - 0.9, c.y(), 0.35);
+  const Plan pa = a.plan(view, frontiers, start, 0.0, &query), pb = b.plan(view, frontiers, start, 0.0, &query);
+  ASSERT_FALSE(pa.cubes.empty());
+  ASSERT_EQ(pa.candidates.size(), pb.candidates.size());
+  int in_cube = 0, outside = 0;
+  for (std::size_t i = 0; i < pa.candidates.size(); ++i) {
+    const Candidate &x = pa.candidates[i], &y = pb.candidates[i];
+    ASSERT_EQ(x.weight, y.weight);
+    if (x.weight > on.beta / 2) {
+      ++in_cube;
+      EXPECT_LT(x.gain, y.gain - 1e-3) << "known free space in view is worth less above the settled floor";
+      EXPECT_GT(x.gain, 0.0);
+    } else {
+      ++outside;
+      EXPECT_EQ(x.gain, y.gain) << "outside the cubes the raw entropy";
+    }
+  }
+  EXPECT_GE(in_cube, 5);
+  EXPECT_GE(outside, 5);
+  // The geometric planner never counts from the settled floor.
+  PlannerConfig geo = on;
+  geo.planner = "geometric";
+  ExplorationPlanner g(geo, mav, gain, 5);
+  GainConfig raw = gain;
+  raw.settled_bits = 0;
+  const Plan pg = g.plan(view, frontiers, start, 0.0, nullptr);
+  for (const auto& x : pg.candidates)
+    if (!x.reachable) EXPECT_EQ(x.gain, informationGain(view, x.p_W, raw).gain);
+}
+
 TEST(Mav, RespectsItsLimitsAndFollowsThePath) {
   MavConfig cfg;
   Mav mav(cfg, Vec3(0, 0, 1), 0);

@@ -24,6 +24,8 @@ Gain informationGain(const OccupancyField& field, double voxel, const Vec3& p, c
   const int steps = last - first + 1;
   // The map scale whose cells match the step (step 0.1 m at 5 cm voxels: scale 1).
   const int scale = std::clamp(int(std::floor(std::log2(cfg.step / voxel + 1e-9))), 0, 3);
+  const double floor = std::clamp(cfg.settled_bits, 0.0, 0.999), rescale = 1 / (1 - floor);
+  const auto worth = [&](double bits) { return std::max(0.0, bits - floor) * rescale; };
   g.columns.assign(std::size_t(na), 0.0);
   for (int a = 0; a < na; ++a) {
     const double az = 2 * M_PI * a / na;
@@ -38,7 +40,7 @@ Gain informationGain(const OccupancyField& field, double voxel, const Vec3& p, c
         bool occupied = false;
         const auto l = field(p + d * (k * cfg.step), scale, occupied);
         if (occupied) break;
-        if (k >= first) sum += l ? entropyBits(*l) : 1.0;
+        if (k >= first) sum += l ? worth(entropyBits(*l)) : 1.0;
       }
       col += sum / steps;
     }

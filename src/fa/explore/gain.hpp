@@ -5,7 +5,11 @@
 // about its pitch). Per ray, the sum of the cell entropies
 //   H(p) = -p log2 p - (1 - p) log2 (1 - p),   p = 1 / (1 + exp(-l)),   unknown = 1 bit,
 // stepping gain_step at a time from the near plane up to the first occupied cell or
-// gain_range, divided by the number of steps of a full-length ray (so in [0, 1]). A column's gain is its rays' mean; the
+// gain_range, divided by the number of steps of a full-length ray (so in [0, 1]). With
+// settled_bits > 0 a cell's entropy counts from that of a cell observed as well as the map
+// allows (the entropy at log_odd_min: 0.057 bits at -5.015), rescaled so that unknown space is
+// 1 and settled free space 0 (the planner's semantic cubes: planner.cube_gain_from_settled).
+// A column's gain is its rays' mean; the
 // view's gain is the best mean over a window of columns as wide as the camera's horizontal
 // field of view, whose centre is the goal yaw.
 #include <functional>
@@ -22,6 +26,7 @@ struct GainConfig {
   double near = 0.4;  ///< m, the sensor's near plane: space closer is never observed from here, so not counted
   double hfov = 80 * M_PI / 180, vfov = 60 * M_PI / 180;  ///< rad, the camera's
   double pitch = 0;                                        ///< rad, camera pitch (negative = down)
+  double settled_bits = 0;  ///< bits, entropy counted as nothing (0: the raw entropy)
 };
 
 struct Gain {

@@ -115,6 +115,10 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
       rng_(seed) {
   cfg_.validate();
   mav_.validate();
+  // `gain.settled_bits` is the map's settled entropy; only candidates in a cube count from it.
+  gain_cube_ = gain_;
+  if (!cfg_.cube_gain_from_settled) gain_cube_.settled_bits = 0;
+  gain_.settled_bits = 0;
   seedOmpl(seed);
 }
 
@@ -246,7 +250,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   auto evaluate = [&](std::size_t i) {
     const auto tg = Clock::now();
     Candidate& c = cands[i];
-    const Gain g = informationGain(view, c.p_W, gain_);
+    const Gain g = informationGain(view, c.p_W, semantic && c.weight > beta / 2 ? gain_cube_ : gain_);
     c.gain = g.gain;
     c.yaw = g.yaw;
     c.evaluated = true;

@@ -110,7 +110,8 @@ class ExplorationPlanner {
   double flightTime(double length, double yaw_change) const;
   PlannerConfig cfg_;
   MavConfig mav_;
-  GainConfig gain_;
+  GainConfig gain_;       ///< the raw entropy (settled_bits 0)
+  GainConfig gain_cube_;  ///< inside a semantic cube (planner.cube_gain_from_settled)
   PathPlanner paths_;
   std::mt19937_64 rng_;
 };

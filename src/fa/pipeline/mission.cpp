@@ -277,6 +277,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
     g.vfov = 2 * std::atan(cam.height / (2 * cam.fy));
     g.pitch = o.mav.pitch_deg * M_PI / 180;
     g.near = o.map.near_plane;
+    g.settled_bits = explore::entropyBits(o.map.log_odd_min);  // the planner decides where it counts
     return g;
   }
   void replan();
