@@ -8,7 +8,6 @@
 #include <random>
 
 #include <fmt/format.h>
-#include <nanoflann.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "fa/core/error.hpp"
@@ -18,6 +17,7 @@
 #include "fa/dataset/trajectory_io.hpp"
 #include "fa/eval/mesh_distance.hpp"
 #include "fa/eval/semantic_eval.hpp"
+#include "fa/eval/surface_eval.hpp"
 #include "fa/explore/frontiers.hpp"
 #include "fa/explore/mav.hpp"
 #include "fa/explore/map_view.hpp"
@@ -88,6 +88,8 @@ struct Target {
   std::vector<std::uint32_t> instances;
   std::vector<Eigen::AlignedBox3d> boxes;  ///< the objects' or rooms' boxes (W)
   std::vector<Vec3> points;                ///< surface samples (W)
+  std::vector<Eigen::Vector3f> tri_vertices;  ///< the target's triangles (W), three vertices each
+  std::vector<Eigen::Vector3i> triangles;
   Eigen::AlignedBox3d region;              ///< union of the boxes, grown by 5 cm
   std::optional<double> first_seen_s, found_s;
   std::optional<bool> found_on_target;
@@ -132,6 +134,9 @@ Target makeTarget(const sim::Scene& scene, const std::string& query, double per_
       for (const auto& box : t.boxes) inside |= Eigen::AlignedBox3d(box.min() - Vec3::Constant(0.06), box.max() + Vec3::Constant(0.06)).contains(m);
       if (!inside) continue;
     }
+    const int first = int(t.tri_vertices.size());
+    for (const Vec3* q : {&a, &b, &c}) t.tri_vertices.push_back(q->cast<float>());
+    t.triangles.emplace_back(first, first + 1, first + 2);
     const double area = 0.5 * (b - a).cross(c - a).norm();
     const double want = area * per_m2;
     std::size_t n = std::size_t(want);
@@ -145,30 +150,11 @@ Target makeTarget(const sim::Scene& scene, const std::string& query, double per_
   return t;
 }
 
-struct PointCloudAdaptor {
-  const std::vector<Vec3>& pts;
-  std::size_t kdtree_get_point_count() const { return pts.size(); }
-  double kdtree_get_pt(std::size_t i, std::size_t d) const { return pts[i][int(d)]; }
-  template <class B>
-  bool kdtree_get_bbox(B&) const { return false; }
-};
-using KdTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointCloudAdaptor>, PointCloudAdaptor, 3>;
-
-double nearestDistance(const KdTree& tree, const Vec3& p) {
-  std::size_t idx = 0;
-  double d2 = 0;
-  nanoflann::KNNResultSet<double> res(1);
-  res.init(&idx, &d2);
-  tree.findNeighbors(res, p.data(), nanoflann::SearchParams());
-  return std::sqrt(d2);
-}
-
-/// Completeness (share of the target's surface samples within `tol` of a reconstruction
-/// vertex) and accuracy (RMSE of the reconstruction vertices in the target's region over
-/// those within `tol` of its surface), mesh-diff-tool style.
+/// Completeness and accuracy of the reconstruction in the target's region (eval/surface_eval.hpp).
 void scoreTarget(const Target& t, const std::vector<Vec3>& mesh_W, double tol, json& out) {
   out["completeness"] = nullptr;
   out["rmse_m"] = nullptr;
+  out["rmse_to_samples_m"] = nullptr;
   out["gt_points"] = t.points.size();
   if (t.points.empty()) return;
   std::vector<Vec3> local;
@@ -179,25 +165,14 @@ void scoreTarget(const Target& t, const std::vector<Vec3>& mesh_W, double tol, j
           local.push_back(v);
           break;
         }
-  std::size_t covered = 0;
-  if (!local.empty()) {
-    PointCloudAdaptor a{local};
-    KdTree tree(3, a, nanoflann::KDTreeSingleIndexAdaptorParams(10));
-    tree.buildIndex();
-    for (const auto& p : t.points) covered += nearestDistance(tree, p) <= tol;
-  }
-  out["completeness"] = 100.0 * double(covered) / double(t.points.size());
-  PointCloudAdaptor g{t.points};
-  KdTree gt(3, g, nanoflann::KDTreeSingleIndexAdaptorParams(10));
-  gt.buildIndex();
-  double se = 0;
-  std::size_t n = 0;
-  for (const auto& v : local) {
-    const double d = nearestDistance(gt, v);
-    if (d <= tol) se += d * d, ++n;
-  }
-  out["rmse_m"] = n ? json(std::sqrt(se / double(n))) : json(nullptr);
+  const eval::MeshDistance surface(t.tri_vertices, t.triangles);
+  const auto score = eval::scoreSurface(local, t.points, surface, tol);
+  const auto opt = [](const std::optional<double>& v) { return v ? json(*v) : json(nullptr); };
+  out["completeness"] = opt(score.completeness_pct);
+  out["rmse_m"] = opt(score.rmse_m);
+  out["rmse_to_samples_m"] = opt(score.rmse_to_samples_m);
   out["mesh_vertices_in_region"] = local.size();
+  out["mesh_vertices_scored"] = score.vertices_scored;
 }
 
 /// The simulated MAV as a frame source (and the sim backends' per-frame labels).
