@@ -217,6 +217,26 @@ class PathsInAMap : public ::testing::Test {
     cfg_.z_min = 0.25;
     cfg_.z_max = 0.45;
   }
+  /// The MAV of the paths' settings (radius and flight band).
+  MavConfig mav() const {
+    MavConfig m;
+    m.radius = cfg_.radius;
+    m.z_min = cfg_.z_min;
+    m.z_max = cfg_.z_max;
+    return m;
+  }
+  /// 30 frontier cells at free points within 1.8 m of the box (x, y), 0.35 m high, seeded.
+  std::vector<FrontierCell> freeFrontiers(const MapView& view, std::uint64_t seed) const {
+    const Vec3 c = scene_.box.center();
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> U(-1.8, 1.8);
+    std::vector<FrontierCell> frontiers;
+    while (frontiers.size() < 30) {
+      const Vec3 p(c.x() + U(rng), c.y() + U(rng), 0.35);
+      if (view.freeSphere(p, cfg_.radius)) frontiers.push_back({p, 0, Eigen::Vector3i::Zero()});
+    }
+    return frontiers;
+  }
   AnalyticScene scene_;
   map::OccupancyMap m_;
   std::unique_ptr<submap::SubmapManager> mgr_;
@@ -484,19 +504,10 @@ TEST_F(PathsInAMap, LazyGainsPickTheSameWinnerAsEveryGain) {
   const Vec3 c = scene_.box.center();
   MapView view(*mgr_);
   view.setBounds(Eigen::AlignedBox3d(c - Vec3(2, 2, 0.5), c + Vec3(2, 2, 0.5)));
-  MavConfig mav;
-  mav.radius = cfg_.radius;
-  mav.z_min = cfg_.z_min;
-  mav.z_max = cfg_.z_max;
+  const MavConfig mav = this->mav();
   GainConfig gain;
   gain.range = 2.0;
-  std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> U(-1.8, 1.8);
-  std::vector<FrontierCell> frontiers;
-  while (frontiers.size() < 30) {
-    const Vec3 p(c.x() + U(rng), c.y() + U(rng), 0.35);
-    if (view.freeSphere(p, mav.radius)) frontiers.push_back({p, 0, Eigen::Vector3i::Zero()});
-  }
+  const auto frontiers = freeFrontiers(view, 5);
   PlannerConfig eager_cfg;
   eager_cfg.planner = "geometric";
   eager_cfg.lazy_gain = false;
@@ -575,20 +586,11 @@ TEST_F(PathsInAMap, ViewsInsideACubeCountTheirGainAboveSettledFreeSpace) {
   const Vec3 c = scene_.box.center();
   MapView view(mgr);
   view.setBounds(Eigen::AlignedBox3d(c - Vec3(2, 2, 0.5), c + Vec3(2, 2, 0.5)));
-  MavConfig mav;
-  mav.radius = cfg_.radius;
-  mav.z_min = cfg_.z_min;
-  mav.z_max = cfg_.z_max;
+  const MavConfig mav = this->mav();
   GainConfig gain;
   gain.range = 2.0;
   gain.settled_bits = entropyBits(m_.config().log_odd_min);
-  std::vector<FrontierCell> frontiers;
-  std::mt19937_64 rng(3);
-  std::uniform_real_distribution<double> U(-1.8, 1.8);
-  while (frontiers.size() < 30) {
-    const Vec3 p(c.x() + U(rng), c.y() + U(rng), 0.35);
-    if (view.freeSphere(p, mav.radius)) frontiers.push_back({p, 0, Eigen::Vector3i::Zero()});
-  }
+  const auto frontiers = freeFrontiers(view, 3);
   PlannerConfig on;
   on.planner = "semantic";
   on.lazy_gain = false;  // every candidate's gain
