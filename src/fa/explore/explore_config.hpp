@@ -85,6 +85,10 @@ struct PlannerConfig {
   /// holds the robot by a false positive just above beta. Frontier candidates, and the
   /// geometric planner, keep the raw entropy. false: the paper's gain everywhere.
   bool cube_gain_from_settled = true;
+  /// Beyond the paper: a segment makes a cube only with this many voxels (1: every segment
+  /// above beta, the paper's). Segments of a few voxels are the tracker's fragments; their
+  /// cubes held the robot by false positives (the "bed" bench, README).
+  int cube_min_voxels = 30;
   double min_gain = 0.02;      ///< candidates with less information gain are not worth flying to
   double min_time = 1.0;       ///< s, least time of a candidate in the utility (turning in place by a hair is not free)
 
@@ -115,6 +119,7 @@ struct PlannerConfig {
     v("cube_frontier_share", cube_frontier_share, "", "share of n_c frontier candidates drawn near the semantic cubes first (0: the paper)");
     v("cube_frontier_reach", cube_frontier_reach, "m", "distance from a cube within which a frontier is a cube's frontier");
     v("cube_gain_from_settled", cube_gain_from_settled, "", "gain inside a semantic cube counted above settled free space (false: the raw entropy)");
+    v("cube_min_voxels", cube_min_voxels, "voxels", "voxels of a segment above beta that make a semantic cube (1: the paper)");
     v("min_gain", min_gain, "", "least information gain of a candidate");
     v("min_time", min_time, "s", "least time of a candidate in the utility");
   }

@@ -619,6 +619,14 @@ TEST_F(PathsInAMap, ViewsInsideACubeCountTheirGainAboveSettledFreeSpace) {
   }
   EXPECT_GE(in_cube, 5);
   EXPECT_GE(outside, 5);
+  // planner.cube_min_voxels: a segment with fewer voxels makes no cube.
+  const auto& box_segment = mgr.submap(0).segments.segments().at(0);
+  ASSERT_GT(box_segment.voxels, 30u);
+  PlannerConfig few = on;
+  few.cube_min_voxels = int(box_segment.voxels) + 1;
+  EXPECT_TRUE(ExplorationPlanner(few, mav, gain, 5).plan(view, frontiers, start, 0.0, &query).cubes.empty());
+  few.cube_min_voxels = int(box_segment.voxels);
+  EXPECT_FALSE(ExplorationPlanner(few, mav, gain, 5).plan(view, frontiers, start, 0.0, &query).cubes.empty());
   // The geometric planner never counts from the settled floor.
   PlannerConfig geo = on;
   geo.planner = "geometric";

@@ -169,7 +169,8 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   auto t = Clock::now();
   // The cubes' centres within the flight band: a candidate is a place the robot can be, and a
   // segment on the floor (a bathroom's tiles) would otherwise make a cube wholly below z_min.
-  if (semantic) plan.cubes = semanticCubes(view.submaps(), *query, beta, cfg_.cube_size, cfg_.cube_nms_iou, 1, mav_.z_min, mav_.z_max);
+  if (semantic) plan.cubes = semanticCubes(view.submaps(), *query, beta, cfg_.cube_size, cfg_.cube_nms_iou, std::uint32_t(std::max(1, cfg_.cube_min_voxels)),
+                                            mav_.z_min, mav_.z_max);
   plan.stats.semantic_ms = msSince(t);
 
   // Sampling: candidate 0 turns in place; then inside the cubes (semantic), then near frontiers.
