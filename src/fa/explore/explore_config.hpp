@@ -63,6 +63,7 @@ struct PlannerConfig {
   double rrt_time = 0.2;       ///< s (wall), safety bound per path
   bool lazy_gain = true;       ///< compute a candidate's gain only when its bound could still win (the same winner; off: every gain, the reference)
   bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster
+  bool static_memo = true;     ///< keep the lookups of the submaps that stopped changing across replannings (explore::StaticCells); the same answers
   int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
   int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")
@@ -109,6 +110,7 @@ struct PlannerConfig {
     v("rrt_time", rrt_time, "s", "OMPL's wall-time safety bound per path");
     v("lazy_gain", lazy_gain, "", "compute a candidate's gain only when it could still win (the same winner; off: every gain)");
     v("memo", memo, "", "memoise a replanning's map lookups per 10 cm cell (the same answers; off: the reference)");
+    v("static_memo", static_memo, "", "keep the lookups of submaps that stopped changing across replannings (the same answers)");
     v("max_failed_paths", max_failed_paths, "", "unreachable candidates per replanning before the best so far wins");
     v("path_step", path_step, "m", "spacing of the collision samples along a path");
     v("explored_after", explored_after, "", "replannings without a candidate before the mission ends");

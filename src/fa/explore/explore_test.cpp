@@ -432,6 +432,92 @@ TEST(MapView, TheCacheChangesNoAnswer) {
   }
 }
 
+TEST(MapView, StaticCellsChangeNoAnswer) {
+  // Submaps join the static set once unchanged over a refresh; the answers read through its
+  // table (a cell's state at the check scale, as the capsule checks read it, and the gain's
+  // log-odds) are those of the plain view at every step: before anything joined, after, read
+  // again from the table, with a new (dynamic) submap, after it joined (folded into the kept
+  // cells), after a member moved (everything forgotten) and with another trust.
+  const AnalyticScene scene;
+  const auto cfg = map::test::testMapConfig();
+  submap::SubmapManager mgr = rotatedSubmaps(scene, 3, 0.5, Vec3(0.1, 0.2, 1), Vec3(0.2, 0, 0), Vec3(0, 0.1, 0));
+  StaticCells statics(16, 1);  // joining after one refresh unchanged
+  const Vec3 c = scene.box.center();
+  struct Answer {
+    bool free = false, occupied = false;
+    std::optional<float> l;
+  };
+  // Every query, through the static table (with and without the per-view memo) and plainly.
+  const auto compare = [&](const char* step, std::uint64_t trust, std::vector<Answer>* answers) {
+    SCOPED_TRACE(step);
+    statics.refresh(mgr, trust);
+    MapView plain(mgr), fast(mgr), both(mgr);
+    CellCache memo(16);
+    both.setCache(&memo);
+    for (MapView* v : {&plain, &fast, &both}) v->trustFreeFrom(trust);
+    fast.setStatic(&statics), both.setStatic(&statics);
+    std::mt19937 r(11);
+    std::uniform_real_distribution<double> U(-2, 2);
+    if (answers) answers->clear();
+    for (int i = 0; i < 400; ++i) {
+      const Vec3 a = c + Vec3(U(r), U(r), U(r) / 4), b = a + Vec3(U(r), U(r), U(r) / 8) / 4;
+      Answer want;
+      want.free = plain.freeCapsule(a, b, 0.1);
+      ASSERT_EQ(fast.freeCapsule(a, b, 0.1), want.free) << a.transpose() << " -> " << b.transpose();
+      ASSERT_EQ(both.freeCapsule(a, b, 0.1), want.free) << a.transpose() << " -> " << b.transpose();
+      const int scale = i % 3;
+      want.l = plain.cellLogOdds(a, scale, want.occupied);
+      for (const MapView* v : {&fast, &both}) {
+        bool occ = false;
+        const auto l = v->cellLogOdds(a, scale, occ);
+        ASSERT_EQ(occ, want.occupied) << a.transpose() << " scale " << scale;
+        ASSERT_EQ(l.has_value(), want.l.has_value()) << a.transpose() << " scale " << scale;
+        if (l && !occ) ASSERT_EQ(*l, *want.l);  // occupied: the value of some occupied submap
+      }
+      if (answers) answers->push_back(want);
+    }
+  };
+  const auto differing = [](const std::vector<Answer>& x, const std::vector<Answer>& y) {
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < x.size(); ++i) n += x[i].free != y[i].free || x[i].occupied != y[i].occupied || x[i].l != y[i].l;
+    return n;
+  };
+  compare("first refresh: nothing joined", 0, nullptr);
+  EXPECT_TRUE(statics.members().empty());
+  std::vector<Answer> three, four;
+  compare("the two older unchanged submaps joined (not the active one)", 0, &three);
+  EXPECT_EQ(statics.members().size(), 2u);
+  const std::size_t misses = statics.cells().misses();
+  compare("read again from the table", 0, nullptr);
+  EXPECT_GT(statics.cells().hits(), misses) << "the second pass reads the kept cells";
+  // A fourth submap from two views, anchored elsewhere: dynamic at first.
+  {
+    const auto cam = map::test::testCamera();
+    const auto views = aroundPoses(scene);
+    const Transform T_WK = makeTransform(Eigen::AngleAxisd(-0.3, Vec3::UnitZ()).toRotationMatrix(), Vec3(-0.2, 0.1, 0));
+    map::OccupancyMap m(cfg);
+    cv::Mat depth, colour, ids;
+    for (std::size_t v : {std::size_t(1), views.size() / 2}) {
+      scene.render(cam, views[v], cfg.far_plane, depth, colour, ids);
+      m.integrate(map::IntegrationInput::registered(depth, &colour, &ids, cam, T_WK.inverse() * views[v]));
+    }
+    mgr.addSubmap(7, T_WK, std::move(m), features::SegmentTable(0, features::FusionConfig{}));
+  }
+  compare("a new active submap, looked up directly; the one before it joined, folded into the kept cells", 0, &four);
+  EXPECT_EQ(statics.members().size(), 3u);
+  EXPECT_GT(differing(three, four), 0u) << "the new submap changes answers";
+  compare("the active submap never joins", 0, nullptr);
+  EXPECT_EQ(statics.members().size(), 3u);
+  EXPECT_EQ(statics.resets(), 0u);
+  const std::map<std::uint64_t, Transform> moved{{1, makeTransform(Eigen::Matrix3d::Identity(), Vec3(0.15, -0.1, 0.05))}};
+  ASSERT_EQ(mgr.updateKeyframePoses(moved), 1u);
+  compare("a member moved: everything forgotten, the others joined again", 0, nullptr);
+  EXPECT_EQ(statics.resets(), 1u);
+  EXPECT_EQ(statics.members().size(), 2u);
+  compare("another trust", 2, nullptr);
+  EXPECT_EQ(statics.resets(), 2u);
+}
+
 TEST_F(PathsInAMap, TheStartSphereIsFreeAtLaunchOnly) {
   MapView view(*mgr_);
   const Vec3 far(-3, 0, 0.35);  // never observed

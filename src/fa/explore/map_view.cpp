@@ -59,7 +59,73 @@ std::uint64_t cellKey(const Eigen::Vector3i& c, int scale, int kind) {
   return (std::uint64_t(kind) << 63) | (std::uint64_t(scale & 7) << 60) | (u(c.x()) << 40) | (u(c.y()) << 20) | u(c.z());
 }
 
+// One submap's part of a cell's combined state (MapView::state): occupied in any submap,
+// free in a trusted one. Returns false once settled (occupied).
+struct StateFold {
+  bool free = false, occupied = false;
+};
+bool foldState(const submap::Submap& s, const Vec3& p_W, int scale, std::uint64_t trust_from, StateFold& f);
+
+// One submap's part of a cell's log-odds (MapView::logOdds). Returns false once settled.
+struct LogOddsFold {
+  bool occupied = false;
+  std::optional<float> best;
+};
+bool foldLogOdds(const submap::Submap& s, const Vec3& p_W, int scale, std::uint64_t trust_from, LogOddsFold& f) {
+  const auto d = s.map.data(s.T_KW * p_W, scale);
+  if (!d || !d->weight) return true;
+  if (d->occupancy > s.map.config().occupied_threshold) {
+    f.occupied = true;
+    f.best = d->occupancy;
+    return false;
+  }
+  if (!d->observed) return true;                // partly observed and not occupied: counted as unknown
+  if (s.keyframe_id < trust_from) return true;  // free space from before a loss: counted as unknown
+  const float l = d->mean_occupancy;
+  if (!f.best || l > *f.best) f.best = l;
+  return true;
+}
+
+Occupancy stateOf(const StateFold& f) { return f.occupied ? Occupancy::Occupied : f.free ? Occupancy::Free : Occupancy::Unknown; }
+
+// The static table's entries: the fold over the first n members, n in bits 40-55.
+constexpr int kMembersShift = 40;
+std::size_t foldedMembers(std::uint64_t v) { return std::size_t((v >> kMembersShift) & 0xFFFFu); }
+
 }  // namespace
+
+void StaticCells::reset() {
+  if (!order_.empty() || cells_.size()) ++resets_;
+  order_.clear();
+  is_static_.clear();
+  cells_.clear();
+}
+
+void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_from) {
+  const std::size_t n = m.size();
+  const auto seenOf = [&m](std::size_t i) {
+    const submap::Submap& s = m.submap(i);
+    return Seen{s.keyframe_id, s.content_version, s.pose_version};
+  };
+  bool keep = trust_from == trust_ && order_.size() < 0xFFFF && !cells_.full() && is_static_.size() <= n;
+  for (std::size_t k = 0; keep && k < order_.size(); ++k) keep = seenOf(order_[k]) == joined_[order_[k]];
+  if (!keep) reset();
+  trust_ = trust_from;
+  is_static_.resize(n, 0);
+  joined_.resize(n);
+  // Join: not the active submap (the newest: it changes at every integrated frame), and
+  // unchanged over the last join_after refreshes.
+  seen_.resize(n), stable_.resize(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Seen now = seenOf(i);
+    stable_[i] = seen_[i] == now ? stable_[i] + 1 : 0;
+    seen_[i] = now;
+    if (is_static_[i] || i + 1 == n || stable_[i] < join_after_ || order_.size() >= 0xFFFF) continue;
+    order_.push_back(i);
+    is_static_[i] = 1;
+    joined_[i] = now;
+  }
+}
 
 map::Occupancy cellState(const map::OccupancyMap& m, const Vec3& p_K, int scale) {
   const auto d = m.data(p_K, scale);
@@ -83,28 +149,67 @@ MapView::MapView(const submap::SubmapManager& submaps) : submaps_(submaps), voxe
   }
 }
 
-template <class F>
-void MapView::forSubmapsAt(const Vec3& p_W, int scale, F&& f) const {
+namespace {
+
+bool foldState(const submap::Submap& s, const Vec3& p_W, int scale, std::uint64_t trust_from, StateFold& f) {
+  const Occupancy o = cellState(s.map, s.T_KW * p_W, scale);
+  f.occupied |= o == Occupancy::Occupied;
+  f.free |= o == Occupancy::Free && s.keyframe_id >= trust_from;
+  return !f.occupied;
+}
+
+}  // namespace
+
+bool MapView::mayHold(std::size_t i, const Vec3& p_W, int scale) const {
   // The cell holding p_W at `scale` holds data only if it meets the submap's known box; it
   // lies within one cell edge of p_W along the submap's axes, so within two along W's.
   const double pad = 2 * voxel_ * double(1 << scale);
-  for (std::size_t i = 0; i < submaps_.size(); ++i) {
-    const auto& b = boxes_W_[i];
-    if (b.isEmpty() || (p_W.array() < b.min().array() - pad).any() || (p_W.array() > b.max().array() + pad).any()) continue;
-    if (!f(submaps_.submap(i))) return;
-  }
+  const auto& b = boxes_W_[i];
+  return !b.isEmpty() && !(p_W.array() < b.min().array() - pad).any() && !(p_W.array() > b.max().array() + pad).any();
+}
+
+template <class F>
+void MapView::forSubmapsAt(const Vec3& p_W, int scale, F&& f) const {
+  for (std::size_t i = 0; i < submaps_.size(); ++i)
+    if (mayHold(i, p_W, scale) && !f(submaps_.submap(i))) return;
+}
+
+void MapView::setStatic(StaticCells* statics) {
+  static_ = statics;
+  dynamic_.clear();
+  if (statics)
+    for (std::size_t i = 0; i < submaps_.size(); ++i)
+      if (!statics->isStatic(i)) dynamic_.push_back(i);
 }
 
 map::Occupancy MapView::state(const Vec3& p_W, int scale) const {
-  bool free = false, occupied = false;
-  forSubmapsAt(p_W, scale, [&](const submap::Submap& s) {
-    const Occupancy o = cellState(s.map, s.T_KW * p_W, scale);
-    occupied = o == Occupancy::Occupied;
-    free |= o == Occupancy::Free && s.keyframe_id >= trust_from_;
-    return !occupied;
-  });
-  if (occupied) return Occupancy::Occupied;
-  return free ? Occupancy::Free : Occupancy::Unknown;
+  StateFold f;
+  forSubmapsAt(p_W, scale, [&](const submap::Submap& s) { return foldState(s, p_W, scale, trust_from_, f); });
+  return stateOf(f);
+}
+
+map::Occupancy MapView::cellStateUncached(const Eigen::Vector3i& c, const Vec3& p_W) const {
+  if (!useStatic()) return state(p_W, check_scale_);
+  const int scale = check_scale_;
+  StateFold f;
+  // The static members: what the table holds, with the members that joined since folded in.
+  const auto& members = static_->members();
+  CellCache& table = static_->cells();
+  const std::uint64_t key = cellKey(c, scale, 0);
+  std::size_t folded = 0;
+  if (const std::uint64_t* v = table.find(key)) {
+    folded = foldedMembers(*v);
+    f.free = *v & 1, f.occupied = (*v >> 1) & 1;
+  }
+  if (folded < members.size()) {
+    for (std::size_t k = folded; k < members.size() && !f.occupied; ++k)
+      if (mayHold(members[k], p_W, scale)) foldState(submaps_.submap(members[k]), p_W, scale, trust_from_, f);
+    table.insert(key, (std::uint64_t(members.size()) << kMembersShift) | (std::uint64_t(f.occupied) << 1) | std::uint64_t(f.free));
+  }
+  // The others, directly.
+  for (std::size_t k = 0; k < dynamic_.size() && !f.occupied; ++k)
+    if (mayHold(dynamic_[k], p_W, scale)) foldState(submaps_.submap(dynamic_[k]), p_W, scale, trust_from_, f);
+  return stateOf(f);
 }
 
 bool MapView::freeOf(map::Occupancy o, const Vec3& p_W) const {
@@ -120,7 +225,7 @@ bool MapView::freeCell(const Eigen::Vector3i& c, const Vec3& centre_W) const {
   if (const std::uint64_t* v = cache_ ? cache_->find(key) : nullptr) {
     o = Occupancy(*v);
   } else {
-    o = state(centre_W, check_scale_);
+    o = cellStateUncached(c, centre_W);
     if (cache_) cache_->insert(key, std::uint64_t(o));
   }
   return freeOf(o, centre_W);
@@ -152,23 +257,42 @@ bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
 }
 
 std::optional<float> MapView::logOdds(const Vec3& p_W, int scale, bool& occupied) const {
-  occupied = false;
-  std::optional<float> best;
-  forSubmapsAt(p_W, scale, [&](const submap::Submap& s) {
-    const auto d = s.map.data(s.T_KW * p_W, scale);
-    if (!d || !d->weight) return true;
-    if (d->occupancy > s.map.config().occupied_threshold) {
-      occupied = true;
-      best = d->occupancy;
-      return false;
+  LogOddsFold f;
+  forSubmapsAt(p_W, scale, [&](const submap::Submap& s) { return foldLogOdds(s, p_W, scale, trust_from_, f); });
+  occupied = f.occupied;
+  return f.best;
+}
+
+std::optional<float> MapView::logOddsUncached(const Eigen::Vector3i& c, const Vec3& p_W, int scale, bool& occupied) const {
+  if (!useStatic()) return logOdds(p_W, scale, occupied);
+  LogOddsFold f;
+  // As cellStateUncached; kept as: bits 0-31 the float, bit 32 known, bit 33 occupied.
+  const auto& members = static_->members();
+  CellCache& table = static_->cells();
+  const std::uint64_t key = cellKey(c, scale, 1);
+  std::size_t folded = 0;
+  if (const std::uint64_t* v = table.find(key)) {
+    folded = foldedMembers(*v);
+    f.occupied = (*v >> 33) & 1;
+    if ((*v >> 32) & 1) {
+      const std::uint32_t bits = std::uint32_t(*v);
+      float l;
+      std::memcpy(&l, &bits, sizeof l);
+      f.best = l;
     }
-    if (!d->observed) return true;  // partly observed and not occupied: counted as unknown
-    if (s.keyframe_id < trust_from_) return true;  // free space from before a loss: counted as unknown
-    const float l = d->mean_occupancy;
-    if (!best || l > *best) best = l;
-    return true;
-  });
-  return best;
+  }
+  if (folded < members.size()) {
+    for (std::size_t k = folded; k < members.size() && !f.occupied; ++k)
+      if (mayHold(members[k], p_W, scale)) foldLogOdds(submaps_.submap(members[k]), p_W, scale, trust_from_, f);
+    std::uint32_t bits = 0;
+    if (f.best) std::memcpy(&bits, &*f.best, sizeof bits);
+    table.insert(key, (std::uint64_t(members.size()) << kMembersShift) | (std::uint64_t(f.occupied) << 33) |
+                          (std::uint64_t(f.best.has_value()) << 32) | bits);
+  }
+  for (std::size_t k = 0; k < dynamic_.size() && !f.occupied; ++k)
+    if (mayHold(dynamic_[k], p_W, scale)) foldLogOdds(submaps_.submap(dynamic_[k]), p_W, scale, trust_from_, f);
+  occupied = f.occupied;
+  return f.best;
 }
 
 }  // namespace fa::explore
@@ -188,7 +312,7 @@ std::optional<float> MapView::cellLogOdds(const Vec3& p_W, int scale, bool& occu
     std::memcpy(&l, &bits, sizeof l);
     return l;
   }
-  const auto l = logOdds((c.cast<double>() + Vec3::Constant(0.5)) * edge, scale, occupied);
+  const auto l = logOddsUncached(c, (c.cast<double>() + Vec3::Constant(0.5)) * edge, scale, occupied);
   if (cache_) {
     std::uint32_t bits = 0;
     if (l) std::memcpy(&bits, &*l, sizeof bits);

@@ -39,6 +39,8 @@ class CellCache {
   /// Keeps `value` for `key` (ignored when the table is 3/4 full).
   void insert(std::uint64_t key, std::uint64_t value);
   std::size_t size() const { return used_; }
+  /// Nothing more is kept (3/4 full).
+  bool full() const { return 4 * (used_ + 1) > 3 * slots_.size(); }
   /// Lookups since the last clear() that found their key, and that did not.
   std::size_t hits() const { return hits_; }
   std::size_t misses() const { return misses_; }
@@ -54,6 +56,51 @@ class CellCache {
   std::uint32_t generation_ = 1;
   std::size_t used_ = 0;
   mutable std::size_t hits_ = 0, misses_ = 0;
+};
+
+/// What the submaps that have stopped changing hold, cell by cell, kept across replannings.
+/// With the SLAM in the loop a mission holds dozens of submaps and a lookup reads every one
+/// that overlaps the cell (10-20 where the robot passed several times), but between two
+/// replannings only the active submap changes: the others move only when a loop closure moves
+/// them all (40 of 212 replannings of a 5-minute mission), and a late frame may change one.
+/// So the submaps other than the active (newest) one that stayed unchanged over `join_after`
+/// refresh() calls (a late frame may still go into the previous submap) join the static set,
+/// in order, and
+/// a cell's combination over them (state at the check scale, log-odds for the gain) is kept
+/// with the number of members folded into it; a later lookup folds in only the members that
+/// joined since, then reads the others (the dynamic ones) as before. A member's change
+/// (content or pose version), another trust (MapView::trustFreeFrom) or a full table forgets
+/// everything. The answers are those of the plain combination (MapView.StaticCellsChangeNoAnswer).
+/// Not thread-safe (one planner thread).
+class StaticCells {
+ public:
+  explicit StaticCells(int log2_slots = 20, int join_after = 10) : cells_(log2_slots), join_after_(join_after) {}
+  /// Brings the static set up to date with `m` (a snapshot of the same mission as the last
+  /// refresh) for free space trusted from `trust_from`.
+  void refresh(const submap::SubmapManager& m, std::uint64_t trust_from);
+  bool isStatic(std::size_t index) const { return index < is_static_.size() && is_static_[index]; }
+  /// Submap indices of the static set, in the order they joined.
+  const std::vector<std::size_t>& members() const { return order_; }
+  std::uint64_t trust() const { return trust_; }
+  /// Times everything was forgotten (a member changed, the trust changed, the table filled).
+  std::size_t resets() const { return resets_; }
+  CellCache& cells() { return cells_; }
+
+ private:
+  void reset();
+  struct Seen {
+    std::uint64_t keyframe = ~0ULL, content = ~0ULL, pose = ~0ULL;
+    bool operator==(const Seen&) const = default;
+  };
+  CellCache cells_;
+  int join_after_;
+  std::vector<std::size_t> order_;
+  std::vector<char> is_static_;
+  std::vector<Seen> seen_;  // per submap index: at the last refresh
+  std::vector<int> stable_;  // per submap index: refreshes since it last changed
+  std::vector<Seen> joined_;  // per submap index: when it joined the static set
+  std::uint64_t trust_ = 0;
+  std::size_t resets_ = 0;
 };
 
 class MapView {
@@ -108,6 +155,10 @@ class MapView {
   /// Memoise the checks' and the gain's lookups in `cache` (cleared by the caller for each
   /// new view; nullptr: none). The results are the same with or without it.
   void setCache(CellCache* cache) { cache_ = cache; }
+  /// Read the submaps of `statics` (refreshed against this view's submaps and trust) through
+  /// its table, and look up only the others directly (nullptr: none). The same answers, except
+  /// that where a cell is occupied the log-odds may come from another occupied submap.
+  void setStatic(StaticCells* statics);
   /// Bounds (W) of the observed space, as the caller tracks it (the frontier map's box of
   /// every integration so far): the planner's sampling space.
   void setBounds(const Eigen::AlignedBox3d& b) { bounds_ = b; }
@@ -120,6 +171,14 @@ class MapView {
   /// scales coarser than a block).
   template <class F>
   void forSubmapsAt(const Vec3& p_W, int scale, F&& f) const;
+  /// Whether submap i's known box (W) may hold the cell at `scale` that holds p_W.
+  bool mayHold(std::size_t i, const Vec3& p_W, int scale) const;
+  /// The static table is in use (set, refreshed with this view's trust, not empty).
+  bool useStatic() const { return static_ && static_->trust() == trust_from_ && !static_->members().empty(); }
+  /// The check-scale cell's state (centre p_W), through the static table when in use.
+  map::Occupancy cellStateUncached(const Eigen::Vector3i& c, const Vec3& p_W) const;
+  /// logOdds at a cell's centre p_W, through the static table when in use.
+  std::optional<float> logOddsUncached(const Eigen::Vector3i& c, const Vec3& p_W, int scale, bool& occupied) const;
   /// Free at the check scale given the cell's state (or in the assumed-free sphere).
   bool freeOf(map::Occupancy o, const Vec3& p_W) const;
   /// freePoint of the centre of the check-scale cell c, its state memoised.
@@ -136,6 +195,8 @@ class MapView {
   int check_scale_ = 1;
   std::uint64_t trust_from_ = 0;
   CellCache* cache_ = nullptr;
+  StaticCells* static_ = nullptr;
+  std::vector<std::size_t> dynamic_;  // with static_: the submaps not in it
 };
 
 }  // namespace fa::explore

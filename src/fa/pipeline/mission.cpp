@@ -380,7 +380,10 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   std::size_t relaunches_ = 0;
   std::vector<double> revalidate_ms_;
   explore::CellCache cell_cache_{19};  // the planner's lookups, memoised per view (kept: allocated once)
+  explore::StaticCells static_cells_{20};  // the lookups of the submaps that stopped changing, across views
   std::vector<double> cache_hit_rate_;
+  std::vector<double> static_hit_rate_, static_members_;  // per replanning (explore::StaticCells)
+  std::size_t static_hits_ = 0, static_misses_ = 0, static_resets_ = 0;  // the table's counts at the last replanning
   // The last re-check that passed: the same snapshot, estimate and segment need no other.
   const submap::SubmapManager* checked_map_ = nullptr;
   Transform checked_T_NT_ = Transform::Identity();
@@ -525,6 +528,16 @@ void MissionSource::replan() {
   const auto plan = planner_.plan(view, global, from, mav_.state().yaw - yaw_TN, currentQuery());
   ++replans_;
   if (const auto n = cell_cache_.hits() + cell_cache_.misses()) cache_hit_rate_.push_back(double(cell_cache_.hits()) / double(n));
+  {
+    // The static table's counts run on until a reset (which zeroes them).
+    const auto& t = static_cells_.cells();
+    const bool was_reset = static_cells_.resets() != static_resets_;
+    static_resets_ = static_cells_.resets();
+    const std::size_t h0 = was_reset ? 0 : static_hits_, m0 = was_reset ? 0 : static_misses_;
+    if (const auto n = (t.hits() - h0) + (t.misses() - m0)) static_hit_rate_.push_back(double(t.hits() - h0) / double(n));
+    static_hits_ = t.hits(), static_misses_ = t.misses();
+    static_members_.push_back(double(static_cells_.members().size()));
+  }
   planning_ms_.push_back(plan.stats.total_ms);
   sample_ms_.push_back(plan.stats.sample_ms);
   gain_ms_.push_back(plan.stats.gain_ms);
@@ -574,6 +587,10 @@ MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& 
   // a stretch, at the point of the relaunch (the free space from before it is not trusted).
   view.assumeFree(relaunch_N_ ? *relaunch_N_ : start_, o_.mav.start_free_radius);
   if (nav_) view.trustFreeFrom(trusted_since_);
+  if (o_.planner.memo && o_.planner.static_memo) {
+    static_cells_.refresh(m, view.trustedFrom());
+    view.setStatic(&static_cells_);
+  }
   Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
   bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
   view.setBounds(bounds);
@@ -904,6 +921,8 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   }
   j["planning_ms"] = stats(planning_ms_);
   j["planning_cache_hit_rate"] = stats(cache_hit_rate_);  // the memo of the planner's lookups (explore::CellCache), per replanning
+  // The lookups kept across replannings for the submaps that stopped changing (explore::StaticCells).
+  j["planning_static"] = {{"hit_rate", stats(static_hit_rate_)}, {"members", stats(static_members_)}, {"resets", static_cells_.resets()}};
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
   j["planning_gains"] = stats(gains_);  // candidates whose gain was computed, per replanning (planner.lazy_gain)
   // Paths that kept mav.slam_clearance (SLAM in the loop), and those that had to fall back to the bare radius.
