@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <random>
+#include <unordered_map>
 
 #include <gtest/gtest.h>
 
@@ -426,9 +427,49 @@ TEST(MapView, TheCacheChangesNoAnswer) {
     }
     EXPECT_GT(free_capsules, 50u);
     if (log2_slots == 16) EXPECT_GT(cache.hits(), cache.misses()) << "the second pass reads the memo";
-    EXPECT_LE(4 * cache.size(), 3u * (std::size_t(1) << log2_slots)) << "never more than 3/4 full";
+    EXPECT_LE(cache.size(), cache.capacity()) << "bounded";
+    if (log2_slots == 6) EXPECT_TRUE(cache.full()) << "the small table ran out of bricks: the answers did not change";
     cache.clear();
     EXPECT_EQ(cache.size(), 0u);
+  }
+}
+
+TEST(CellCache, KeepsWhatAHashMapKeeps) {
+  // The bricked memo against std::unordered_map: random cell keys (kind, scale and three
+  // 20-bit coordinates) in a few metres, so many share bricks; re-inserts overwrite; a clear
+  // forgets all; a table too small for them keeps a bounded part, every kept value right.
+  const auto key = [](int kind, int scale, int x, int y, int z) {
+    const auto u = [](int v) { return std::uint64_t(std::uint32_t(v + (1 << 19)) & 0xFFFFFu); };
+    return (std::uint64_t(kind) << 63) | (std::uint64_t(scale) << 60) | (u(x) << 40) | (u(y) << 20) | u(z);
+  };
+  for (int log2_slots : {16, 7}) {
+    CellCache cache(log2_slots);
+    std::mt19937 rng(3);
+    std::uniform_int_distribution<int> C(-20, 20), K(0, 1), S(0, 2);
+    for (int round = 0; round < 2; ++round) {
+      std::unordered_map<std::uint64_t, std::uint64_t> want;
+      for (int i = 0; i < 6000; ++i) {
+        const std::uint64_t k = key(K(rng), S(rng), C(rng), C(rng), C(rng) / 4);
+        const std::uint64_t v = rng();
+        cache.insert(k, v);
+        want[k] = v;
+      }
+      std::size_t found = 0;
+      for (const auto& [k, v] : want)
+        if (const std::uint64_t* got = cache.find(k)) {
+          ASSERT_EQ(*got, v);
+          ++found;
+        }
+      EXPECT_EQ(found, cache.size());
+      EXPECT_LE(cache.size(), cache.capacity());
+      EXPECT_EQ(cache.find(key(0, 0, 300, 300, 300)), nullptr) << "never inserted";
+      if (log2_slots == 16) EXPECT_EQ(found, want.size()) << "room for all";
+      if (log2_slots == 7) EXPECT_TRUE(cache.full());
+      EXPECT_GT(found, 0u);
+      cache.clear();
+      EXPECT_EQ(cache.size(), 0u);
+      for (const auto& [k, v] : want) ASSERT_EQ(cache.find(k), nullptr) << "forgotten by clear()";
+    }
   }
 }
 

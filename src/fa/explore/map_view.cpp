@@ -9,46 +9,66 @@ namespace fa::explore {
 
 using map::Occupancy;
 
-CellCache::CellCache(int log2_slots) : slots_(std::size_t(1) << log2_slots), shift_(64 - log2_slots) {}
+CellCache::CellCache(int log2_slots)
+    : table_(std::size_t(1) << std::max(2, log2_slots - 3)),
+      bricks_(new Brick[std::size_t(1) << std::max(1, log2_slots - 4)]),
+      max_bricks_(std::size_t(1) << std::max(1, log2_slots - 4)),
+      shift_(64 - std::max(2, log2_slots - 3)) {}
 
 void CellCache::clear() {
-  used_ = 0;
+  used_ = bricks_used_ = 0;
   hits_ = misses_ = 0;
   if (++generation_ == 0) {  // wrapped: every stamp could match again
-    for (auto& s : slots_) s.generation = 0;
+    for (auto& s : table_) s.generation = 0;
     generation_ = 1;
   }
 }
 
-const std::uint64_t* CellCache::find(std::uint64_t key) const {
-  const std::size_t mask = slots_.size() - 1;
-  for (std::size_t i = slot(key);; i = (i + 1) & mask) {
-    const Slot& s = slots_[i];
-    if (s.generation != generation_) break;
-    if (s.key == key) {
-      ++hits_;
-      return &s.value;
+std::int64_t CellCache::findBrick(std::uint64_t bk) const {
+  if (last_generation_ == generation_ && last_key_ == bk) return last_brick_;
+  const std::size_t mask = table_.size() - 1;
+  for (std::size_t i = slot(bk);; i = (i + 1) & mask) {
+    const Slot& s = table_[i];
+    if (s.generation != generation_) return -1;
+    if (s.key == bk) {
+      last_key_ = bk, last_brick_ = s.brick, last_generation_ = generation_;
+      return s.brick;
     }
+  }
+}
+
+std::int64_t CellCache::brick(std::uint64_t bk, bool create) {
+  const std::int64_t b = findBrick(bk);
+  if (b >= 0 || !create || full()) return b;
+  const std::size_t mask = table_.size() - 1;
+  std::size_t i = slot(bk);
+  while (table_[i].generation == generation_) i = (i + 1) & mask;
+  const auto nb = std::uint32_t(bricks_used_++);
+  table_[i] = {bk, nb, generation_};
+  bricks_[nb].present = 0;
+  last_key_ = bk, last_brick_ = nb, last_generation_ = generation_;
+  return nb;
+}
+
+const std::uint64_t* CellCache::find(std::uint64_t key) const {
+  const std::int64_t b = findBrick(key & kBrickMask);
+  const int l = local(key);
+  if (b >= 0 && ((bricks_[std::size_t(b)].present >> l) & 1)) {
+    ++hits_;
+    return &bricks_[std::size_t(b)].values[l];
   }
   ++misses_;
   return nullptr;
 }
 
 void CellCache::insert(std::uint64_t key, std::uint64_t value) {
-  if (4 * (used_ + 1) > 3 * slots_.size()) return;
-  const std::size_t mask = slots_.size() - 1;
-  for (std::size_t i = slot(key);; i = (i + 1) & mask) {
-    Slot& s = slots_[i];
-    if (s.generation != generation_) {
-      s = {key, value, generation_};
-      ++used_;
-      return;
-    }
-    if (s.key == key) {
-      s.value = value;
-      return;
-    }
-  }
+  const std::int64_t b = brick(key & kBrickMask, true);
+  if (b < 0) return;
+  Brick& br = bricks_[std::size_t(b)];
+  const int l = local(key);
+  used_ += !((br.present >> l) & 1);
+  br.present |= std::uint64_t(1) << l;
+  br.values[l] = value;
 }
 
 namespace {

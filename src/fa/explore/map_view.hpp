@@ -5,6 +5,7 @@
 // taken as free at launch (the robot sits there; its own body hides it from the camera).
 #include <cmath>
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <vector>
 
@@ -21,14 +22,19 @@ namespace fa::explore {
 map::Occupancy cellState(const map::OccupancyMap& m, const Vec3& point_K, int scale);
 
 /// A memo of the planner's map lookups for one snapshot, kept by its owner across
-/// replannings so its table is allocated once (MapView::setCache; clear() before each new
+/// replannings so its memory is allocated once (MapView::setCache; clear() before each new
 /// view: a bumped generation, no memset). With the SLAM in the loop a lookup reads every
 /// overlapping submap; a replanning's collision checks and gain rays read the same cells
 /// over and over (the capsules of an RRT overlap, the rays of 20 candidates cross near them).
-/// Open addressing with linear probing over a fixed power-of-two table: once it is 3/4 full
-/// nothing more is kept (lookups are computed as without it), so memory stays bounded. Not
-/// thread-safe (one planner thread). Hand-written: a std::unordered_map allocates a node per
-/// entry, which the page-fault cost here forbids per replanning.
+/// Keys are cell keys (MapView's: kind, scale and the three cell coordinates in 20-bit
+/// fields); cells are kept in bricks of 4 x 4 x 4 with a presence mask, found by open
+/// addressing over a fixed power-of-two table of bricks, and the last brick found is kept:
+/// a ray's or a capsule's next cell is mostly in the same brick, so most lookups cost no
+/// hash probe and touch memory already in cache. Once the bricks run out (or their table is
+/// 3/4 full) nothing more is kept in new bricks (lookups are computed as without it), so
+/// memory stays bounded: 2^(log2_slots - 4) bricks of 520 bytes. Not thread-safe (one
+/// planner thread). Hand-written: a std::unordered_map allocates a node per entry, which the
+/// page-fault cost here forbids per replanning.
 class CellCache {
  public:
   explicit CellCache(int log2_slots = 20);
@@ -36,25 +42,41 @@ class CellCache {
   void clear();
   /// The value kept for `key`, or nullptr.
   const std::uint64_t* find(std::uint64_t key) const;
-  /// Keeps `value` for `key` (ignored when the table is 3/4 full).
+  /// Keeps `value` for `key` (ignored when its brick is new and no brick is left).
   void insert(std::uint64_t key, std::uint64_t value);
   std::size_t size() const { return used_; }
-  /// Nothing more is kept (3/4 full).
-  bool full() const { return 4 * (used_ + 1) > 3 * slots_.size(); }
+  /// The most entries it can keep.
+  std::size_t capacity() const { return 64 * max_bricks_; }
+  /// No new brick can be taken.
+  bool full() const { return bricks_used_ == max_bricks_ || 4 * (bricks_used_ + 1) > 3 * table_.size(); }
   /// Lookups since the last clear() that found their key, and that did not.
   std::size_t hits() const { return hits_; }
   std::size_t misses() const { return misses_; }
 
  private:
-  std::size_t slot(std::uint64_t key) const { return std::size_t((key * 0x9E3779B97F4A7C15ULL) >> shift_); }
+  static constexpr std::uint64_t kBrickMask = ~((std::uint64_t(3) << 40) | (std::uint64_t(3) << 20) | std::uint64_t(3));
+  static int local(std::uint64_t key) { return int((key & 3) | (((key >> 20) & 3) << 2) | (((key >> 40) & 3) << 4)); }
+  std::size_t slot(std::uint64_t brick_key) const { return std::size_t((brick_key * 0x9E3779B97F4A7C15ULL) >> shift_); }
+  /// The brick holding `key`'s cell, or -1; with create, a new one when one is left.
+  std::int64_t brick(std::uint64_t brick_key, bool create);
+  std::int64_t findBrick(std::uint64_t brick_key) const;
   struct Slot {
-    std::uint64_t key = 0, value = 0;
-    std::uint32_t generation = 0;
+    std::uint64_t key = 0;
+    std::uint32_t brick = 0, generation = 0;
   };
-  std::vector<Slot> slots_;
+  struct Brick {
+    std::uint64_t present = 0;
+    std::uint64_t values[64];
+  };
+  std::vector<Slot> table_;
+  std::unique_ptr<Brick[]> bricks_;  // default-initialised: pages are touched when first used
+  std::size_t max_bricks_ = 0, bricks_used_ = 0;
   int shift_;
   std::uint32_t generation_ = 1;
   std::size_t used_ = 0;
+  mutable std::uint64_t last_key_ = 0;  // the last brick found (valid while last_generation_ is current)
+  mutable std::int64_t last_brick_ = -1;
+  mutable std::uint32_t last_generation_ = 0;
   mutable std::size_t hits_ = 0, misses_ = 0;
 };
 
