@@ -87,10 +87,9 @@ class CellCache {
 /// them all (40 of 212 replannings of a 5-minute mission), and a late frame may change one.
 /// So the submaps other than the active (newest) one that stayed unchanged over `join_after`
 /// refresh() calls (a late frame may still go into the previous submap) join the static set,
-/// in order, and
-/// a cell's combination over them (state at the check scale, log-odds for the gain) is kept
-/// with the number of members folded into it; a later lookup folds in only the members that
-/// joined since, then reads the others (the dynamic ones) as before. A member's change
+/// in order, and a cell's combination over them (state at the check scale, log-odds for the
+/// gain) is kept with the number of members folded into it; a later lookup folds in only the
+/// members that joined since, then reads the others (the dynamic ones) as before. A member's change
 /// (content or pose version), another trust (MapView::trustFreeFrom) or a full table forgets
 /// everything. The answers are those of the plain combination (MapView.StaticCellsChangeNoAnswer).
 /// Not thread-safe (one planner thread).
