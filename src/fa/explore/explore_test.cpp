@@ -428,7 +428,9 @@ TEST(MapView, TheCacheChangesNoAnswer) {
     EXPECT_GT(free_capsules, 50u);
     if (log2_slots == 16) EXPECT_GT(cache.hits(), cache.misses()) << "the second pass reads the memo";
     EXPECT_LE(cache.size(), cache.capacity()) << "bounded";
-    if (log2_slots == 6) EXPECT_TRUE(cache.full()) << "the small table ran out of bricks: the answers did not change";
+    if (log2_slots == 6) {
+      EXPECT_TRUE(cache.full()) << "the small table ran out of bricks: the answers did not change";
+    }
     cache.clear();
     EXPECT_EQ(cache.size(), 0u);
   }
@@ -463,8 +465,11 @@ TEST(CellCache, KeepsWhatAHashMapKeeps) {
       EXPECT_EQ(found, cache.size());
       EXPECT_LE(cache.size(), cache.capacity());
       EXPECT_EQ(cache.find(key(0, 0, 300, 300, 300)), nullptr) << "never inserted";
-      if (log2_slots == 16) EXPECT_EQ(found, want.size()) << "room for all";
-      if (log2_slots == 7) EXPECT_TRUE(cache.full());
+      if (log2_slots == 16) {
+        EXPECT_EQ(found, want.size()) << "room for all";
+      } else {
+        EXPECT_TRUE(cache.full());
+      }
       EXPECT_GT(found, 0u);
       cache.clear();
       EXPECT_EQ(cache.size(), 0u);
@@ -513,7 +518,9 @@ TEST(MapView, StaticCellsChangeNoAnswer) {
         const auto l = v->cellLogOdds(a, scale, occ);
         ASSERT_EQ(occ, want.occupied) << a.transpose() << " scale " << scale;
         ASSERT_EQ(l.has_value(), want.l.has_value()) << a.transpose() << " scale " << scale;
-        if (l && !occ) ASSERT_EQ(*l, *want.l);  // occupied: the value of some occupied submap
+        if (l && !occ) {
+          ASSERT_EQ(*l, *want.l);  // occupied: the value of some occupied submap
+        }
       }
       if (answers) answers->push_back(want);
     }

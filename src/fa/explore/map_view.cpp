@@ -112,6 +112,26 @@ Occupancy stateOf(const StateFold& f) { return f.occupied ? Occupancy::Occupied 
 constexpr int kMembersShift = 40;
 std::size_t foldedMembers(std::uint64_t v) { return std::size_t((v >> kMembersShift) & 0xFFFFu); }
 
+// A fold kept in 64 bits (below the members' bits): the state as bit 0 free, bit 1 occupied;
+// the log-odds as bits 0-31 the float, bit 32 known, bit 33 occupied.
+std::uint64_t packFold(const StateFold& f) { return (std::uint64_t(f.occupied) << 1) | std::uint64_t(f.free); }
+void unpackFold(std::uint64_t v, StateFold& f) { f.free = v & 1, f.occupied = (v >> 1) & 1; }
+std::uint64_t packFold(const LogOddsFold& f) {
+  std::uint32_t bits = 0;
+  if (f.best) std::memcpy(&bits, &*f.best, sizeof bits);
+  return (std::uint64_t(f.occupied) << 33) | (std::uint64_t(f.best.has_value()) << 32) | bits;
+}
+void unpackFold(std::uint64_t v, LogOddsFold& f) {
+  f.occupied = (v >> 33) & 1;
+  f.best.reset();
+  if ((v >> 32) & 1) {
+    const auto bits = std::uint32_t(v);
+    float l;
+    std::memcpy(&l, &bits, sizeof l);
+    f.best = l;
+  }
+}
+
 }  // namespace
 
 void StaticCells::reset() {
@@ -208,27 +228,31 @@ map::Occupancy MapView::state(const Vec3& p_W, int scale) const {
   return stateOf(f);
 }
 
-map::Occupancy MapView::cellStateUncached(const Eigen::Vector3i& c, const Vec3& p_W) const {
-  if (!useStatic()) return state(p_W, check_scale_);
-  const int scale = check_scale_;
-  StateFold f;
+template <class Fold, class Step>
+void MapView::foldThroughStatic(const Eigen::Vector3i& c, const Vec3& p_W, int scale, int kind, Fold& f, Step&& step) const {
   // The static members: what the table holds, with the members that joined since folded in.
   const auto& members = static_->members();
   CellCache& table = static_->cells();
-  const std::uint64_t key = cellKey(c, scale, 0);
+  const std::uint64_t key = cellKey(c, scale, kind);
   std::size_t folded = 0;
   if (const std::uint64_t* v = table.find(key)) {
     folded = foldedMembers(*v);
-    f.free = *v & 1, f.occupied = (*v >> 1) & 1;
+    unpackFold(*v, f);
   }
   if (folded < members.size()) {
     for (std::size_t k = folded; k < members.size() && !f.occupied; ++k)
-      if (mayHold(members[k], p_W, scale)) foldState(submaps_.submap(members[k]), p_W, scale, trust_from_, f);
-    table.insert(key, (std::uint64_t(members.size()) << kMembersShift) | (std::uint64_t(f.occupied) << 1) | std::uint64_t(f.free));
+      if (mayHold(members[k], p_W, scale)) step(submaps_.submap(members[k]));
+    table.insert(key, (std::uint64_t(members.size()) << kMembersShift) | packFold(f));
   }
   // The others, directly.
   for (std::size_t k = 0; k < dynamic_.size() && !f.occupied; ++k)
-    if (mayHold(dynamic_[k], p_W, scale)) foldState(submaps_.submap(dynamic_[k]), p_W, scale, trust_from_, f);
+    if (mayHold(dynamic_[k], p_W, scale)) step(submaps_.submap(dynamic_[k]));
+}
+
+map::Occupancy MapView::cellStateUncached(const Eigen::Vector3i& c, const Vec3& p_W) const {
+  if (!useStatic()) return state(p_W, check_scale_);
+  StateFold f;
+  foldThroughStatic(c, p_W, check_scale_, 0, f, [&](const submap::Submap& s) { foldState(s, p_W, check_scale_, trust_from_, f); });
   return stateOf(f);
 }
 
@@ -286,59 +310,24 @@ std::optional<float> MapView::logOdds(const Vec3& p_W, int scale, bool& occupied
 std::optional<float> MapView::logOddsUncached(const Eigen::Vector3i& c, const Vec3& p_W, int scale, bool& occupied) const {
   if (!useStatic()) return logOdds(p_W, scale, occupied);
   LogOddsFold f;
-  // As cellStateUncached; kept as: bits 0-31 the float, bit 32 known, bit 33 occupied.
-  const auto& members = static_->members();
-  CellCache& table = static_->cells();
-  const std::uint64_t key = cellKey(c, scale, 1);
-  std::size_t folded = 0;
-  if (const std::uint64_t* v = table.find(key)) {
-    folded = foldedMembers(*v);
-    f.occupied = (*v >> 33) & 1;
-    if ((*v >> 32) & 1) {
-      const std::uint32_t bits = std::uint32_t(*v);
-      float l;
-      std::memcpy(&l, &bits, sizeof l);
-      f.best = l;
-    }
-  }
-  if (folded < members.size()) {
-    for (std::size_t k = folded; k < members.size() && !f.occupied; ++k)
-      if (mayHold(members[k], p_W, scale)) foldLogOdds(submaps_.submap(members[k]), p_W, scale, trust_from_, f);
-    std::uint32_t bits = 0;
-    if (f.best) std::memcpy(&bits, &*f.best, sizeof bits);
-    table.insert(key, (std::uint64_t(members.size()) << kMembersShift) | (std::uint64_t(f.occupied) << 33) |
-                          (std::uint64_t(f.best.has_value()) << 32) | bits);
-  }
-  for (std::size_t k = 0; k < dynamic_.size() && !f.occupied; ++k)
-    if (mayHold(dynamic_[k], p_W, scale)) foldLogOdds(submaps_.submap(dynamic_[k]), p_W, scale, trust_from_, f);
+  foldThroughStatic(c, p_W, scale, 1, f, [&](const submap::Submap& s) { foldLogOdds(s, p_W, scale, trust_from_, f); });
   occupied = f.occupied;
   return f.best;
 }
-
-}  // namespace fa::explore
-
-namespace fa::explore {
 
 std::optional<float> MapView::cellLogOdds(const Vec3& p_W, int scale, bool& occupied) const {
   const double edge = voxel_ * double(1 << scale);
   const Eigen::Vector3i c = (p_W / edge).array().floor().cast<int>();
   const std::uint64_t key = cellKey(c, scale, 1);
-  // Kept as: bit 33 occupied, bit 32 known, bits 0-31 the float.
+  LogOddsFold f;
   if (const std::uint64_t* v = cache_ ? cache_->find(key) : nullptr) {
-    occupied = (*v >> 33) & 1;
-    if (!((*v >> 32) & 1)) return std::nullopt;
-    const std::uint32_t bits = std::uint32_t(*v);
-    float l;
-    std::memcpy(&l, &bits, sizeof l);
-    return l;
+    unpackFold(*v, f);
+  } else {
+    f.best = logOddsUncached(c, (c.cast<double>() + Vec3::Constant(0.5)) * edge, scale, f.occupied);
+    if (cache_) cache_->insert(key, packFold(f));
   }
-  const auto l = logOddsUncached(c, (c.cast<double>() + Vec3::Constant(0.5)) * edge, scale, occupied);
-  if (cache_) {
-    std::uint32_t bits = 0;
-    if (l) std::memcpy(&bits, &*l, sizeof bits);
-    cache_->insert(key, (std::uint64_t(occupied) << 33) | (std::uint64_t(l.has_value()) << 32) | bits);
-  }
-  return l;
+  occupied = f.occupied;
+  return f.best;
 }
 
 }  // namespace fa::explore

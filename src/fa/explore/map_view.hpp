@@ -196,6 +196,10 @@ class MapView {
   bool mayHold(std::size_t i, const Vec3& p_W, int scale) const;
   /// The static table is in use (set, refreshed with this view's trust, not empty).
   bool useStatic() const { return static_ && static_->trust() == trust_from_ && !static_->members().empty(); }
+  /// Folds the cell c (centre p_W) over the static members through the table (entries of
+  /// `kind`), then over the dynamic submaps; step(submap) folds one submap into f.
+  template <class Fold, class Step>
+  void foldThroughStatic(const Eigen::Vector3i& c, const Vec3& p_W, int scale, int kind, Fold& f, Step&& step) const;
   /// The check-scale cell's state (centre p_W), through the static table when in use.
   map::Occupancy cellStateUncached(const Eigen::Vector3i& c, const Vec3& p_W) const;
   /// logOdds at a cell's centre p_W, through the static table when in use.
