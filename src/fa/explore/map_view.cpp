@@ -148,11 +148,11 @@ void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_fr
     return Seen{s.keyframe_id, s.content_version, s.pose_version};
   };
   bool keep = trust_from == trust_ && order_.size() < 0xFFFF && !cells_.full() && is_static_.size() <= n;
-  for (std::size_t k = 0; keep && k < order_.size(); ++k) keep = seenOf(order_[k]) == joined_[order_[k]];
+  // A member unchanged since it joined is unchanged since the last refresh (which checked it).
+  for (std::size_t k = 0; keep && k < order_.size(); ++k) keep = seenOf(order_[k]) == seen_[order_[k]];
   if (!keep) reset();
   trust_ = trust_from;
   is_static_.resize(n, 0);
-  joined_.resize(n);
   // Join: not the active submap (the newest: it changes at every integrated frame), and
   // unchanged over the last join_after refreshes.
   seen_.resize(n), stable_.resize(n, 0);
@@ -163,7 +163,6 @@ void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_fr
     if (is_static_[i] || i + 1 == n || stable_[i] < join_after_ || order_.size() >= 0xFFFF) continue;
     order_.push_back(i);
     is_static_[i] = 1;
-    joined_[i] = now;
   }
 }
 

@@ -119,7 +119,6 @@ class StaticCells {
   std::vector<char> is_static_;
   std::vector<Seen> seen_;  // per submap index: at the last refresh
   std::vector<int> stable_;  // per submap index: refreshes since it last changed
-  std::vector<Seen> joined_;  // per submap index: when it joined the static set
   std::uint64_t trust_ = 0;
   std::size_t resets_ = 0;
 };
