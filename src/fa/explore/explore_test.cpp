@@ -643,6 +643,7 @@ TEST_F(PathsInAMap, LazyGainsPickTheSameWinnerAsEveryGain) {
   gain.range = 2.0;
   const auto frontiers = freeFrontiers(view, 5);
   PlannerConfig eager_cfg;
+  eager_cfg.rrt_time = 10;  // paths bounded by their iteration count only: the same paths however loaded the machine
   eager_cfg.planner = "geometric";
   eager_cfg.lazy_gain = false;
   PlannerConfig lazy_cfg = eager_cfg;
@@ -726,6 +727,7 @@ TEST_F(PathsInAMap, ViewsInsideACubeCountTheirGainAboveSettledFreeSpace) {
   gain.settled_bits = entropyBits(m_.config().log_odd_min);
   const auto frontiers = freeFrontiers(view, 3);
   PlannerConfig on;
+  on.rrt_time = 10;  // paths bounded by their iteration count only (the comparisons below need the same paths)
   on.planner = "semantic";
   on.lazy_gain = false;  // every candidate's gain
   on.cube_size = 1.4;        // room around the box for candidates
