@@ -64,6 +64,11 @@ struct PlannerConfig {
   bool lazy_gain = true;       ///< compute a candidate's gain only when its bound could still win (the same winner; off: every gain, the reference)
   bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster
   bool static_memo = true;     ///< keep the lookups of the submaps that stopped changing across replannings (explore::StaticCells); the same answers
+  /// m, with static_memo: a member submap that moved by less than this (a loop closure's
+  /// millimetre corrections) keeps its kept lookups; the answers may lag its pose by this much
+  /// (0: every move forgets them, the plain answers). The flown segment is re-checked at the
+  /// current poses regardless.
+  double static_move_tolerance = 0.0;
   int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
   int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")
@@ -111,6 +116,7 @@ struct PlannerConfig {
     v("lazy_gain", lazy_gain, "", "compute a candidate's gain only when it could still win (the same winner; off: every gain)");
     v("memo", memo, "", "memoise a replanning's map lookups per 10 cm cell (the same answers; off: the reference)");
     v("static_memo", static_memo, "", "keep the lookups of submaps that stopped changing across replannings (the same answers)");
+    v("static_move_tolerance", static_move_tolerance, "m", "a static submap moved less than this keeps its kept lookups (0: every move forgets)");
     v("max_failed_paths", max_failed_paths, "", "unreachable candidates per replanning before the best so far wins");
     v("path_step", path_step, "m", "spacing of the collision samples along a path");
     v("explored_after", explored_after, "", "replannings without a candidate before the mission ends");

@@ -559,10 +559,80 @@ TEST(MapView, StaticCellsChangeNoAnswer) {
   EXPECT_EQ(statics.resets(), 0u);
   const std::map<std::uint64_t, Transform> moved{{1, makeTransform(Eigen::Matrix3d::Identity(), Vec3(0.15, -0.1, 0.05))}};
   ASSERT_EQ(mgr.updateKeyframePoses(moved), 1u);
-  compare("a member moved: everything forgotten, the others joined again", 0, nullptr);
+  compare("a member moved: everything forgotten, the three joined again (a move leaves the content unchanged)", 0, nullptr);
+  EXPECT_EQ(statics.resets(), 1u);
+  EXPECT_EQ(statics.members().size(), 3u);
+  compare("another trust", 2, nullptr);
+  EXPECT_EQ(statics.resets(), 2u);
+}
+
+TEST(MapView, StaticCellsKeepSmallMovesOnly) {
+  // With a move tolerance (2 cm here), a member moved by at most half of it anywhere in its
+  // known box keeps what the table holds: the answers stay those from before the move (the
+  // plain view's at the join poses). Small moves adding up beyond it, or a small rotation
+  // that moves the box's far side beyond it while the anchor stays put, forget the table;
+  // then the answers are the plain view's at the current poses again.
+  const AnalyticScene scene;
+  submap::SubmapManager mgr = rotatedSubmaps(scene, 3, 0.5, Vec3(0.1, 0.2, 1), Vec3(0.2, 0, 0), Vec3(0, 0.1, 0));
+  StaticCells statics(16, 1, 0.02);
+  const Vec3 c = scene.box.center();
+  struct Answers {
+    std::vector<char> free, occupied;
+    std::vector<std::optional<float>> l;
+    bool operator==(const Answers&) const = default;
+  };
+  const auto ask = [&](const MapView& v) {
+    std::mt19937 r(11);
+    std::uniform_real_distribution<double> U(-2, 2);
+    Answers a;
+    for (int i = 0; i < 400; ++i) {
+      const Vec3 p = c + Vec3(U(r), U(r), U(r) / 4), q = p + Vec3(U(r), U(r), U(r) / 8) / 4;
+      a.free.push_back(v.freeCapsule(p, q, 0.1));
+      bool occ = false;
+      auto l = v.cellLogOdds(p, i % 3, occ);
+      a.occupied.push_back(occ);
+      a.l.push_back(occ ? std::optional<float>() : l);  // occupied: the value of some occupied submap
+    }
+    return a;
+  };
+  const auto through = [&] {
+    statics.refresh(mgr, 0);
+    MapView v(mgr);
+    v.setStatic(&statics);
+    return ask(v);
+  };
+  const auto plain = [&] { return ask(MapView(mgr)); };
+  through();  // nothing joined yet
+  const Answers before = through();
+  ASSERT_EQ(statics.members().size(), 2u);
+  EXPECT_EQ(before, plain());
+  const Transform T0 = mgr.submap(0).T_WK;
+  const auto moveTo = [&](const Transform& T) { ASSERT_EQ(mgr.updateKeyframePoses({{0, T}}), 1u); };
+  Transform T = T0;
+  T.pretranslate(Vec3(0.004, 0, 0));
+  moveTo(T);
+  EXPECT_EQ(through(), before) << "4 mm from where it joined: the kept lookups";
+  EXPECT_EQ(statics.resets(), 0u);
+  EXPECT_EQ(statics.movesKept(), 1u);
+  T.pretranslate(Vec3(0.004, 0, 0));
+  moveTo(T);
+  EXPECT_EQ(through(), before) << "8 mm";
+  EXPECT_EQ(statics.resets(), 0u);
+  T.pretranslate(Vec3(0.004, 0, 0));
+  moveTo(T);
+  EXPECT_EQ(through(), plain()) << "12 mm from where it joined, 4 mm from the last pose: forgotten";
   EXPECT_EQ(statics.resets(), 1u);
   EXPECT_EQ(statics.members().size(), 2u);
-  compare("another trust", 2, nullptr);
+  // A rotation about the anchor: the anchor stays, the box's far side moves more than 1 cm.
+  const Transform T1 = mgr.submap(0).T_WK;
+  const Transform R = T1 * makeTransform(Eigen::AngleAxisd(0.01, Vec3::UnitZ()).toRotationMatrix(), Vec3::Zero());
+  const auto& b_K = mgr.knownBoundsK(0);
+  double far = 0;
+  for (int k = 0; k < 8; ++k) far = std::max(far, (R * b_K.corner(Eigen::AlignedBox3d::CornerType(k)) - T1 * b_K.corner(Eigen::AlignedBox3d::CornerType(k))).norm());
+  ASSERT_GT(far, 0.01) << "the test's rotation must move the box by more than half the tolerance";
+  ASSERT_LT((R.translation() - T1.translation()).norm(), 1e-12);
+  moveTo(R);
+  EXPECT_EQ(through(), plain());
   EXPECT_EQ(statics.resets(), 2u);
 }
 

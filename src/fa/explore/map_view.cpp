@@ -141,6 +141,19 @@ void StaticCells::reset() {
   cells_.clear();
 }
 
+double StaticCells::displacement(const submap::SubmapManager& m, std::size_t i, const Transform& T_join) {
+  // A point's displacement is affine in the point, so its largest over the box is at a corner.
+  const Eigen::AlignedBox3d& b_K = m.knownBoundsK(i);
+  const Transform& T_now = m.submap(i).T_WK;
+  if (b_K.isEmpty()) return (T_now.translation() - T_join.translation()).norm();
+  double d = 0;
+  for (int c = 0; c < 8; ++c) {
+    const Vec3 p_K = b_K.corner(Eigen::AlignedBox3d::CornerType(c));
+    d = std::max(d, (T_now * p_K - T_join * p_K).norm());
+  }
+  return d;
+}
+
 void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_from) {
   const std::size_t n = m.size();
   const auto seenOf = [&m](std::size_t i) {
@@ -148,21 +161,36 @@ void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_fr
     return Seen{s.keyframe_id, s.content_version, s.pose_version};
   };
   bool keep = trust_from == trust_ && order_.size() < 0xFFFF && !cells_.full() && is_static_.size() <= n;
-  // A member unchanged since it joined is unchanged since the last refresh (which checked it).
-  for (std::size_t k = 0; keep && k < order_.size(); ++k) keep = seenOf(order_[k]) == seen_[order_[k]];
+  // A member unchanged since it joined is unchanged since the last refresh (which checked it);
+  // a moved one is kept while it stays within half the tolerance of where it joined, so any
+  // two of its poses since lie within the tolerance of each other.
+  bool moved = false;
+  for (std::size_t k = 0; keep && k < order_.size(); ++k) {
+    const std::size_t i = order_[k];
+    const Seen now = seenOf(i);
+    keep = now.keyframe == seen_[i].keyframe && now.content == seen_[i].content;
+    if (keep && now.pose != seen_[i].pose) {
+      keep = move_tolerance_ > 0 && 2 * displacement(m, i, T_join_[i]) <= move_tolerance_;
+      moved = true;
+    }
+  }
   if (!keep) reset();
+  else if (moved) ++moves_kept_;
   trust_ = trust_from;
   is_static_.resize(n, 0);
-  // Join: not the active submap (the newest: it changes at every integrated frame), and
-  // unchanged over the last join_after refreshes.
+  T_join_.resize(n);
+  // Join: not the active submap (the newest: it changes at every integrated frame), and its
+  // content unchanged over the last join_after refreshes (a move does not count: a member
+  // folds in at the pose it has when it joins).
   seen_.resize(n), stable_.resize(n, 0);
   for (std::size_t i = 0; i < n; ++i) {
     const Seen now = seenOf(i);
-    stable_[i] = seen_[i] == now ? stable_[i] + 1 : 0;
+    stable_[i] = now.keyframe == seen_[i].keyframe && now.content == seen_[i].content ? stable_[i] + 1 : 0;
     seen_[i] = now;
     if (is_static_[i] || i + 1 == n || stable_[i] < join_after_ || order_.size() >= 0xFFFF) continue;
     order_.push_back(i);
     is_static_[i] = 1;
+    T_join_[i] = m.submap(i).T_WK;
   }
 }
 

@@ -89,13 +89,23 @@ class CellCache {
 /// refresh() calls (a late frame may still go into the previous submap) join the static set,
 /// in order, and a cell's combination over them (state at the check scale, log-odds for the
 /// gain) is kept with the number of members folded into it; a later lookup folds in only the
-/// members that joined since, then reads the others (the dynamic ones) as before. A member's change
-/// (content or pose version), another trust (MapView::trustFreeFrom) or a full table forgets
-/// everything. The answers are those of the plain combination (MapView.StaticCellsChangeNoAnswer).
+/// members that joined since, then reads the others (the dynamic ones) as before. A member's
+/// content change, another trust (MapView::trustFreeFrom) or a full table forgets everything,
+/// and so does a member's move by more than half of `move_tolerance` from its pose when it
+/// joined, anywhere in its known box. Smaller moves are kept, as the frontiers keep them
+/// (issue: "not at every small bundle-adjustment correction"): most loop closures move the
+/// submaps by millimetres (median 7 mm in a 5-minute mission), and forgetting the table at
+/// each of them made every replanning after one as slow as without it. With 0 every move
+/// forgets. The answers are those of the plain combination over the members at poses that
+/// lie within move_tolerance of their current ones (exactly the plain combination with 0;
+/// MapView.StaticCellsChangeNoAnswer, MapView.StaticCellsKeepSmallMovesOnly). The mission
+/// re-checks the segment being flown without the table, at the current poses.
 /// Not thread-safe (one planner thread).
 class StaticCells {
  public:
-  explicit StaticCells(int log2_slots = 20, int join_after = 10) : cells_(log2_slots), join_after_(join_after) {}
+  /// move_tolerance in metres (planner.static_move_tolerance).
+  explicit StaticCells(int log2_slots = 20, int join_after = 10, double move_tolerance = 0)
+      : cells_(log2_slots), join_after_(join_after), move_tolerance_(move_tolerance) {}
   /// Brings the static set up to date with `m` (a snapshot of the same mission as the last
   /// refresh) for free space trusted from `trust_from`.
   void refresh(const submap::SubmapManager& m, std::uint64_t trust_from);
@@ -105,22 +115,27 @@ class StaticCells {
   std::uint64_t trust() const { return trust_; }
   /// Times everything was forgotten (a member changed, the trust changed, the table filled).
   std::size_t resets() const { return resets_; }
+  /// Refreshes at which a member had moved, but within the tolerance (nothing forgotten).
+  std::size_t movesKept() const { return moves_kept_; }
   CellCache& cells() { return cells_; }
 
  private:
   void reset();
   struct Seen {
     std::uint64_t keyframe = ~0ULL, content = ~0ULL, pose = ~0ULL;
-    bool operator==(const Seen&) const = default;
   };
+  /// The most any point of submap i's known box moved from T_join to its current pose.
+  static double displacement(const submap::SubmapManager& m, std::size_t i, const Transform& T_join);
   CellCache cells_;
   int join_after_;
+  double move_tolerance_;
   std::vector<std::size_t> order_;
   std::vector<char> is_static_;
   std::vector<Seen> seen_;  // per submap index: at the last refresh
-  std::vector<int> stable_;  // per submap index: refreshes since it last changed
+  std::vector<int> stable_;  // per submap index: refreshes since its content last changed
+  std::vector<Transform> T_join_;  // per submap index: its pose when it joined (members)
   std::uint64_t trust_ = 0;
-  std::size_t resets_ = 0;
+  std::size_t resets_ = 0, moves_kept_ = 0;
 };
 
 class MapView {

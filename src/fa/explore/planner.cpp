@@ -26,6 +26,7 @@ void PlannerConfig::validate() const {
   if (!(beta > 0 && beta < 1)) throw std::invalid_argument("planner.beta must be in (0, 1)");
   if (!(cube_size > 0) || !(replan_period > 0) || !(path_step > 0) || !(goal_tolerance > 0))
     throw std::invalid_argument("planner.cube_size, replan_period, path_step and goal_tolerance must be positive");
+  if (!(static_move_tolerance >= 0)) throw std::invalid_argument("planner.static_move_tolerance must be >= 0");
   if (explored_after < 1) throw std::invalid_argument("planner.explored_after must be >= 1");
   if (!(cube_frontier_share >= 0 && cube_frontier_share <= 1) || !(cube_frontier_reach >= 0))
     throw std::invalid_argument("planner.cube_frontier_share must be in [0, 1] and cube_frontier_reach >= 0");

@@ -263,7 +263,8 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   /// relaunch sphere, the trusted submaps, the memo; and the robot's own body, when the map
   /// does not hold it free (a SLAM correction moved a submap's surface into it, or noise),
   /// passable moving away (MapView::assumeBodyFree). Returns whether the body was freed.
-  MapView planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed = nullptr);
+  /// exact: the static table refreshed but not read (every lookup at the current poses).
+  MapView planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed = nullptr, bool exact = false);
   /// Explore (replan), return (planReturn) or nothing, as the mode says.
   void act();
   void publishStatus();
@@ -380,7 +381,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   std::size_t relaunches_ = 0;
   std::vector<double> revalidate_ms_;
   explore::CellCache cell_cache_{19};  // the planner's lookups, memoised per view (kept: allocated once)
-  explore::StaticCells static_cells_{20};  // the lookups of the submaps that stopped changing, across views
+  explore::StaticCells static_cells_{20, 10, o_.planner.static_move_tolerance};  // the lookups of the submaps that stopped changing, across views
   std::vector<double> cache_hit_rate_;
   std::vector<double> static_hit_rate_, static_members_;  // per replanning (explore::StaticCells)
   std::size_t static_hits_ = 0, static_misses_ = 0, static_resets_ = 0;  // the table's counts at the last replanning
@@ -579,7 +580,7 @@ void MissionSource::publishStatus() {
   }
 }
 
-MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed) {
+MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed, bool exact) {
   MapView view(m);
   cell_cache_.clear();  // a new snapshot, estimate or trust: nothing memoised holds
   if (o_.planner.memo) view.setCache(&cell_cache_);
@@ -589,7 +590,7 @@ MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& 
   if (nav_) view.trustFreeFrom(trusted_since_);
   if (o_.planner.memo && o_.planner.static_memo) {
     static_cells_.refresh(m, view.trustedFrom());
-    view.setStatic(&static_cells_);
+    if (!exact) view.setStatic(&static_cells_);
   }
   Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
   bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
@@ -614,7 +615,9 @@ bool MissionSource::segmentStillFree() {
   const auto t0 = SteadyClock::now();
   const double body_r = o_.mav.radius + o_.mav.safety_margin;
   const Vec3 from = T_NT_ * mav_.state().p_W, to = T_NT_ * end_T;
-  MapView view = planningView(*snap->submaps, from);  // the body freed as a replanning does
+  // The body freed as a replanning does; at the current poses (the static table's kept
+  // lookups may lag a member's small moves: planner.static_move_tolerance).
+  MapView view = planningView(*snap->submaps, from, nullptr, true);
   const bool ok = view.freeSegment(from, to, body_r);
   revalidate_ms_.push_back(msSince(t0));
   if (ok) checked_map_ = snap->submaps.get(), checked_T_NT_ = T_NT_, checked_end_ = end_T;
@@ -922,7 +925,7 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["planning_ms"] = stats(planning_ms_);
   j["planning_cache_hit_rate"] = stats(cache_hit_rate_);  // the memo of the planner's lookups (explore::CellCache), per replanning
   // The lookups kept across replannings for the submaps that stopped changing (explore::StaticCells).
-  j["planning_static"] = {{"hit_rate", stats(static_hit_rate_)}, {"members", stats(static_members_)}, {"resets", static_cells_.resets()}};
+  j["planning_static"] = {{"hit_rate", stats(static_hit_rate_)}, {"members", stats(static_members_)}, {"resets", static_cells_.resets()}, {"moves_kept", static_cells_.movesKept()}};
   j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
   j["planning_gains"] = stats(gains_);  // candidates whose gain was computed, per replanning (planner.lazy_gain)
   // Paths that kept mav.slam_clearance (SLAM in the loop), and those that had to fall back to the bare radius.
