@@ -64,10 +64,10 @@ struct PlannerConfig {
   bool lazy_gain = true;       ///< compute a candidate's gain only when its bound could still win (the same winner; off: every gain, the reference)
   bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster
   bool static_memo = true;     ///< keep the lookups of the submaps that stopped changing across replannings (explore::StaticCells); the same answers
-  /// m, with static_memo: a member submap that moved by less than this (a loop closure's
-  /// millimetre corrections) keeps its kept lookups; the answers may lag its pose by this much
-  /// (0: every move forgets them, the plain answers). The flown segment is re-checked at the
-  /// current poses regardless.
+  /// m, with static_memo: a member submap that moved by less than half of this anywhere in
+  /// its known box keeps its kept lookups; the answers may lag its pose by this much (0, the
+  /// default: every move forgets them, the plain answers; 0.02 was measured and did not pay,
+  /// see the README). The flown segment is re-checked at the current poses regardless.
   double static_move_tolerance = 0.0;
   int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path

@@ -91,14 +91,15 @@ class CellCache {
 /// gain) is kept with the number of members folded into it; a later lookup folds in only the
 /// members that joined since, then reads the others (the dynamic ones) as before. A member's
 /// content change, another trust (MapView::trustFreeFrom) or a full table forgets everything,
-/// and so does a member's move by more than half of `move_tolerance` from its pose when it
-/// joined, anywhere in its known box. Smaller moves are kept, as the frontiers keep them
-/// (issue: "not at every small bundle-adjustment correction"): most loop closures move the
-/// submaps by millimetres (median 7 mm in a 5-minute mission), and forgetting the table at
-/// each of them made every replanning after one as slow as without it. With 0 every move
-/// forgets. The answers are those of the plain combination over the members at poses that
-/// lie within move_tolerance of their current ones (exactly the plain combination with 0;
-/// MapView.StaticCellsChangeNoAnswer, MapView.StaticCellsKeepSmallMovesOnly). The mission
+/// and so does a member's move (a loop closure moves them all); only a content change restarts
+/// a submap's wait to join, so after a move the unchanged submaps join again at once, each at
+/// the pose it has then. With `move_tolerance` > 0 a member's move by at most half of it from
+/// its pose when it joined, anywhere in its known box, is kept instead: the answers are then
+/// those of the plain combination over the members at poses within move_tolerance of their
+/// current ones. The default is 0 (every move forgets: exactly the plain combination;
+/// MapView.StaticCellsChangeNoAnswer, MapView.StaticCellsKeepSmallMovesOnly): 2 cm kept the
+/// table through 8 of about 38 moves of a 5-minute SLAM mission and saved nothing measurable
+/// (a closure's rotation moves a submap's far side by more than its anchor). The mission
 /// re-checks the segment being flown without the table, at the current poses.
 /// Not thread-safe (one planner thread).
 class StaticCells {
