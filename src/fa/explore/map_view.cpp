@@ -168,9 +168,9 @@ void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_fr
   for (std::size_t k = 0; keep && k < order_.size(); ++k) {
     const std::size_t i = order_[k];
     const Seen now = seenOf(i);
-    keep = now.keyframe == seen_[i].keyframe && now.content == seen_[i].content;
+    keep = now.sameContent(seen_[i]);
     if (keep && now.pose != seen_[i].pose) {
-      keep = move_tolerance_ > 0 && 2 * displacement(m, i, T_join_[i]) <= move_tolerance_;
+      keep = !exact() && 2 * displacement(m, i, T_join_[i]) <= move_tolerance_;
       moved = true;
     }
   }
@@ -185,7 +185,7 @@ void StaticCells::refresh(const submap::SubmapManager& m, std::uint64_t trust_fr
   seen_.resize(n), stable_.resize(n, 0);
   for (std::size_t i = 0; i < n; ++i) {
     const Seen now = seenOf(i);
-    stable_[i] = now.keyframe == seen_[i].keyframe && now.content == seen_[i].content ? stable_[i] + 1 : 0;
+    stable_[i] = now.sameContent(seen_[i]) ? stable_[i] + 1 : 0;
     seen_[i] = now;
     if (is_static_[i] || i + 1 == n || stable_[i] < join_after_ || order_.size() >= 0xFFFF) continue;
     order_.push_back(i);

@@ -100,7 +100,8 @@ class CellCache {
 /// MapView.StaticCellsChangeNoAnswer, MapView.StaticCellsKeepSmallMovesOnly): 2 cm kept the
 /// table through 8 of about 38 moves of a 5-minute SLAM mission and saved nothing measurable
 /// (a closure's rotation moves a submap's far side by more than its anchor). The mission
-/// re-checks the segment being flown without the table, at the current poses.
+/// re-checks the segment being flown at the current poses: through the table only while it
+/// is exact().
 /// Not thread-safe (one planner thread).
 class StaticCells {
  public:
@@ -118,12 +119,15 @@ class StaticCells {
   std::size_t resets() const { return resets_; }
   /// Refreshes at which a member had moved, but within the tolerance (nothing forgotten).
   std::size_t movesKept() const { return moves_kept_; }
+  /// Every move forgets (move_tolerance 0): the answers through the table are the plain ones.
+  bool exact() const { return move_tolerance_ <= 0; }
   CellCache& cells() { return cells_; }
 
  private:
   void reset();
   struct Seen {
     std::uint64_t keyframe = ~0ULL, content = ~0ULL, pose = ~0ULL;
+    bool sameContent(const Seen& o) const { return keyframe == o.keyframe && content == o.content; }
   };
   /// The most any point of submap i's known box moved from T_join to its current pose.
   static double displacement(const submap::SubmapManager& m, std::size_t i, const Transform& T_join);

@@ -263,7 +263,8 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   /// relaunch sphere, the trusted submaps, the memo; and the robot's own body, when the map
   /// does not hold it free (a SLAM correction moved a submap's surface into it, or noise),
   /// passable moving away (MapView::assumeBodyFree). Returns whether the body was freed.
-  /// exact: the static table refreshed but not read (every lookup at the current poses).
+  /// exact: every lookup at the current poses (a static table that keeps small moves is
+  /// refreshed but not read; an exact one is read: the same answers, faster).
   MapView planningView(const submap::SubmapManager& m, const Vec3& body_N, bool* body_freed = nullptr, bool exact = false);
   /// Explore (replan), return (planReturn) or nothing, as the mode says.
   void act();
@@ -590,7 +591,7 @@ MapView MissionSource::planningView(const submap::SubmapManager& m, const Vec3& 
   if (nav_) view.trustFreeFrom(trusted_since_);
   if (o_.planner.memo && o_.planner.static_memo) {
     static_cells_.refresh(m, view.trustedFrom());
-    if (!exact) view.setStatic(&static_cells_);
+    if (!exact || static_cells_.exact()) view.setStatic(&static_cells_);
   }
   Eigen::AlignedBox3d bounds = frontiers_.observedBounds();
   bounds.extend(start_ - Vec3::Constant(1)), bounds.extend(start_ + Vec3::Constant(1));
@@ -615,8 +616,8 @@ bool MissionSource::segmentStillFree() {
   const auto t0 = SteadyClock::now();
   const double body_r = o_.mav.radius + o_.mav.safety_margin;
   const Vec3 from = T_NT_ * mav_.state().p_W, to = T_NT_ * end_T;
-  // The body freed as a replanning does; at the current poses (the static table's kept
-  // lookups may lag a member's small moves: planner.static_move_tolerance).
+  // The body freed as a replanning does; at the current poses (with
+  // planner.static_move_tolerance the static table's kept lookups may lag a member's moves).
   MapView view = planningView(*snap->submaps, from, nullptr, true);
   const bool ok = view.freeSegment(from, to, body_r);
   revalidate_ms_.push_back(msSince(t0));
