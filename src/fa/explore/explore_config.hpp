@@ -61,6 +61,11 @@ struct PlannerConfig {
   double replan_period = 1.0;  ///< s of sim time between replannings while flying to a goal
   int rrt_iterations = 1000;   ///< OMPL iterations per path (the search is bounded by count: deterministic)
   double rrt_time = 0.2;       ///< s (wall), safety bound per path
+  /// One replanning's path searches share one RRT* tree (PathPlanner::Session): a goal after
+  /// one the tree did not reach grows it by rrt_reuse_share x rrt_iterations (false: a fresh
+  /// tree per goal, the reference).
+  bool rrt_shared_tree = true;
+  double rrt_reuse_share = 0.25;
   bool lazy_gain = true;       ///< compute a candidate's gain only when its bound could still win (the same winner; off: every gain, the reference)
   bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster
   bool static_memo = true;     ///< keep the lookups of the submaps that stopped changing across replannings (explore::StaticCells); the same answers
@@ -113,6 +118,8 @@ struct PlannerConfig {
     v("replan_period", replan_period, "s", "sim time between replannings while flying");
     v("rrt_iterations", rrt_iterations, "", "OMPL iterations per path");
     v("rrt_time", rrt_time, "s", "OMPL's wall-time safety bound per path");
+    v("rrt_shared_tree", rrt_shared_tree, "", "a replanning's path searches grow one RRT* tree (false: one tree per goal)");
+    v("rrt_reuse_share", rrt_reuse_share, "", "share of rrt_iterations a later goal adds to the shared tree");
     v("lazy_gain", lazy_gain, "", "compute a candidate's gain only when it could still win (the same winner; off: every gain)");
     v("memo", memo, "", "memoise a replanning's map lookups per 10 cm cell (the same answers; off: the reference)");
     v("static_memo", static_memo, "", "keep the lookups of submaps that stopped changing across replannings (the same answers)");

@@ -664,6 +664,52 @@ TEST_F(PathsInAMap, TheRobotMayLeaveWhatTheMapPutsInItsBodyButNeverApproachIt) {
   EXPECT_FALSE(view.freeSphere(body + Vec3(-0.01, 0, 0), r)) << "only the centre is the body";
 }
 
+TEST_F(PathsInAMap, ASessionGrowsOneTreeAcrossGoalsItDidNotReach) {
+  // One iteration cannot go round the box (one new node, joined straight to the start, would
+  // have to lie within the goal region behind it): a fresh search per goal never succeeds. A
+  // session keeps the tree of each failed search and adds an iteration per goal, so asking
+  // again and again grows one tree until it goes round; a success drops its tree.
+  seedOmpl(7);
+  const MapView view(*mgr_);
+  const Vec3 c = scene_.box.center();
+  const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
+  const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
+  PathConfig cfg = cfg_;
+  cfg.max_iterations = 1;
+  cfg.reuse_share = 1;
+  const PathPlanner fresh(cfg);
+  for (int k = 0; k < 200; ++k) ASSERT_FALSE(fresh.plan(view, start, goal, bounds).has_value()) << "query " << k;
+
+  const PathPlanner planner(cfg);
+  auto session = planner.session(view, start, bounds);
+  std::optional<std::vector<Vec3>> path;
+  int asked = 0;
+  while (!path && asked < 3000) path = session.plan(goal), ++asked;
+  ASSERT_TRUE(path.has_value()) << "no path after " << asked << " goals";
+  EXPECT_GT(asked, 1);
+  EXPECT_EQ(session.reused(), std::size_t(asked - 1));
+  EXPECT_TRUE(planner.valid(view, *path));
+  EXPECT_EQ(path->front(), start);
+  EXPECT_LE((path->back() - goal).norm(), cfg.goal_radius + 1e-9);
+  EXPECT_GT(pathLength(*path), (goal - start).norm() + 0.1);  // round the box
+  for (std::size_t i = 1; i < path->size(); ++i) {
+    const Vec3 a = (*path)[i - 1], b = (*path)[i];
+    const int n = int(std::ceil((b - a).norm() / 0.01));
+    for (int k = 0; k <= n; ++k) {
+      const Vec3 p = a + (b - a) * (double(k) / n);
+      EXPECT_TRUE(view.freePoint(p));
+      EXPECT_GE(scene_.distance(p), cfg.radius - 0.0433) << p.transpose();
+    }
+  }
+  // The success dropped its tree: the next goal starts a fresh one (one iteration, no path).
+  EXPECT_FALSE(session.plan(goal).has_value());
+  EXPECT_EQ(session.reused(), std::size_t(asked - 1));
+  // A goal in line of sight is joined straight; one in unknown space has no path.
+  const Vec3 near = start + Vec3(0, 0.3, 0);
+  EXPECT_EQ(session.plan(near), (std::vector<Vec3>{start, near}));
+  EXPECT_FALSE(session.plan(c).has_value());
+}
+
 TEST_F(PathsInAMap, APreferredClearanceIsKeptWhereThereIsRoomAndDroppedWhereThereIsNot) {
   seedOmpl(7);
   const MapView view(*mgr_);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <functional>
 #include <memory>
 
 #include <ompl/base/MotionValidator.h>
@@ -145,60 +146,169 @@ std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Ve
   return search(view, start, goal, bounds, 0, cfg_.max_iterations);
 }
 
-std::optional<std::vector<Vec3>> PathPlanner::search(const MapView& view, const Vec3& start, const Vec3& goal,
-                                                     const Eigen::AlignedBox3d& bounds, double preferred, int max_iterations) const {
-  const Clearance clearance{view, cfg_.radius, preferred, cfg_.preferred_free_zone, start};
-  if (clearance.motion(start, goal)) return std::vector<Vec3>{start, goal};
-  if (bounds.isEmpty()) return std::nullopt;
+namespace {
 
-  const std::uint64_t q = queries_++;
-  auto seed = [&](std::uint64_t k) { return std::uint_fast32_t((cfg_.seed * 0x9E3779B97F4A7C15ull + q * 1000003ull + k) % 4294967291ull + 1); };
-  auto space = std::make_shared<ob::RealVectorStateSpace>(3);
-  const auto sampler_seed = seed(1);
-  space->setStateSamplerAllocator([sampler_seed](const ob::StateSpace* sp) { return std::make_shared<SeededSampler>(sp, sampler_seed); });
+// The sampling box of a search: `bounds` holding the start (and the goal, when given), its
+// height limited to the flight band (or the start's and the goal's, when outside it).
+ob::RealVectorBounds searchBounds(const PathConfig& cfg, const Eigen::AlignedBox3d& bounds, const Vec3& start, const Vec3* goal) {
   ob::RealVectorBounds b(3);
   for (int i = 0; i < 3; ++i) {
-    double lo = std::min({bounds.min()[i], start[i], goal[i]}), hi = std::max({bounds.max()[i], start[i], goal[i]});
-    if (i == 2) lo = std::max(lo, std::min({cfg_.z_min, start.z(), goal.z()})), hi = std::min(hi, std::max({cfg_.z_max, start.z(), goal.z()}));
+    double lo = std::min(bounds.min()[i], start[i]), hi = std::max(bounds.max()[i], start[i]);
+    if (goal) lo = std::min(lo, (*goal)[i]), hi = std::max(hi, (*goal)[i]);
+    const double z_lo = goal ? std::min({cfg.z_min, start.z(), goal->z()}) : std::min(cfg.z_min, start.z());
+    const double z_hi = goal ? std::max({cfg.z_max, start.z(), goal->z()}) : std::max(cfg.z_max, start.z());
+    if (i == 2) lo = std::max(lo, z_lo), hi = std::min(hi, z_hi);
     if (hi - lo < 1e-3) hi = lo + 1e-3;
     b.setLow(i, lo);
     b.setHigh(i, hi);
   }
-  space->setBounds(b);
-  og::SimpleSetup ss(space);
-  ss.setStateValidityChecker([clearance](const ob::State* s) { return clearance.state(toVec(s)); });
-  auto si = ss.getSpaceInformation();
-  si->setMotionValidator(std::make_shared<CylinderValidator>(si, clearance, cfg_.step));
-  ob::ScopedState<> s(space), g(space);
-  for (int i = 0; i < 3; ++i) s[i] = start[i], g[i] = goal[i];
-  // Start and goal before setup() (reference-notes.md).
-  ss.setStartAndGoalStates(s, g, cfg_.goal_radius);
-  auto objective = std::make_shared<ob::PathLengthOptimizationObjective>(si);
-  objective->setCostThreshold(ob::Cost(std::numeric_limits<double>::max()));  // the first solution is good enough
-  ss.setOptimizationObjective(objective);
-  auto planner = std::make_shared<SeededInformedRRTstar>(si, seed(2));
-  // Informed sampling only changes anything once a solution exists (it samples the ellipse
-  // that can improve it), and the search stops at the first one; off, every sample comes from
-  // the seeded sampler above (the informed sampler draws its own from OMPL's global sequence).
-  planner->setInformedSampling(false);
-  planner->setRange((goal - start).norm() > 2 ? 1.5 : 1.0);
-  ss.setPlanner(planner);
-  ss.setup();
-  // OMPL 1.5 has no iteration condition: the planner evaluates the condition once per iteration.
-  auto iterations = std::make_shared<int>(0);
-  const ob::PlannerTerminationCondition by_count([iterations, max_iterations] { return ++*iterations > max_iterations; });
-  const auto ptc = ob::plannerOrTerminationCondition(ob::timedPlannerTerminationCondition(cfg_.max_seconds), by_count);
-  const ob::PlannerStatus status = ss.solve(ptc);
-  if (status != ob::PlannerStatus::EXACT_SOLUTION) return std::nullopt;  // solve() is true for approximate ones too
-  og::PathGeometric& path = ss.getSolutionPath();
-  SeededSimplifier simplifier(si, seed(3));
-  simplifier.reduceVertices(path);
-  simplifier.collapseCloseVertices(path);
-  std::vector<Vec3> out;
-  for (std::size_t i = 0; i < path.getStateCount(); ++i) out.push_back(toVec(path.getState(i)));
-  if (out.empty() || !valid(view, out)) return std::nullopt;  // simplification re-checks motions; be sure
-  out.front() = start;
-  return out;
+  return b;
+}
+
+}  // namespace
+
+// One RRT* tree rooted at the start, answering one goal per solve(): a failed solve leaves the
+// tree (every node a valid motion from the start) for the next goal to grow on.
+struct PathPlanner::Session::Tree {
+  Tree(const PathConfig& cfg, const Clearance& clearance, const ob::RealVectorBounds& b, const Vec3& start, const Vec3& goal,
+       std::function<std::uint_fast32_t(std::uint64_t)> seed)
+      : cfg_(cfg), clearance_(clearance), start_(start), seed_(std::move(seed)) {
+    auto space = std::make_shared<ob::RealVectorStateSpace>(3);
+    const auto sampler_seed = seed_(1);
+    space->setStateSamplerAllocator([sampler_seed](const ob::StateSpace* sp) { return std::make_shared<SeededSampler>(sp, sampler_seed); });
+    space->setBounds(b);
+    bounds_ = b;
+    ss_ = std::make_unique<og::SimpleSetup>(space);
+    ss_->setStateValidityChecker([clearance](const ob::State* s) { return clearance.state(toVec(s)); });
+    si_ = ss_->getSpaceInformation();
+    si_->setMotionValidator(std::make_shared<CylinderValidator>(si_, clearance, cfg.step));
+    ob::ScopedState<> s(space), g(space);
+    for (int i = 0; i < 3; ++i) s[i] = start[i], g[i] = goal[i];
+    // Start and goal before setup() (reference-notes.md).
+    ss_->setStartAndGoalStates(s, g, cfg.goal_radius);
+    auto objective = std::make_shared<ob::PathLengthOptimizationObjective>(si_);
+    objective->setCostThreshold(ob::Cost(std::numeric_limits<double>::max()));  // the first solution is good enough
+    ss_->setOptimizationObjective(objective);
+    planner_ = std::make_shared<SeededInformedRRTstar>(si_, seed_(2));
+    // Informed sampling only changes anything once a solution exists (it samples the ellipse
+    // that can improve it), and the search stops at the first one; off, every sample comes from
+    // the seeded sampler above (the informed sampler draws its own from OMPL's global sequence).
+    planner_->setInformedSampling(false);
+    ss_->setPlanner(planner_);
+    ss_->setup();
+  }
+  bool holds(const Vec3& p) const {
+    for (int i = 0; i < 3; ++i)
+      if (p[i] < bounds_.low[std::size_t(i)] || p[i] > bounds_.high[std::size_t(i)]) return false;
+    return true;
+  }
+  /// A path to `goal` after `iterations` more iterations at most; nullopt when none.
+  std::optional<std::vector<Vec3>> solve(const Vec3& goal, int iterations) {
+    if (solves_ > 0) {
+      ob::ScopedState<> g(ss_->getStateSpace());
+      for (int i = 0; i < 3; ++i) g[i] = goal[i];
+      ss_->getProblemDefinition()->clearSolutionPaths();  // an approximate one of the last goal
+      ss_->setGoalState(g, cfg_.goal_radius);
+    }
+    const std::uint64_t k = solves_++;
+    planner_->setRange((goal - start_).norm() > 2 ? 1.5 : 1.0);
+    // OMPL 1.5 has no iteration condition: the planner evaluates the condition once per iteration.
+    auto count = std::make_shared<int>(0);
+    const ob::PlannerTerminationCondition by_count([count, iterations] { return ++*count > iterations; });
+    const auto ptc = ob::plannerOrTerminationCondition(ob::timedPlannerTerminationCondition(cfg_.max_seconds), by_count);
+    const ob::PlannerStatus status = ss_->solve(ptc);
+    if (status != ob::PlannerStatus::EXACT_SOLUTION) return std::nullopt;  // solve() is true for approximate ones too
+    og::PathGeometric& path = ss_->getSolutionPath();
+    SeededSimplifier simplifier(si_, seed_(3 + 4 * k));
+    simplifier.reduceVertices(path);
+    simplifier.collapseCloseVertices(path);
+    std::vector<Vec3> out;
+    for (std::size_t i = 0; i < path.getStateCount(); ++i) out.push_back(toVec(path.getState(i)));
+    if (out.empty()) return std::nullopt;
+    // The simplification re-checks motions; be sure (at the bare radius, as PathPlanner::valid).
+    for (std::size_t i = 1; i < out.size(); ++i)
+      if (!clearance_.view.freeSegment(out[i - 1], out[i], cfg_.radius)) return std::nullopt;
+    if (out.size() == 1 && !clearance_.view.freeSphere(out[0], cfg_.radius)) return std::nullopt;
+    out.front() = start_;
+    return out;
+  }
+  std::uint64_t solves() const { return solves_; }
+
+ private:
+  PathConfig cfg_;
+  Clearance clearance_;
+  Vec3 start_;
+  std::function<std::uint_fast32_t(std::uint64_t)> seed_;
+  ob::RealVectorBounds bounds_{3};
+  std::unique_ptr<og::SimpleSetup> ss_;
+  ob::SpaceInformationPtr si_;
+  std::shared_ptr<SeededInformedRRTstar> planner_;
+  std::uint64_t solves_ = 0;
+};
+
+namespace {
+// The seeds of query q's generators.
+std::function<std::uint_fast32_t(std::uint64_t)> querySeeds(std::uint64_t seed, std::uint64_t q) {
+  return [seed, q](std::uint64_t k) { return std::uint_fast32_t((seed * 0x9E3779B97F4A7C15ull + q * 1000003ull + k) % 4294967291ull + 1); };
+}
+}  // namespace
+
+std::optional<std::vector<Vec3>> PathPlanner::search(const MapView& view, const Vec3& start, const Vec3& goal,
+                                                     const Eigen::AlignedBox3d& bounds, double preferred, int max_iterations) const {
+  const Clearance clearance{view, cfg_.radius, preferred, cfg_.preferred_free_zone, start};
+  if (clearance.motion(start, goal)) return ++counts_.straight, std::vector<Vec3>{start, goal};
+  if (bounds.isEmpty()) return std::nullopt;
+  Session::Tree tree(cfg_, clearance, searchBounds(cfg_, bounds, start, &goal), start, goal, querySeeds(cfg_.seed, queries_++));
+  ++counts_.searched;
+  auto path = tree.solve(goal, max_iterations);
+  counts_.found += path.has_value();
+  return path;
+}
+
+PathPlanner::Session::Session(const PathPlanner& planner, const MapView& view, const Vec3& start, const Eigen::AlignedBox3d& bounds)
+    : planner_(&planner), view_(&view), start_(start), bounds_(bounds) {}
+PathPlanner::Session::Session(Session&&) noexcept = default;
+PathPlanner::Session::~Session() = default;
+
+std::optional<std::vector<Vec3>> PathPlanner::Session::search(const Vec3& goal, double clearance, int iterations) {
+  const PathConfig& cfg = planner_->cfg_;
+  const Clearance c{*view_, cfg.radius, clearance, cfg.preferred_free_zone, start_};
+  if (c.motion(start_, goal)) return ++planner_->counts_.straight, std::vector<Vec3>{start_, goal};
+  if (bounds_.isEmpty()) return std::nullopt;
+  auto& tree = trees_[clearance > 0 ? 1 : 0];
+  if (tree && !tree->holds(goal)) tree.reset();  // a goal outside its box: a fresh search
+  if (!tree) {
+    tree = std::make_unique<Tree>(cfg, c, searchBounds(cfg, bounds_, start_, nullptr), start_, goal, querySeeds(cfg.seed, planner_->queries_++));
+    if (!tree->holds(goal)) {  // outside the box of the start: a search of its own, as plan()
+      tree.reset();
+      return planner_->search(*view_, start_, goal, bounds_, clearance, iterations);
+    }
+  } else {
+    ++reused_;
+    ++planner_->counts_.on_kept_tree;
+    iterations = std::max(1, int(std::lround(cfg.reuse_share * iterations)));
+  }
+  ++planner_->counts_.searched;
+  auto path = tree->solve(goal, iterations);
+  planner_->counts_.found += path.has_value();
+  if (path) tree.reset();  // its goal motions answer that goal only
+  return path;
+}
+
+std::optional<std::vector<Vec3>> PathPlanner::Session::plan(const Vec3& goal) {
+  const PathConfig& cfg = planner_->cfg_;
+  if (!view_->freeSphere(start_, cfg.radius) || !view_->freeSphere(goal, cfg.radius)) return std::nullopt;
+  if (cfg.preferred_radius > cfg.radius) {
+    if (view_->freeSphere(goal, cfg.preferred_radius))
+      if (auto path = search(goal, cfg.preferred_radius, cfg.preferred_iterations)) {
+        ++planner_->preferred_found_;
+        return path;
+      }
+    auto path = search(goal, 0, cfg.max_iterations);
+    planner_->fallback_found_ += path.has_value();
+    return path;
+  }
+  return search(goal, 0, cfg.max_iterations);
 }
 
 }  // namespace fa::explore

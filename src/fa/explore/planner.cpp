@@ -27,6 +27,7 @@ void PlannerConfig::validate() const {
   if (!(cube_size > 0) || !(replan_period > 0) || !(path_step > 0) || !(goal_tolerance > 0))
     throw std::invalid_argument("planner.cube_size, replan_period, path_step and goal_tolerance must be positive");
   if (!(static_move_tolerance >= 0)) throw std::invalid_argument("planner.static_move_tolerance must be >= 0");
+  if (!(rrt_reuse_share > 0 && rrt_reuse_share <= 1)) throw std::invalid_argument("planner.rrt_reuse_share must be in (0, 1]");
   if (explored_after < 1) throw std::invalid_argument("planner.explored_after must be >= 1");
   if (!(cube_frontier_share >= 0 && cube_frontier_share <= 1) || !(cube_frontier_reach >= 0))
     throw std::invalid_argument("planner.cube_frontier_share must be in [0, 1] and cube_frontier_reach >= 0");
@@ -111,6 +112,7 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
         p.seed = seed;
         p.max_iterations = cfg.rrt_iterations;
         p.max_seconds = cfg.rrt_time;
+        p.reuse_share = cfg.rrt_reuse_share;
         return p;
       }()),
       rng_(seed) {
@@ -144,6 +146,12 @@ std::optional<Vec3> ExplorationPlanner::sampleNear(const MapView& view, const Ve
   const Vec3 q(p.x() + spread * U(rng_), p.y() + spread * U(rng_), std::clamp(p.z() + 0.5 * spread * U(rng_), mav_.z_min, mav_.z_max));
   if (view.freeSphere(q, paths_.config().radius)) return roomier(view, q);
   return std::nullopt;
+}
+
+std::function<std::optional<std::vector<Vec3>>(const Vec3&)> ExplorationPlanner::pathSession(const MapView& view, const Vec3& start) const {
+  if (!cfg_.rrt_shared_tree) return [this, &view, start](const Vec3& goal) { return paths_.plan(view, start, goal, view.bounds()); };
+  auto session = std::make_shared<PathPlanner::Session>(paths_.session(view, start, view.bounds()));
+  return [session](const Vec3& goal) { return session->plan(goal); };
 }
 
 Plan ExplorationPlanner::plan(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
@@ -294,6 +302,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
   std::optional<std::size_t> best;
   int failed = 0;
   double path_ms = 0;
+  auto paths = pathSession(view, start);
   for (;;) {
     if (best && failed >= cfg_.max_failed_paths) break;  // the budget: the best reachable so far
     const auto i_next = next(best ? cands[*best].utility : -1.0);
@@ -307,7 +316,7 @@ Plan ExplorationPlanner::planUtility(const MapView& view, const std::vector<Fron
     if (c.in_place) {
       c.path = {start};
     } else {
-      const auto path = paths_.plan(view, start, c.p_W, view.bounds());
+      const auto path = paths(c.p_W);
       ++plan.stats.paths;
       if (!path) {
         ++failed;
@@ -347,6 +356,7 @@ Plan ExplorationPlanner::planNearest(const MapView& view, const std::vector<Fron
   t = Clock::now();
   int tries = 0;
   const int max_tries = cfg_.max_tries_factor * cfg_.candidates;
+  auto paths = pathSession(view, start);
   for (const auto& [d, k] : order) {
     if (tries >= max_tries) break;
     const auto& cl = clusters[k];
@@ -357,7 +367,7 @@ Plan ExplorationPlanner::planNearest(const MapView& view, const std::vector<Fron
     for (int attempt = 0; attempt < 5 && tries < max_tries; ++attempt, ++tries) {
       const auto q = sampleNear(view, frontiers[nearest].centre_W, 0.6);
       if (!q || (*q - start).norm() < 0.3) continue;
-      const auto path = paths_.plan(view, start, *q, view.bounds());
+      const auto path = paths(*q);
       ++plan.stats.paths;
       if (!path) continue;
       Candidate c;

@@ -16,6 +16,7 @@
 // found: the same winner as planning a path to every candidate. Gains are computed the same
 // way, lazily (planner.lazy_gain): only for candidates whose bound could still win.
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <random>
 #include <vector>
@@ -106,6 +107,9 @@ class ExplorationPlanner {
   /// q (free at the robot's radius), or a point up to 0.2 m from it that has the paths'
   /// preferred clearance (the SLAM in the loop) when a few tries find one.
   Vec3 roomier(const MapView& view, const Vec3& q);
+  /// Paths from `start` in `view` for one replanning: one shared tree (planner.rrt_shared_tree)
+  /// or a fresh search per goal.
+  std::function<std::optional<std::vector<Vec3>>(const Vec3&)> pathSession(const MapView& view, const Vec3& start) const;
   /// Time to fly `length` and turn by `yaw_change`: max(length / v, yaw / omega, min_time).
   double flightTime(double length, double yaw_change) const;
   PlannerConfig cfg_;

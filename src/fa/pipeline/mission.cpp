@@ -931,6 +931,8 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["planning_gains"] = stats(gains_);  // candidates whose gain was computed, per replanning (planner.lazy_gain)
   // Paths that kept mav.slam_clearance (SLAM in the loop), and those that had to fall back to the bare radius.
   j["paths_clearance"] = {{"preferred", planner_.paths().preferredPaths()}, {"fallback", planner_.paths().fallbackPaths()}};
+  const auto& pc = planner_.paths().counts();
+  j["path_searches"] = {{"straight", pc.straight}, {"searched", pc.searched}, {"found", pc.found}, {"on_kept_tree", pc.on_kept_tree}};
   j["frontier_ms"] = stats(frontier_ms_per_frame_);
   j["frontier_update_ms"] = stats(frontier_ms_);
   j["frontier_cells_examined"] = stats(frontier_cells_examined_);
