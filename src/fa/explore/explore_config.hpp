@@ -62,9 +62,11 @@ struct PlannerConfig {
   int rrt_iterations = 1000;   ///< OMPL iterations per path (the search is bounded by count: deterministic)
   double rrt_time = 0.2;       ///< s (wall), safety bound per path
   /// One replanning's path searches share one RRT* tree (PathPlanner::Session): a goal after
-  /// one the tree did not reach grows it by rrt_reuse_share x rrt_iterations (false: a fresh
-  /// tree per goal, the reference).
-  bool rrt_shared_tree = true;
+  /// one the tree did not reach grows it by rrt_reuse_share x rrt_iterations. Off by default
+  /// (a fresh tree per goal, the reference): it cut the planning cost by half to two thirds,
+  /// but the benches' flights with it did worse (collisions with the SLAM in the loop, the
+  /// bed's targets missed with ground-truth poses; see the README).
+  bool rrt_shared_tree = false;
   double rrt_reuse_share = 0.25;
   bool lazy_gain = true;       ///< compute a candidate's gain only when its bound could still win (the same winner; off: every gain, the reference)
   bool memo = true;            ///< memoise a replanning's map lookups (explore::CellCache); the same answers, faster

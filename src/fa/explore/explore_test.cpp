@@ -790,6 +790,35 @@ TEST_F(PathsInAMap, LazyGainsPickTheSameWinnerAsEveryGain) {
   EXPECT_LT(lazy_gains, eager_gains) << "lazy " << lazy_gains << " of " << eager_gains;
 }
 
+TEST_F(PathsInAMap, ASharedTreePlansValidPaths) {
+  // planner.rrt_shared_tree (off by default): every winner's path is valid in the view, from
+  // the start to its goal, as with a fresh search per goal.
+  const Vec3 c = scene_.box.center();
+  MapView view(*mgr_);
+  view.setBounds(Eigen::AlignedBox3d(c - Vec3(2, 2, 0.5), c + Vec3(2, 2, 0.5)));
+  GainConfig gain;
+  gain.range = 2.0;
+  const auto frontiers = freeFrontiers(view, 5);
+  PlannerConfig cfg;
+  cfg.rrt_time = 10;
+  cfg.planner = "geometric";
+  cfg.rrt_shared_tree = true;
+  ExplorationPlanner planner(cfg, mav(), gain, 11);
+  int plans = 0;
+  for (const auto& f : frontiers) {
+    const Plan p = planner.plan(view, frontiers, f.centre_W, 0.3, nullptr);
+    if (!p.best) continue;
+    ++plans;
+    EXPECT_EQ(p.best->path.front(), f.centre_W);
+    EXPECT_EQ(p.best->path.back(), p.best->p_W);
+    EXPECT_TRUE(planner.paths().valid(view, p.best->path));
+  }
+  EXPECT_GE(plans, 20);
+  const auto& n = planner.paths().counts();
+  EXPECT_LE(n.found, n.searched);
+  EXPECT_LE(n.on_kept_tree, n.searched);
+}
+
 TEST(Gain, SettledFreeSpaceIsWorthNothing) {
   // gain.hpp: with settled_bits a cell counts (H - settled) / (1 - settled), at least 0. Free
   // space observed as well as the map allows (log_odd_min) is worth nothing, unknown space 1,
