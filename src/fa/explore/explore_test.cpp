@@ -218,6 +218,27 @@ class PathsInAMap : public ::testing::Test {
     cfg_.z_min = 0.25;
     cfg_.z_max = 0.45;
   }
+  /// In front of the box and behind it, low enough that the straight line between crosses it,
+  /// and a sampling box around it.
+  Vec3 frontOfBox() const { return scene_.box.center() - Vec3(0.9, 0, scene_.box.center().z() - 0.35); }
+  Vec3 behindBox() const { return scene_.box.center() + Vec3(0.9, 0, 0.35 - scene_.box.center().z()); }
+  Eigen::AlignedBox3d aroundBox() const { return {scene_.box.center() - Vec3(2, 2, 1), scene_.box.center() + Vec3(2, 2, 1)}; }
+  /// Every point of `path`, 1 cm apart, is known free and at least `radius` from the true
+  /// surfaces (less a voxel's half diagonal: the map's surface is quantised), except within
+  /// `skip` of `skip_centre`.
+  void expectClear(const MapView& view, const std::vector<Vec3>& path, double radius, const Vec3& skip_centre = Vec3::Zero(),
+                   double skip = 0) const {
+    for (std::size_t i = 1; i < path.size(); ++i) {
+      const Vec3 a = path[i - 1], b = path[i];
+      const int n = int(std::ceil((b - a).norm() / 0.01));
+      for (int k = 0; k <= n; ++k) {
+        const Vec3 p = a + (b - a) * (double(k) / n);
+        if ((p - skip_centre).norm() < skip) continue;
+        EXPECT_TRUE(view.freePoint(p));
+        EXPECT_GE(scene_.distance(p), radius - 0.0433) << p.transpose();
+      }
+    }
+  }
   /// The MAV of the paths' settings (radius and flight band).
   MavConfig mav() const {
     MavConfig m;
@@ -249,27 +270,16 @@ TEST_F(PathsInAMap, NoPathEntersOccupiedOrUnknownSpace) {
   const MapView view(*mgr_);
   const PathPlanner planner(cfg_);
   const Vec3 c = scene_.box.center();
-  // In front of the box to behind it, low enough that the straight line crosses the box.
-  const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
+  const Vec3 start = frontOfBox(), goal = behindBox();
   ASSERT_TRUE(view.freeSphere(start, cfg_.radius));
   ASSERT_TRUE(view.freeSphere(goal, cfg_.radius));
   EXPECT_FALSE(view.freeSegment(start, goal, cfg_.radius));  // through the box
-  const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
+  const Eigen::AlignedBox3d bounds = aroundBox();
   const auto path = planner.plan(view, start, goal, bounds);
   ASSERT_TRUE(path.has_value());
   EXPECT_GT(pathLength(*path), (goal - start).norm() + 0.1);  // it went round
   EXPECT_LE((path->back() - goal).norm(), cfg_.goal_radius + 1e-9);
-  // Every point of the path, 1 cm apart, is known free and at least the radius from the true
-  // surfaces (less a voxel's half diagonal: the map's surface is quantised).
-  for (std::size_t i = 1; i < path->size(); ++i) {
-    const Vec3 a = (*path)[i - 1], b = (*path)[i];
-    const int n = int(std::ceil((b - a).norm() / 0.01));
-    for (int k = 0; k <= n; ++k) {
-      const Vec3 p = a + (b - a) * (double(k) / n);
-      EXPECT_TRUE(view.freePoint(p));
-      EXPECT_GE(scene_.distance(p), cfg_.radius - 0.0433) << p.transpose();
-    }
-  }
+  expectClear(view, *path, cfg_.radius);
   // A goal in unknown space (inside the box, or far outside the observed map) has no path.
   EXPECT_FALSE(planner.plan(view, start, c, bounds).has_value());
   EXPECT_FALSE(planner.plan(view, start, Vec3(6, 6, 0.35), bounds).has_value());
@@ -672,8 +682,8 @@ TEST_F(PathsInAMap, ASessionGrowsOneTreeAcrossGoalsItDidNotReach) {
   seedOmpl(7);
   const MapView view(*mgr_);
   const Vec3 c = scene_.box.center();
-  const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
-  const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
+  const Vec3 start = frontOfBox(), goal = behindBox();
+  const Eigen::AlignedBox3d bounds = aroundBox();
   PathConfig cfg = cfg_;
   cfg.max_iterations = 1;
   cfg.reuse_share = 1;
@@ -692,15 +702,7 @@ TEST_F(PathsInAMap, ASessionGrowsOneTreeAcrossGoalsItDidNotReach) {
   EXPECT_EQ(path->front(), start);
   EXPECT_LE((path->back() - goal).norm(), cfg.goal_radius + 1e-9);
   EXPECT_GT(pathLength(*path), (goal - start).norm() + 0.1);  // round the box
-  for (std::size_t i = 1; i < path->size(); ++i) {
-    const Vec3 a = (*path)[i - 1], b = (*path)[i];
-    const int n = int(std::ceil((b - a).norm() / 0.01));
-    for (int k = 0; k <= n; ++k) {
-      const Vec3 p = a + (b - a) * (double(k) / n);
-      EXPECT_TRUE(view.freePoint(p));
-      EXPECT_GE(scene_.distance(p), cfg.radius - 0.0433) << p.transpose();
-    }
-  }
+  expectClear(view, *path, cfg.radius);
   // The success dropped its tree: the next goal starts a fresh one (one iteration, no path).
   EXPECT_FALSE(session.plan(goal).has_value());
   EXPECT_EQ(session.reused(), std::size_t(asked - 1));
@@ -713,9 +715,8 @@ TEST_F(PathsInAMap, ASessionGrowsOneTreeAcrossGoalsItDidNotReach) {
 TEST_F(PathsInAMap, APreferredClearanceIsKeptWhereThereIsRoomAndDroppedWhereThereIsNot) {
   seedOmpl(7);
   const MapView view(*mgr_);
-  const Vec3 c = scene_.box.center();
-  const Vec3 start(c.x() - 0.9, c.y(), 0.35), goal(c.x() + 0.9, c.y(), 0.35);
-  const Eigen::AlignedBox3d bounds(c - Vec3(2, 2, 1), c + Vec3(2, 2, 1));
+  const Vec3 start = frontOfBox(), goal = behindBox();
+  const Eigen::AlignedBox3d bounds = aroundBox();
   PathConfig cfg = cfg_;
   cfg.preferred_radius = 0.2;
   cfg.preferred_free_zone = 0.3;
@@ -727,15 +728,7 @@ TEST_F(PathsInAMap, APreferredClearanceIsKeptWhereThereIsRoomAndDroppedWhereTher
   EXPECT_TRUE(planner.valid(view, *path));
   // Outside the start's zone every point keeps the preferred clearance from the true surfaces
   // (less the map's quantisation, as above), where the bare radius alone would let it pass closer.
-  for (std::size_t i = 1; i < path->size(); ++i) {
-    const Vec3 a = (*path)[i - 1], b = (*path)[i];
-    const int n = int(std::ceil((b - a).norm() / 0.01));
-    for (int k = 0; k <= n; ++k) {
-      const Vec3 p = a + (b - a) * (double(k) / n);
-      if ((p - start).norm() < cfg.preferred_free_zone) continue;
-      EXPECT_GE(scene_.distance(p), cfg.preferred_radius - 0.0433) << p.transpose();
-    }
-  }
+  expectClear(view, *path, cfg.preferred_radius, start, cfg.preferred_free_zone);
   // A clearance there is no room for anywhere in the flight band (the floor is 0.35 m below):
   // the path falls back to the bare radius.
   cfg.preferred_radius = 0.6;

@@ -69,6 +69,7 @@ slam::SlamResult SlamRunner::track(const SensorFrame& frame) {
   st.depth_overlap.push_back(r.odometry.overlap);
   if (!r.odometry.tracked) st.lost_frames.push_back(index);
   if (r.odometry.depth_tracked) st.depth_frames.push_back(index);
+  if (r.odometry.gyro_refused) st.gyro_refused_frames.push_back(index);
   ++st.frames;
   st.keyframes = slam_.keyframes();
   st.loops = slam_.loops().size();
@@ -99,11 +100,11 @@ std::string loopNote(const slam::SlamResult& r, const slam::LoopClosure& lc) {
 
 std::string SlamStats::summary() const {
   return fmt::format("{} frames: {} keyframes, {} loop closures, {} frames lost{}, {} relocalised after a loss, {} tracked by the "
-                     "depth fallback\n"
+                     "depth fallback, {} PnP poses refused by the gyroscope\n"
                      "  per frame: frontend median {:.1f} ms; backend mean {:.2f} ms (median {:.2f} ms per keyframe){}{}",
                      frames, keyframes, loops, lost_frames.size(),
                      lost_frames.empty() ? "" : fmt::format(" (first at frame {})", lost_frames.front()), relocalisations,
-                     depth_frames.size(),
+                     depth_frames.size(), gyro_refused_frames.size(),
                      median(frontend_ms),
                      mean(backend_ms), median(keyframe_backend_ms),
                      stereo_ms.empty() ? "" : fmt::format("; stereo depth median {:.1f} ms", median(stereo_ms)),
@@ -131,6 +132,7 @@ nlohmann::json SlamStats::toJson(bool lists) const {
   j["lost_frames"] = lost_frames;
   j["frames_depth_tracked"] = depth_frames.size();
   j["depth_tracked_frames"] = depth_frames;
+  j["pnp_gyro_refused_frames"] = gyro_refused_frames;
   j["frontend_ms_median"] = median(frontend_ms);
   j["backend_ms_mean"] = mean(backend_ms);
   j["backend_ms_median_per_keyframe"] = median(keyframe_backend_ms);

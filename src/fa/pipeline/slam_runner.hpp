@@ -42,6 +42,7 @@ struct SlamStats {
   std::vector<double> depth_overlap;        ///< the depth fallback's overlap check per frame (0: not run)
   std::vector<std::size_t> lost_frames;     ///< dataset indices of the frames tracking lost
   std::vector<std::size_t> depth_frames;    ///< dataset indices of the frames tracked by the depth fallback (slam.depth_fallback)
+  std::vector<std::size_t> gyro_refused_frames;  ///< dataset indices of the frames whose PnP pose the gyroscope refused (slam.pnp_max_gyro_deviation)
   std::size_t frames = 0, keyframes = 0, loops = 0;
   std::size_t relocalisations = 0;        ///< keyframes relocalised across a tracking loss
   std::size_t gyro_factors = 0;           ///< gyroscope-only factors used (0: no IMU)

@@ -33,6 +33,7 @@ void OdometryConfig::validate() const {
   if (!(icp_max_rotation > 0 && icp_max_rotation <= 180)) throw std::invalid_argument("slam.icp_max_rotation must be in (0, 180]");
   if (!(icp_min_overlap >= 0 && icp_min_overlap <= 1)) throw std::invalid_argument("slam.icp_min_overlap must be in [0, 1]");
   if (!(icp_max_gyro_deviation > 0)) throw std::invalid_argument("slam.icp_max_gyro_deviation must be positive");
+  if (!(pnp_max_gyro_deviation >= 0)) throw std::invalid_argument("slam.pnp_max_gyro_deviation must be >= 0");
   if (!(icp_max_imu_deviation > 0)) throw std::invalid_argument("slam.icp_max_imu_deviation must be positive");
   if (!(icp_min_constraint >= 0 && icp_min_constraint <= 1.0 / 3)) throw std::invalid_argument("slam.icp_min_constraint must be in [0, 1/3]");
 }
@@ -235,6 +236,17 @@ OdometryResult RgbdOdometry::track(const cv::Mat& colour, const cv::Mat& depth, 
       cv::cv2eigen(tvec, t_CK);
       T_CK.linear() = R_CK;
       T_CK.translation() = t_CK;
+    }
+  }
+  // The gyroscope's rotation since the previous frame bounds the PnP pose's (a wrong fit on a
+  // few inliers, typically after a loss, can be tilted by tens of degrees).
+  if ((ok || weak) && R_prev_curr && cfg_.pnp_max_gyro_deviation > 0) {
+    const Transform T_prev_curr = T_WC_prev_.inverse() * T_WK_ * T_CK.inverse();
+    if (rotationAngle(T_prev_curr, makeTransform(*R_prev_curr, Vec3::Zero())) * 180 / M_PI > cfg_.pnp_max_gyro_deviation) {
+      ok = weak = false;
+      T_CK = T_WC_pred.inverse() * T_WK_;
+      ++gyro_refused_;
+      r.gyro_refused = true;
     }
   }
   r.tracked = ok;

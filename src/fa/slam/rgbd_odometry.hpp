@@ -19,6 +19,10 @@
 // (OdometryResult::depth_tracked) and starts a keyframe without feature links; when the
 // registration is refused, a PnP pose with at least min_inliers is kept. The features stay
 // the default: ICP runs only where PnP is weak, and only after a tracked frame.
+// With a gyroscope, a PnP pose whose rotation since the previous frame is further than
+// pnp_max_gyro_deviation from the gyroscope's is refused like a failed one: a few inliers on
+// one textured patch can fit a pose tilted by tens of degrees (a SLAM mission: 27 degrees
+// after a 0.4 s loss, kept by the map from then on, the MAV flown into the floor).
 // Tracking is lost when both fail: the frame is reported as lost, its pose is a
 // constant-velocity prediction (not to be integrated into a map), and it starts a new
 // keyframe so that tracking can resume.
@@ -63,6 +67,7 @@ struct OdometryConfig {
   double icp_min_constraint = 0.03;  ///< smallest eigenvalue / trace of the agreeing normals' scatter (0: a single plane, degenerate)
   double icp_max_gyro_deviation = 2.0;  ///< deg: with a gyroscope, a registration rotating further from its rotation is refused
   double icp_max_imu_deviation = 0.05;  ///< m: with the IMU's predicted translation, a registration further from it is refused
+  double pnp_max_gyro_deviation = 5.0;  ///< deg: with a gyroscope, a PnP pose rotating further from its rotation is refused (0: off)
 
   template <class V>
   void visit(V&& v) {
@@ -88,6 +93,7 @@ struct OdometryConfig {
     v("icp_min_overlap", icp_min_overlap, "", "fraction of the frame's depth pixels that must agree with the previous frame's after ICP");
     v("icp_max_gyro_deviation", icp_max_gyro_deviation, "deg", "with a gyroscope, a registration whose rotation differs from the gyroscope's by more is refused");
     v("icp_max_imu_deviation", icp_max_imu_deviation, "m", "with the IMU's predicted translation, a registration further from it is refused");
+    v("pnp_max_gyro_deviation", pnp_max_gyro_deviation, "deg", "with a gyroscope, a PnP pose rotating further from its rotation since the previous frame is refused (0: off)");
     v("icp_min_constraint", icp_min_constraint, "", "smallest eigenvalue / trace of the normals' scatter: below, the surfaces (one wall) leave ICP free to slide, refused");
   }
   void validate() const;
@@ -99,6 +105,7 @@ struct OdometryResult {
   bool keyframe = false;                   ///< this frame started a keyframe
   bool depth_tracked = false;              ///< tracked by the depth fallback (ICP to the previous frame), not by features
   double overlap = 0;                      ///< depth fallback: fraction of the depth pixels that agree after ICP (0: not run)
+  bool gyro_refused = false;               ///< the PnP pose rotated away from the gyroscope's rotation and was refused
   std::uint64_t keyframe_id = 0;           ///< the keyframe this frame is tracked against (or starts)
   int matches = 0, inliers = 0;
   double ms = 0;                           ///< frontend time
@@ -119,6 +126,8 @@ class RgbdOdometry {
   /// last tracked pose.
   OdometryResult track(const cv::Mat& colour, const cv::Mat& depth, const Mat3* R_prev_curr, const Vec3* t_prev_curr = nullptr);
   std::uint64_t keyframes() const { return next_keyframe_id_; }
+  /// PnP poses refused for rotating away from the gyroscope (pnp_max_gyro_deviation).
+  std::size_t gyroRefused() const { return gyro_refused_; }
 
   // The current keyframe, for the backend (loop detection): its id, pose estimate, and its
   // keypoints that have a depth, as points in its camera frame with their descriptors.
@@ -175,6 +184,7 @@ class RgbdOdometry {
   std::size_t kf_points_prev_ = 0;
   std::uint64_t linked_keyframe_id_ = 0;
   int lost_streak_ = 0;  // consecutive lost frames
+  std::size_t gyro_refused_ = 0;
   // The depth fallback: OpenCV's ICP odometry and the previous frame's depth (kept, reused).
   cv::Ptr<cv::rgbd::RgbdICPOdometry> icp_;
   std::vector<Transform> guesses_;

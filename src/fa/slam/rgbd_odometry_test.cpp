@@ -48,6 +48,47 @@ TEST(RgbdOdometry, TracksASyntheticSequenceWithBoundedError) {
   EXPECT_LT(e.ate_rmse_m, 0.05 * e.path_length_m);
 }
 
+TEST(RgbdOdometry, AGyroscopeRefusesAPnpPoseThatRotatesAwayFromIt) {
+  // slam.pnp_max_gyro_deviation: with the true rotation between frames as the gyroscope's,
+  // every frame tracks; told a rotation 20 degrees off, the (right) PnP pose disagrees with it
+  // and the frame is refused (lost, the gyroscope's prediction kept). Off, the same frame tracks.
+  TempDir dir("odo-gyro");
+  auto cfg = sim::test::smallScene(640, 480, 12, 5);
+  cfg.fps = 30;
+  sim::writeSyntheticDataset(cfg, dir / "scene", false);
+  const auto ds = dataset::openDataset(dir / "scene");
+  const std::size_t n = 10, bad = 7;
+  const Mat3 tilt = Eigen::AngleAxisd(20 * M_PI / 180, Vec3::UnitX()).toRotationMatrix();
+  auto run = [&](double max_deviation, bool& refused_bad, bool& tracked_bad, std::size_t& lost_before) {
+    OdometryConfig oc;
+    oc.pnp_max_gyro_deviation = max_deviation;
+    RgbdOdometry odo(oc, ds->camera());
+    RgbdFrame f;
+    lost_before = 0;
+    for (std::size_t i = 0; i <= bad; ++i) {
+      ds->load(i, f);
+      Mat3 R = Mat3::Identity();
+      if (i > 0) R = ds->pose(i - 1)->linear().transpose() * ds->pose(i)->linear();
+      if (i == bad) R = R * tilt;
+      const auto r = odo.track(f.colour, f.depth, &R);
+      if (i < bad) lost_before += !r.tracked + r.gyro_refused;
+      else refused_bad = r.gyro_refused, tracked_bad = r.tracked;
+    }
+    EXPECT_EQ(odo.gyroRefused(), refused_bad ? 1u : 0u);
+  };
+  static_assert(n > bad);
+  bool refused = false, tracked = true;
+  std::size_t lost_before = 0;
+  run(5.0, refused, tracked, lost_before);
+  EXPECT_EQ(lost_before, 0u) << "the true rotations: every frame tracks";
+  EXPECT_TRUE(refused);
+  EXPECT_FALSE(tracked);
+  run(0.0, refused, tracked, lost_before);
+  EXPECT_EQ(lost_before, 0u);
+  EXPECT_FALSE(refused);
+  EXPECT_TRUE(tracked) << "off: the PnP pose is kept";
+}
+
 TEST(RgbdOdometry, TracksRealKinectFrames) {
   const std::filesystem::path dir = std::filesystem::path(FA_SHARED_DATA_DIR) / "7scenes-redkitchen";
   if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " is absent";
