@@ -27,6 +27,15 @@ Vec3 toVec(const ob::State* s) {
   return {r->values[0], r->values[1], r->values[2]};
 }
 
+// Every segment of `path` free at `radius` (a single point: its sphere).
+bool validPath(const MapView& view, const std::vector<Vec3>& path, double radius) {
+  if (path.empty()) return false;
+  if (path.size() == 1) return view.freeSphere(path[0], radius);
+  for (std::size_t i = 1; i < path.size(); ++i)
+    if (!view.freeSegment(path[i - 1], path[i], radius)) return false;
+  return true;
+}
+
 // The robot's clearance along a motion: every segment free at the robot's radius and, with a
 // preferred clearance, free at that radius too outside the zone around the start.
 struct Clearance {
@@ -120,30 +129,29 @@ double pathLength(const std::vector<Vec3>& path) {
   return L;
 }
 
-bool PathPlanner::valid(const MapView& view, const std::vector<Vec3>& path) const {
-  if (path.empty()) return false;
-  if (path.size() == 1) return view.freeSphere(path[0], cfg_.radius);
-  for (std::size_t i = 1; i < path.size(); ++i)
-    if (!view.freeSegment(path[i - 1], path[i], cfg_.radius)) return false;
-  return true;
-}
+bool PathPlanner::valid(const MapView& view, const std::vector<Vec3>& path) const { return validPath(view, path, cfg_.radius); }
 
 std::optional<std::vector<Vec3>> PathPlanner::plan(const MapView& view, const Vec3& start, const Vec3& goal,
                                                    const Eigen::AlignedBox3d& bounds) const {
+  return planWith(view, start, goal, [&](double clearance, int iterations) { return search(view, start, goal, bounds, clearance, iterations); });
+}
+
+template <class Search>
+std::optional<std::vector<Vec3>> PathPlanner::planWith(const MapView& view, const Vec3& start, const Vec3& goal, Search&& search) const {
   if (!view.freeSphere(start, cfg_.radius) || !view.freeSphere(goal, cfg_.radius)) return std::nullopt;
   if (cfg_.preferred_radius > cfg_.radius) {
     // The preferred clearance where there is room (a goal that has it); the bare radius where
     // there is not.
     if (view.freeSphere(goal, cfg_.preferred_radius))
-      if (auto path = search(view, start, goal, bounds, cfg_.preferred_radius, cfg_.preferred_iterations)) {
+      if (auto path = search(cfg_.preferred_radius, cfg_.preferred_iterations)) {
         ++preferred_found_;
         return path;
       }
-    auto path = search(view, start, goal, bounds, 0, cfg_.max_iterations);
+    auto path = search(0.0, cfg_.max_iterations);
     fallback_found_ += path.has_value();
     return path;
   }
-  return search(view, start, goal, bounds, 0, cfg_.max_iterations);
+  return search(0.0, cfg_.max_iterations);
 }
 
 namespace {
@@ -224,15 +232,10 @@ struct PathPlanner::Session::Tree {
     simplifier.collapseCloseVertices(path);
     std::vector<Vec3> out;
     for (std::size_t i = 0; i < path.getStateCount(); ++i) out.push_back(toVec(path.getState(i)));
-    if (out.empty()) return std::nullopt;
-    // The simplification re-checks motions; be sure (at the bare radius, as PathPlanner::valid).
-    for (std::size_t i = 1; i < out.size(); ++i)
-      if (!clearance_.view.freeSegment(out[i - 1], out[i], cfg_.radius)) return std::nullopt;
-    if (out.size() == 1 && !clearance_.view.freeSphere(out[0], cfg_.radius)) return std::nullopt;
+    if (!validPath(clearance_.view, out, cfg_.radius)) return std::nullopt;  // simplification re-checks motions; be sure
     out.front() = start_;
     return out;
   }
-  std::uint64_t solves() const { return solves_; }
 
  private:
   PathConfig cfg_;
@@ -296,19 +299,7 @@ std::optional<std::vector<Vec3>> PathPlanner::Session::search(const Vec3& goal, 
 }
 
 std::optional<std::vector<Vec3>> PathPlanner::Session::plan(const Vec3& goal) {
-  const PathConfig& cfg = planner_->cfg_;
-  if (!view_->freeSphere(start_, cfg.radius) || !view_->freeSphere(goal, cfg.radius)) return std::nullopt;
-  if (cfg.preferred_radius > cfg.radius) {
-    if (view_->freeSphere(goal, cfg.preferred_radius))
-      if (auto path = search(goal, cfg.preferred_radius, cfg.preferred_iterations)) {
-        ++planner_->preferred_found_;
-        return path;
-      }
-    auto path = search(goal, 0, cfg.max_iterations);
-    planner_->fallback_found_ += path.has_value();
-    return path;
-  }
-  return search(goal, 0, cfg.max_iterations);
+  return planner_->planWith(*view_, start_, goal, [&](double clearance, int iterations) { return search(goal, clearance, iterations); });
 }
 
 }  // namespace fa::explore

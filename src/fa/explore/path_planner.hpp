@@ -101,6 +101,10 @@ class PathPlanner {
   const Counts& counts() const { return counts_; }
 
  private:
+  /// plan()'s policy (the preferred clearance first where the goal has room, then the bare
+  /// radius) over `search(clearance, iterations)`: a fresh search, or a session's.
+  template <class Search>
+  std::optional<std::vector<Vec3>> planWith(const MapView& view, const Vec3& start, const Vec3& goal, Search&& search) const;
   /// One RRT* query; `clearance`: the preferred radius outside the zones, 0 for none.
   std::optional<std::vector<Vec3>> search(const MapView& view, const Vec3& start, const Vec3& goal,
                                           const Eigen::AlignedBox3d& bounds, double clearance, int iterations) const;
