@@ -78,6 +78,12 @@ struct PlannerConfig {
   double static_move_tolerance = 0.0;
   int max_failed_paths = 6;    ///< per replanning: after this many unreachable candidates the best reachable one so far wins
   double path_step = 0.05;     ///< m, spacing of the collision samples along a path
+  /// m, with the SLAM in the loop: the chosen path's first path_clear_reach metres move up to
+  /// this far from where the search put them, away from what is not free, towards the
+  /// preferred clearance (explore::PathClearer: a path that fell back to the bare radius
+  /// grazes every corner; 0: off, the search's path as it is). Ground-truth flights: never.
+  double path_clear_shift = 0.15;
+  double path_clear_reach = 2.0;  ///< m, beginning of the chosen path that path_clear_shift refines
   int explored_after = 5;      ///< replannings without a valid candidate before the mission ends ("explored")
   /// Cosine above which a segment makes a semantic cube (eq. 2). 0.5 for the sim encoder: on
   /// the demo building the queried objects score 0.6-0.75 and the best other segments
@@ -128,6 +134,8 @@ struct PlannerConfig {
     v("static_move_tolerance", static_move_tolerance, "m", "a static submap moved less than this keeps its kept lookups (0: every move forgets)");
     v("max_failed_paths", max_failed_paths, "", "unreachable candidates per replanning before the best so far wins");
     v("path_step", path_step, "m", "spacing of the collision samples along a path");
+    v("path_clear_shift", path_clear_shift, "m", "SLAM in the loop: the chosen path's points move up to this far towards more clearance (0: off)");
+    v("path_clear_reach", path_clear_reach, "m", "length of the chosen path's beginning so refined");
     v("explored_after", explored_after, "", "replannings without a candidate before the mission ends");
     v("beta", beta, "", "cosine threshold of the semantic cubes (eq. 2)");
     v("cube_size", cube_size, "m", "edge of a semantic cube");

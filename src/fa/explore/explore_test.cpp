@@ -15,6 +15,7 @@
 #include "fa/explore/gain.hpp"
 #include "fa/explore/mav.hpp"
 #include "fa/explore/map_view.hpp"
+#include "fa/explore/path_clearance.hpp"
 #include "fa/explore/path_planner.hpp"
 #include "fa/explore/planner.hpp"
 #include "fa/map/map_test_util.hpp"
@@ -781,6 +782,81 @@ TEST_F(PathsInAMap, LazyGainsPickTheSameWinnerAsEveryGain) {
   }
   EXPECT_GE(plans, 20);
   EXPECT_LT(lazy_gains, eager_gains) << "lazy " << lazy_gains << " of " << eager_gains;
+}
+
+TEST_F(PathsInAMap, TheClearanceFieldIsTheLargestFreeSphere) {
+  // PathClearer::clearance against its slow, obviously correct reference: the largest radius
+  // for which MapView::freeSphere holds, found by bisection, at random points beside the box.
+  const MapView view(*mgr_);
+  ClearanceConfig cc;
+  cc.radius = 0.1, cc.target = 0.3, cc.shift = 0.15;
+  PathClearer clearer(cc);
+  const Vec3 a = frontOfBox(), b = behindBox();
+  clearer.gather(view, {a, b});
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> U(-0.1, 0.1);
+  int checked = 0;
+  for (int k = 0; k < 60; ++k) {
+    const Vec3 p = a + (b - a) * (k / 59.0) + Vec3(U(rng), U(rng), U(rng));
+    const double c = clearer.clearance(p);
+    if (c >= cc.target + cc.step - 1e-9 || c <= 0.01) continue;  // capped, or inside what is not free
+    EXPECT_TRUE(view.freeSphere(p, c - 2e-3)) << p.transpose() << " c " << c;
+    EXPECT_FALSE(view.freeSphere(p, c + 2e-3)) << p.transpose() << " c " << c;
+    ++checked;
+  }
+  EXPECT_GT(checked, 20);
+}
+
+TEST_F(PathsInAMap, ARefinedPathKeepsFartherFromSurfacesAndStaysValid) {
+  // A path along the box's side, close to it (valid at the bare radius): the refinement moves
+  // it away towards the target clearance. The result starts and ends where it did, is valid,
+  // and is farther from the true surfaces at its closest; a path that already has the target
+  // clearance comes back as it was.
+  const MapView view(*mgr_);
+  const Eigen::AlignedBox3d& box = scene_.box;
+  const double y = box.min().y() - 0.25, z = 0.42;
+  const std::vector<Vec3> path{Vec3(box.min().x() - 0.3, y, z), Vec3(box.max().x() + 0.3, y, z)};
+  const PathPlanner check(cfg_);
+  ASSERT_TRUE(check.valid(view, path));
+  ClearanceConfig cc;
+  cc.radius = cfg_.radius, cc.target = 0.25, cc.shift = 0.15, cc.reach = 3.0;
+  cc.z_min = cfg_.z_min, cc.z_max = cfg_.z_max;
+  PathClearer clearer(cc);
+  const auto refined = clearer.refine(view, path);
+  EXPECT_EQ(clearer.counts().refined, 1u);
+  EXPECT_EQ(refined.front(), path.front());
+  EXPECT_EQ(refined.back(), path.back());
+  EXPECT_TRUE(check.valid(view, refined));
+  auto closest = [&](const std::vector<Vec3>& pts) {
+    double least = 1e9;
+    for (std::size_t i = 1; i < pts.size(); ++i)
+      for (int k = 0; k <= 100; ++k) least = std::min(least, scene_.distance(pts[i - 1] + (pts[i] - pts[i - 1]) * (k / 100.0)));
+    return least;
+  };
+  // Between the ends (fixed, as close as before) the refined path keeps farther away.
+  auto closest_inside = [&](const std::vector<Vec3>& pts) {
+    double least = 1e9;
+    for (std::size_t i = 1; i < pts.size(); ++i)
+      for (int k = 0; k <= 100; ++k) {
+        const Vec3 p = pts[i - 1] + (pts[i] - pts[i - 1]) * (k / 100.0);
+        if (p.x() > box.min().x() && p.x() < box.max().x()) least = std::min(least, scene_.boxDistance(p));
+      }
+    return least;
+  };
+  EXPECT_GE(closest(refined), closest(path) - 1e-9);
+  EXPECT_GT(closest_inside(refined), closest_inside(path) + 0.05);  // the target: the map's clearance (quantised) 0.25 m
+  for (std::size_t i = 1; i + 1 < refined.size(); ++i) {
+    const Vec3 o = path.front() + (path.back() - path.front()) * std::clamp((refined[i] - path.front()).dot(path.back() - path.front()) /
+                                                                                 (path.back() - path.front()).squaredNorm(), 0.0, 1.0);
+    EXPECT_LE((refined[i] - o).norm(), cc.shift + 1e-6);  // within `shift` of the original
+  }
+  EXPECT_LE(refined.size(), 6u);  // few vertices: the MAV rests at each
+  // In the open, in the middle of the band, nothing to gain.
+  const std::vector<Vec3> open{Vec3(box.min().x() - 0.5, -0.25, 0.45), Vec3(box.min().x() - 0.5, 0.25, 0.45)};
+  ASSERT_TRUE(view.freeSegment(open[0], open[1], cc.target + 0.01));
+  PathClearer roomy(cc);
+  EXPECT_EQ(roomy.refine(view, open), open);
+  EXPECT_EQ(roomy.counts().unchanged, 1u);
 }
 
 TEST_F(PathsInAMap, ASharedTreePlansValidPaths) {

@@ -302,29 +302,46 @@ bool MapView::freeCell(const Eigen::Vector3i& c, const Vec3& centre_W) const {
   return freeOf(o, centre_W);
 }
 
-bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
+template <class F>
+bool MapView::everyCapsuleCell(const Vec3& a, const Vec3& b, double r, F&& f) const {
   // Every cell of the check scale whose centre lies within r + half its diagonal of the
-  // segment must be free: an occupied (or unknown) voxel within r of the segment lies in such
-  // a cell (max-pooled: the cell is occupied when any voxel in it is). No sampling gaps, so
-  // no thin plate (a tabletop's edge) can slip between samples.
-  const double cell = voxel_ * double(1 << check_scale_);
+  // segment a-b, while f(cell, centre) holds.
+  const double cell = checkCell();
   const double reach = r + cell * std::sqrt(3.0) / 2;
   const Vec3 lo = a.cwiseMin(b) - Vec3::Constant(reach), hi = a.cwiseMax(b) + Vec3::Constant(reach);
   const Eigen::Vector3i i0 = (lo / cell).array().floor().cast<int>(), i1 = (hi / cell).array().floor().cast<int>();
   const Vec3 ab = b - a;
   const double L2 = ab.squaredNorm();
-  // Leaving the robot's own body (assumeBodyFree): cells in it not ahead of the motion are left behind.
-  const bool from_body = body_radius_ > 0 && (a - body_centre_).squaredNorm() < 1e-18;
   for (int z = i0.z(); z <= i1.z(); ++z)
     for (int y = i0.y(); y <= i1.y(); ++y)
       for (int x = i0.x(); x <= i1.x(); ++x) {
         const Vec3 p = (Vec3(x, y, z) + Vec3::Constant(0.5)) * cell;
         const double u = L2 > 0 ? std::clamp((p - a).dot(ab) / L2, 0.0, 1.0) : 0.0;
         if ((p - (a + u * ab)).squaredNorm() > reach * reach) continue;
-        if (from_body && (p - a).norm() <= body_radius_ && ab.dot(p - a) <= 0) continue;
-        if (!freeCell({x, y, z}, p)) return false;
+        if (!f(Eigen::Vector3i(x, y, z), p)) return false;
       }
   return true;
+}
+
+bool MapView::freeCapsule(const Vec3& a, const Vec3& b, double r) const {
+  // Every cell of the check scale whose centre lies within r + half its diagonal of the
+  // segment must be free: an occupied (or unknown) voxel within r of the segment lies in such
+  // a cell (max-pooled: the cell is occupied when any voxel in it is). No sampling gaps, so
+  // no thin plate (a tabletop's edge) can slip between samples.
+  const Vec3 ab = b - a;
+  // Leaving the robot's own body (assumeBodyFree): cells in it not ahead of the motion are left behind.
+  const bool from_body = body_radius_ > 0 && (a - body_centre_).squaredNorm() < 1e-18;
+  return everyCapsuleCell(a, b, r, [&](const Eigen::Vector3i& c, const Vec3& p) {
+    if (from_body && (p - a).norm() <= body_radius_ && ab.dot(p - a) <= 0) return true;
+    return freeCell(c, p);
+  });
+}
+
+void MapView::blockedCells(const Vec3& a, const Vec3& b, double r, std::vector<Vec3>& out) const {
+  everyCapsuleCell(a, b, r, [&](const Eigen::Vector3i& c, const Vec3& p) {
+    if (!freeCell(c, p)) out.push_back(p);
+    return true;
+  });
 }
 
 std::optional<float> MapView::logOdds(const Vec3& p_W, int scale, bool& occupied) const {

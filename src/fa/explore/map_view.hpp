@@ -184,6 +184,11 @@ class MapView {
   /// the segment a-b is free: no occupied or unknown voxel within r of it (exact at the cell
   /// resolution, no sampling gaps).
   bool freeCapsule(const Vec3& a_W, const Vec3& b_W, double r) const;
+  /// Appends to `out` the centres (W) of the check-scale cells that are not free among those
+  /// freeCapsule(a_W, b_W, r) reads (the robot's body is not passed over: every such cell).
+  void blockedCells(const Vec3& a_W, const Vec3& b_W, double r, std::vector<Vec3>& out) const;
+  /// Edge of a check-scale cell (m).
+  double checkCell() const { return voxel_ * double(1 << check_scale_); }
   /// Log-odds for the entropy of the gain (mean over the cell of edge 2^scale voxels; the
   /// most occupied submap where several observed it); nullopt = unknown. `occupied` tells
   /// whether the cell holds an occupied voxel (a ray stops there).
@@ -227,6 +232,9 @@ class MapView {
   bool freeOf(map::Occupancy o, const Vec3& p_W) const;
   /// freePoint of the centre of the check-scale cell c, its state memoised.
   bool freeCell(const Eigen::Vector3i& c, const Vec3& centre_W) const;
+  /// f(cell, centre_W) for every check-scale cell freeCapsule(a, b, r) reads, while it holds.
+  template <class F>
+  bool everyCapsuleCell(const Vec3& a_W, const Vec3& b_W, double r, F&& f) const;
 
   const submap::SubmapManager& submaps_;
   std::vector<Eigen::AlignedBox3d> boxes_W_;  // per submap: its known box in W (culling)

@@ -24,6 +24,7 @@ void PlannerConfig::validate() const {
   if (gain_azimuth < 1 || gain_polar < 1 || !(gain_step > 0) || !(gain_range > 0))
     throw std::invalid_argument("planner.gain_* must be positive");
   if (!(beta > 0 && beta < 1)) throw std::invalid_argument("planner.beta must be in (0, 1)");
+  if (!(path_clear_shift >= 0) || !(path_clear_reach > 0)) throw std::invalid_argument("planner.path_clear_shift must be >= 0, path_clear_reach positive");
   if (!(cube_size > 0) || !(replan_period > 0) || !(path_step > 0) || !(goal_tolerance > 0))
     throw std::invalid_argument("planner.cube_size, replan_period, path_step and goal_tolerance must be positive");
   if (!(static_move_tolerance >= 0)) throw std::invalid_argument("planner.static_move_tolerance must be >= 0");
@@ -123,6 +124,17 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
   if (!cfg_.cube_gain_from_settled) gain_cube_.settled_bits = 0;
   gain_.settled_bits = 0;
   seedOmpl(seed);
+  if (estimated_poses && cfg_.path_clear_shift > 0) {
+    ClearanceConfig c;
+    c.radius = paths_.config().radius;
+    c.target = paths_.config().preferred_radius;
+    c.shift = cfg_.path_clear_shift;
+    c.reach = cfg_.path_clear_reach;
+    c.step = cfg_.path_step;
+    c.z_min = mav_.z_min;
+    c.z_max = mav_.z_max;
+    clearer_.emplace(c);
+  }
 }
 
 Vec3 ExplorationPlanner::roomier(const MapView& view, const Vec3& q) {
@@ -160,6 +172,12 @@ Plan ExplorationPlanner::plan(const MapView& view, const std::vector<FrontierCel
   Plan p = cfg_.planner == "nearest-frontier" ? planNearest(view, frontiers, start, yaw)
                                               : planUtility(view, frontiers, start, yaw, cfg_.planner == "semantic" ? query : nullptr);
   p.stats.frontiers = frontiers.size();
+  if (clearer_ && p.best && !p.best->in_place && p.best->path.size() >= 2) {
+    const auto tc = Clock::now();
+    p.best->path = clearer_->refine(view, p.best->path);
+    p.best->path_length = pathLength(p.best->path);
+    p.stats.clear_ms = msSince(tc);
+  }
   p.stats.total_ms = msSince(t0);
   return p;
 }

@@ -25,6 +25,7 @@
 #include "fa/explore/explore_config.hpp"
 #include "fa/explore/frontiers.hpp"
 #include "fa/explore/gain.hpp"
+#include "fa/explore/path_clearance.hpp"
 #include "fa/explore/path_planner.hpp"
 
 namespace fa::explore {
@@ -69,7 +70,7 @@ struct Candidate {
 };
 
 struct PlanStats {
-  double total_ms = 0, sample_ms = 0, gain_ms = 0, path_ms = 0, semantic_ms = 0;
+  double total_ms = 0, sample_ms = 0, gain_ms = 0, path_ms = 0, semantic_ms = 0, clear_ms = 0;  // clear: PathClearer
   std::size_t tried = 0, accepted = 0, paths = 0, frontiers = 0, gains = 0;  // gains: candidates whose gain was computed
 };
 
@@ -93,6 +94,8 @@ class ExplorationPlanner {
   Plan plan(const MapView& view, const std::vector<FrontierCell>& frontiers, const Vec3& start, double yaw,
             const std::vector<float>* query);
   const PathPlanner& paths() const { return paths_; }
+  /// The chosen paths' refinement (the SLAM in the loop and planner.path_clear_shift > 0), or nullptr.
+  const PathClearer* clearer() const { return clearer_ ? &*clearer_ : nullptr; }
   /// A path from start to goal in the view's known free space (the robot's radius and margin),
   /// or nullopt (the operator's "return": back to the launch point).
   std::optional<std::vector<Vec3>> pathTo(const MapView& view, const Vec3& start, const Vec3& goal) const {
@@ -117,6 +120,7 @@ class ExplorationPlanner {
   GainConfig gain_;       ///< the raw entropy (settled_bits 0)
   GainConfig gain_cube_;  ///< inside a semantic cube (planner.cube_gain_from_settled)
   PathPlanner paths_;
+  std::optional<PathClearer> clearer_;
   std::mt19937_64 rng_;
 };
 

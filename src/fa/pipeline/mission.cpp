@@ -362,7 +362,7 @@ class MissionSource : public FrameSource, public dataset::GroundTruth {
   };
   std::array<LabelSlot, 8> labels_;
   // Measurements.
-  std::vector<double> planning_ms_, frontier_ms_, frontier_ms_per_frame_, render_ms_, sample_ms_, gain_ms_, path_ms_, gains_;
+  std::vector<double> planning_ms_, frontier_ms_, frontier_ms_per_frame_, render_ms_, sample_ms_, gain_ms_, path_ms_, clear_ms_, gains_;
   std::vector<double> frontier_cells_examined_;
   double min_clearance_ = 1e9, path_m_ = 0, min_clearance_t_ = 0;
   Vec3 min_clearance_at_ = Vec3::Zero();
@@ -545,6 +545,7 @@ void MissionSource::replan() {
   gain_ms_.push_back(plan.stats.gain_ms);
   gains_.push_back(double(plan.stats.gains));
   path_ms_.push_back(plan.stats.path_ms);
+  clear_ms_.push_back(plan.stats.clear_ms);
   last_candidates_ = plan.candidates;
   last_cubes_ = plan.cubes;
   if (plan.best) {
@@ -927,10 +928,12 @@ json MissionSource::report(const MapBuildResult& r, double wall_s) const {
   j["planning_cache_hit_rate"] = stats(cache_hit_rate_);  // the memo of the planner's lookups (explore::CellCache), per replanning
   // The lookups kept across replannings for the submaps that stopped changing (explore::StaticCells).
   j["planning_static"] = {{"hit_rate", stats(static_hit_rate_)}, {"members", stats(static_members_)}, {"resets", static_cells_.resets()}, {"moves_kept", static_cells_.movesKept()}};
-  j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}};
+  j["planning_split_ms"] = {{"sample", stats(sample_ms_)}, {"gain", stats(gain_ms_)}, {"paths", stats(path_ms_)}, {"clear", stats(clear_ms_)}};
   j["planning_gains"] = stats(gains_);  // candidates whose gain was computed, per replanning (planner.lazy_gain)
   // Paths that kept mav.slam_clearance (SLAM in the loop), and those that had to fall back to the bare radius.
   j["paths_clearance"] = {{"preferred", planner_.paths().preferredPaths()}, {"fallback", planner_.paths().fallbackPaths()}};
+  if (const auto* cl = planner_.clearer())
+    j["paths_refined"] = {{"refined", cl->counts().refined}, {"unchanged", cl->counts().unchanged}, {"not_clearer", cl->counts().not_clearer}, {"invalid", cl->counts().invalid}};
   const auto& pc = planner_.paths().counts();
   j["path_searches"] = {{"straight", pc.straight}, {"searched", pc.searched}, {"found", pc.found}, {"on_kept_tree", pc.on_kept_tree}};
   j["frontier_ms"] = stats(frontier_ms_per_frame_);
