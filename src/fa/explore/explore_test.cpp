@@ -820,7 +820,6 @@ TEST_F(PathsInAMap, ARefinedPathKeepsFartherFromSurfacesAndStaysValid) {
   ASSERT_TRUE(check.valid(view, path));
   ClearanceConfig cc;
   cc.radius = cfg_.radius, cc.target = 0.25, cc.shift = 0.15, cc.reach = 3.0;
-  cc.z_min = cfg_.z_min, cc.z_max = cfg_.z_max;
   PathClearer clearer(cc);
   const auto refined = clearer.refine(view, path);
   EXPECT_EQ(clearer.counts().refined, 1u);
@@ -849,6 +848,7 @@ TEST_F(PathsInAMap, ARefinedPathKeepsFartherFromSurfacesAndStaysValid) {
     const Vec3 o = path.front() + (path.back() - path.front()) * std::clamp((refined[i] - path.front()).dot(path.back() - path.front()) /
                                                                                  (path.back() - path.front()).squaredNorm(), 0.0, 1.0);
     EXPECT_LE((refined[i] - o).norm(), cc.shift + 1e-6);  // within `shift` of the original
+    EXPECT_NEAR(refined[i].z(), z, 1e-9);                  // moved horizontally only
   }
   EXPECT_LE(refined.size(), 6u);  // few vertices: the MAV rests at each
   // In the open, in the middle of the band, nothing to gain.

@@ -21,14 +21,13 @@ struct Cloud {
 };
 using KdTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, Cloud>, Cloud, 3>;
 
-// The 26 directions of a cell's neighbourhood, unit length.
-std::array<Vec3, 26> directions() {
-  std::array<Vec3, 26> d;
-  int n = 0;
-  for (int z = -1; z <= 1; ++z)
-    for (int y = -1; y <= 1; ++y)
-      for (int x = -1; x <= 1; ++x)
-        if (x || y || z) d[std::size_t(n++)] = Vec3(x, y, z).normalized();
+// 16 horizontal directions, unit length. Only horizontal: a climb that may also rise ratchets
+// the flight up over the replannings (each path starts where the last one's moved point
+// was; the furniture below pushes up) until the robot flies at z_max, above the doors' lintels
+// (measured: a SLAM mission held in one room).
+std::array<Vec3, 16> directions() {
+  std::array<Vec3, 16> d;
+  for (int k = 0; k < 16; ++k) d[std::size_t(k)] = Vec3(std::cos(k * M_PI / 8), std::sin(k * M_PI / 8), 0);
   return d;
 }
 
@@ -128,9 +127,9 @@ std::vector<Vec3> PathClearer::refine(const MapView& view, const std::vector<Vec
     ++counts_.unchanged;
     return path;
   }
-  // Climb: every interior point moves to the neighbour (a step in one of 26 directions) with
-  // the most clearance, while that gains and stays within `shift` of where it was.
-  static const std::array<Vec3, 26> dirs = directions();
+  // Climb: every interior point moves to the neighbour (a horizontal step in one of 16
+  // directions) with the most clearance, while that gains and stays within `shift` of where it was.
+  static const std::array<Vec3, 16> dirs = directions();
   std::vector<double> c(pts.size());
   for (std::size_t i = 0; i < pts.size(); ++i) c[i] = capped(pts[i]);
   // The last point is fixed when it is the path's end, free to move when the path goes on.
@@ -144,7 +143,7 @@ std::vector<Vec3> PathClearer::refine(const MapView& view, const std::vector<Vec
       double best_c = c[i];
       for (const Vec3& d : dirs) {
         const Vec3 q = pts[i] + cfg_.step * d;
-        if ((q - original[i]).norm() > cfg_.shift + 1e-9 || q.z() < cfg_.z_min || q.z() > cfg_.z_max) continue;
+        if ((q - original[i]).norm() > cfg_.shift + 1e-9) continue;
         const double cq = capped(q);
         if (cq > best_c + 1e-6) best = q, best_c = cq;
       }

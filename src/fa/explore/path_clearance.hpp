@@ -7,8 +7,8 @@
 // then a contact (the SLAM bench's collision: 0.212 m from the true mesh, robot radius
 // 0.25 m, after 9 cm of drift). So the first `reach` metres of the path the robot is about to
 // fly (a replanning comes every second, 1.5 m on at most) are resampled every `spacing`, each interior point
-// climbs the clearance field (distance to the nearest cell that is not free) by `step` up to
-// `shift` from where it was, until it reaches `target`; then the points are joined again by
+// climbs the clearance field (distance to the nearest cell that is not free) by horizontal
+// steps of `step` up to `shift` from where it was (never up or down), until it reaches `target`; then the points are joined again by
 // the longest chords that keep the clearance the points reached (the MAV rests at every
 // vertex, so few vertices matter). A door's two jambs push its points to the middle. The
 // result is kept only when it is a valid path at the bare radius (the real capsule checks,
@@ -35,7 +35,6 @@ struct ClearanceConfig {
   double spacing = 0.1;   ///< m, resampling of that beginning
   double step = 0.05;     ///< m, step of a point's climb
   int passes = 4;         ///< climbs over all points
-  double z_min = 0.7, z_max = 1.9;  ///< m, flight band of the robot's centre
 };
 
 class PathClearer {

@@ -131,8 +131,6 @@ ExplorationPlanner::ExplorationPlanner(const PlannerConfig& cfg, const MavConfig
     c.shift = cfg_.path_clear_shift;
     c.reach = cfg_.path_clear_reach;
     c.step = cfg_.path_step;
-    c.z_min = mav_.z_min;
-    c.z_max = mav_.z_max;
     clearer_.emplace(c);
   }
 }
