@@ -8,6 +8,8 @@
 
 #include <nanoflann.hpp>
 
+#include "fa/explore/path_planner.hpp"
+
 namespace fa::explore {
 
 namespace {
@@ -74,7 +76,8 @@ Deficit deficit(const std::vector<Vec3>& pts, double step, C&& clearance, double
 struct PathClearer::Index {
   Cloud cloud;
   std::unique_ptr<KdTree> tree;
-  std::vector<Vec3> points, moved;
+  std::vector<Vec3> points, original, moved, head;  // refine()'s buffers, kept across calls
+  std::vector<double> reached;                      // clearance per point
 };
 
 PathClearer::PathClearer(const ClearanceConfig& cfg) : cfg_(cfg), index_(std::make_unique<Index>()) {
@@ -118,19 +121,23 @@ std::vector<Vec3> PathClearer::refine(const MapView& view, const std::vector<Vec
   auto& pts = index_->points;
   const std::size_t rest = resampleStart(path, cfg_.reach, cfg_.spacing, pts);
   // The cells near the original beginning (its vertices, not the resampled points: the same capsules).
-  std::vector<Vec3> head(path.begin(), path.begin() + std::ptrdiff_t(std::min(rest, path.size())));
+  auto& head = index_->head;
+  head.assign(path.begin(), path.begin() + std::ptrdiff_t(std::min(rest, path.size())));
   head.push_back(pts.back());
   gather(view, head);
-  const std::vector<Vec3> original = pts;
+  auto& original = index_->original;
+  original = pts;
   auto capped = [&](const Vec3& p) { return std::min(clearance(p), cfg_.target); };
-  if (deficit(original, cfg_.step, capped, cfg_.target).least >= cfg_.target) {
+  const Deficit was = deficit(original, cfg_.step, capped, cfg_.target);
+  if (was.least >= cfg_.target) {
     ++counts_.unchanged;
     return path;
   }
   // Climb: every interior point moves to the neighbour (a horizontal step in one of 16
   // directions) with the most clearance, while that gains and stays within `shift` of where it was.
   static const std::array<Vec3, 16> dirs = directions();
-  std::vector<double> c(pts.size());
+  auto& c = index_->reached;
+  c.resize(pts.size());
   for (std::size_t i = 0; i < pts.size(); ++i) c[i] = capped(pts[i]);
   // The last point is fixed when it is the path's end, free to move when the path goes on.
   const std::size_t movable_end = rest < path.size() ? pts.size() : pts.size() - 1;
@@ -188,17 +195,16 @@ std::vector<Vec3> PathClearer::refine(const MapView& view, const std::vector<Vec
   }
   // Kept only when valid at the bare radius (the real checks), nowhere closer than the
   // original's closest point, and clearer in all (less clearance missing, summed along it).
-  const Deficit was = deficit(original, cfg_.step, capped, cfg_.target), now = deficit(out, cfg_.step, capped, cfg_.target);
+  const Deficit now = deficit(out, cfg_.step, capped, cfg_.target);
   if (!(now.least >= was.least - 1e-6 && now.missing < was.missing - 1e-6)) {
     ++counts_.not_clearer;
     return path;
   }
   for (std::size_t i = rest; i < path.size(); ++i) out.push_back(path[i]);
-  for (std::size_t i = 1; i < out.size(); ++i)
-    if (!view.freeSegment(out[i - 1], out[i], cfg_.radius)) {
-      ++counts_.invalid;
-      return path;
-    }
+  if (!validPath(view, out, cfg_.radius)) {
+    ++counts_.invalid;
+    return path;
+  }
   ++counts_.refined;
   return out;
 }

@@ -27,14 +27,6 @@ Vec3 toVec(const ob::State* s) {
   return {r->values[0], r->values[1], r->values[2]};
 }
 
-// Every segment of `path` free at `radius` (a single point: its sphere).
-bool validPath(const MapView& view, const std::vector<Vec3>& path, double radius) {
-  if (path.empty()) return false;
-  if (path.size() == 1) return view.freeSphere(path[0], radius);
-  for (std::size_t i = 1; i < path.size(); ++i)
-    if (!view.freeSegment(path[i - 1], path[i], radius)) return false;
-  return true;
-}
 
 // The robot's clearance along a motion: every segment free at the robot's radius and, with a
 // preferred clearance, free at that radius too outside the zone around the start.
@@ -115,6 +107,14 @@ class SeededSimplifier : public og::PathSimplifier {
 };
 
 }  // namespace
+
+bool validPath(const MapView& view, const std::vector<Vec3>& path, double radius) {
+  if (path.empty()) return false;
+  if (path.size() == 1) return view.freeSphere(path[0], radius);
+  for (std::size_t i = 1; i < path.size(); ++i)
+    if (!view.freeSegment(path[i - 1], path[i], radius)) return false;
+  return true;
+}
 
 void seedOmpl(std::uint64_t seed) {
   static std::atomic<bool> done{false};

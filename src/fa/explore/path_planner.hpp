@@ -115,5 +115,8 @@ class PathPlanner {
 };
 
 double pathLength(const std::vector<Vec3>& path);
+/// Every segment of `path` free at `radius` in `view` (MapView::freeSegment; a single point:
+/// its sphere; an empty path is not valid).
+bool validPath(const MapView& view, const std::vector<Vec3>& path, double radius);
 
 }  // namespace fa::explore
